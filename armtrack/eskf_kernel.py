@@ -153,7 +153,7 @@ def _increment(t, w, k, out):
     out[2] += f * (a0 * b1 - a1 * b0)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # nogil: fuse runs segments, and the smoother its two passes, on both cores
 def eskf_run(t, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, q0, b0, P0,
              gyro_noise_var, bias_rw_var, gyro_scale_var, inv_tau, tilt_var0, tilt_var_per_eps,
              acc_lp_tau, gravity,

@@ -6,6 +6,7 @@ and from the filter state, which lives only inside the kernel (:mod:`.eskf_kerne
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -201,17 +202,22 @@ def _smoothed(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, settings: F
     combined sample by sample, weighted by their error variances (a two-filter smoother).
     fuse runs offline, so it can use the future.
     """
-    fwd = _forward(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, settings, q0)
     rev = slice(None, None, -1)
     t = np.asarray(t_s, float)
-    bwd = _forward(
-        -t[rev], -np.asarray(gyro, float)[rev], np.asarray(acc, float)[rev],
-        None if mag is None else np.asarray(mag, float)[rev],
-        None if acc_world_offset is None else np.asarray(acc_world_offset)[rev],
-        None if acc_ok is None else np.asarray(acc_ok)[rev],
-        None if mag_ok is None else np.asarray(mag_ok)[rev],
-        settings, fwd.q[-1],
-    )
+    # The two passes are independent (the backward one starts from the last samples' own
+    # attitude), so the backward pass runs on the other core: the kernel releases the GIL.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        backward = pool.submit(
+            _forward,
+            -t[rev], -np.asarray(gyro, float)[rev], np.asarray(acc, float)[rev],
+            None if mag is None else np.asarray(mag, float)[rev],
+            None if acc_world_offset is None else np.asarray(acc_world_offset)[rev],
+            None if acc_ok is None else np.asarray(acc_ok)[rev],
+            None if mag_ok is None else np.asarray(mag_ok)[rev],
+            settings, None,
+        )
+        fwd = _forward(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, settings, q0)
+        bwd = backward.result()
     qb = bwd.q[rev]
     var_b = bwd.attitude_var[rev]
     # the error of the backward estimate relative to the forward one, in the sensor frame

@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
@@ -120,16 +123,26 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
     if filter_kind not in FILTERS:
         raise ArmtrackError(f"--filter must be one of {', '.join(FILTERS)}")
     settings = FusionSettings.paper() if filter_kind == "paper" else FusionSettings()
-    modes = {"on": [True], "off": [False], "both": [True, False]}[compensation]
+    modes = {"on": ("on",), "off": ("off",), "both": ("on", "off")}[compensation]
+    # Independent fusions run on both cores (the kernel releases the GIL): each free IMU, the
+    # compensated arm (upper arm, then forearm), and each uncompensated segment.
+    jobs: dict[tuple[str, str], Callable[[], SegmentOutput]] = {}
     for seg in segments:
         if not (arm and seg in ("upper_arm", "forearm")):
-            results[seg]["free"] = fuse_segment(inputs[seg], FusionSettings.free_imu(), smoother=smoother)
-    if arm:
-        for comp in modes:
-            up, fore = fuse_arm(inputs["upper_arm"], inputs["forearm"], geometry, settings, compensated=comp,
-                                smoother=smoother)
-            key = "compensated" if comp else "uncompensated"
-            results["upper_arm"][key], results["forearm"][key] = up, fore
+            jobs[seg, "free"] = partial(fuse_segment, inputs[seg], FusionSettings.free_imu(), smoother=smoother)
+    if arm and "on" in modes:
+        jobs["arm", "compensated"] = partial(fuse_arm, inputs["upper_arm"], inputs["forearm"], geometry, settings,
+                                             compensated=True, smoother=smoother)
+    if arm and "off" in modes:
+        for seg in ("upper_arm", "forearm"):
+            jobs[seg, "uncompensated"] = partial(fuse_segment, inputs[seg], settings, smoother=smoother)
+    with ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:
+        running = {key: pool.submit(job) for key, job in jobs.items()}
+        for (seg, key), future in running.items():
+            if seg == "arm":
+                results["upper_arm"][key], results["forearm"][key] = future.result()
+            else:
+                results[seg][key] = future.result()
     report = FuseReport()
     names = {}
     for seg, outs in results.items():

@@ -13,7 +13,7 @@ import struct
 import numpy as np
 from numba import njit
 
-from armtrack.formats.memcpy import copy_bytes
+from armtrack.formats.memcpy import copy_bytes, copy_from_address
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -237,13 +237,15 @@ def pack_records(
     src, row, length, chan, seq, log_time, pub_time,  # per message, in file order
     kind, templates, tmpl_off, seg_begin, seg_end, raw_index,  # per source
     seg_src, seg_col, seg_dst, seg_len,  # per segment
-    cols, raws, out,
+    col_addr, col_stride, raw_addr, out,  # per column / raw block: data address, row stride
 ):
     """Write message records into ``out``, encoding each payload as it goes.
 
     A message of an encoded source (kind 0) is its layout's template row with the source's
     column bytes copied in by segment (see :meth:`armtrack.formats.cdr.Layout.segments`); a
-    message of a raw source (kind 1) is a copy of ``raws[raw_index]`` at offset ``row``.
+    message of a raw source (kind 1) is a copy of raw block ``raw_index`` at offset ``row``.
+    Columns and raw blocks are passed as the addresses of their data (the caller keeps them
+    alive), so the kernel's signature, and its on-disk cache, do not depend on how many.
     Returns each record's offset in ``out`` (what the message index records point at).
     """
     n = src.size
@@ -264,9 +266,9 @@ def pack_records(
             copy_bytes(out, p, templates, tmpl_off[i], size)
             r = row[k]
             for j in range(seg_begin[i], seg_end[i]):
-                c = cols[seg_col[j]]
-                copy_bytes(out, p + seg_src[j], c, r * c.strides[0] + seg_dst[j], seg_len[j])
+                c = seg_col[j]
+                copy_from_address(out, p + seg_src[j], col_addr[c] + r * col_stride[c] + seg_dst[j], seg_len[j])
         else:
-            copy_bytes(out, p, raws[raw_index[i]], row[k], size)
+            copy_from_address(out, p, raw_addr[raw_index[i]] + row[k], size)
         p += size
     return rec_offs

@@ -32,3 +32,24 @@ def copy_bytes(typingctx, dst, dst_offset, src, src_offset, nbytes):
         return context.get_dummy_value()
 
     return sig, codegen
+
+
+@intrinsic
+def copy_from_address(typingctx, dst, dst_offset, address, nbytes):
+    """Copy ``nbytes`` from the memory at ``address`` (an integer) to ``dst``'s data + ``dst_offset``.
+
+    For kernels that read from a varying number of arrays: the caller passes their data
+    addresses (``a.ctypes.data``) as one integer array, instead of a numba typed List whose
+    methods are compiled again in every process (about 1 s), and keeps the arrays alive.
+    """
+    sig = types.void(dst, types.intp, types.intp, types.intp)
+
+    def codegen(context, builder, signature, args):
+        d, d_off, addr, n = args
+        d_arr = context.make_array(signature.args[0])(context, builder, d)
+        d_ptr = builder.gep(builder.bitcast(d_arr.data, cgutils.voidptr_t), [d_off])
+        s_ptr = builder.inttoptr(addr, cgutils.voidptr_t)
+        cgutils.raw_memcpy(builder, d_ptr, s_ptr, n, context.get_constant(types.intp, 1))
+        return context.get_dummy_value()
+
+    return sig, codegen

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from typing import BinaryIO
 
 import numpy as np
-from numba import typed, types
 
 from armtrack import __version__
 from armtrack.formats import mcap_records as R
@@ -495,8 +494,8 @@ class _PackPlan:
         seg_begin, seg_end = np.zeros(n_src, np.int64), np.zeros(n_src, np.int64)
         raw_index = np.zeros(n_src, np.int64)
         segs = [[], [], [], []]
-        cols = typed.List.empty_list(types.Array(types.uint8, 2, "C"))
-        raws = typed.List.empty_list(types.Array(types.uint8, 1, "C"))
+        cols: list[np.ndarray] = []  # kept alive here: pack_records reads them by address
+        raws: list[np.ndarray] = []
         offset = n_segs = 0
         for i, s in enumerate(sources):
             if s.layout is None:
@@ -516,10 +515,7 @@ class _PackPlan:
             seg_end[i] = n_segs
             for view in inputs:
                 cols.append(np.ascontiguousarray(view))
-        if not len(cols):
-            cols.append(np.zeros((1, 1), np.uint8))
-        if not len(raws):
-            raws.append(np.zeros(1, np.uint8))
+        self._keep_alive = (cols, raws)
         empty = np.zeros(0, np.int64)
         self._per_source = (
             self.kind,
@@ -529,8 +525,9 @@ class _PackPlan:
             seg_end,
             raw_index,
             *(np.concatenate(x).astype(np.int64) if x else empty for x in segs),
-            cols,
-            raws,
+            np.array([a.ctypes.data for a in cols], np.int64),
+            np.array([a.strides[0] for a in cols], np.int64),
+            np.array([a.ctypes.data for a in raws], np.int64),
         )
 
     def per_source(self) -> tuple:
