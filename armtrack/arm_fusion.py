@@ -27,6 +27,7 @@ class SegmentInput:
     mag: np.ndarray | None = None
     acc_ok: np.ndarray | None = None
     mag_ok: np.ndarray | None = None
+    gyro_saturated: np.ndarray | None = None  # (n, 3) bool, clipped gyro axes
 
 
 @dataclass
@@ -47,7 +48,7 @@ def fuse_segment(x: SegmentInput, settings: FusionSettings, r=None, elbow_world=
     if r is not None:
         acc = compensate(acc, x.gyro, angular_acceleration(x.t_s, x.gyro), r)
     res = estimate_orientation(x.t_s, x.gyro, acc, x.mag, settings=settings, acc_world_offset=elbow_world,
-                               acc_ok=x.acc_ok, mag_ok=x.mag_ok, smoother=smoother)
+                               acc_ok=x.acc_ok, mag_ok=x.mag_ok, gyro_saturated=x.gyro_saturated, smoother=smoother)
     return SegmentOutput(res, np.linalg.norm(x.acc, axis=1) - settings.gravity)
 
 

@@ -154,7 +154,7 @@ def _increment(t, w, k, out):
 
 
 @njit(cache=True, nogil=True)  # nogil: fuse runs segments, and the smoother its two passes, on both cores
-def eskf_run(t, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, q0, b0, P0,
+def eskf_run(t, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, gyro_sat, sat_rate_var, q0, b0, P0,
              gyro_noise_var, bias_rw_var, gyro_scale_var, inv_tau, tilt_var0, tilt_var_per_eps,
              acc_lp_tau, gravity,
              heading_var, field_norm, dip, norm_tol, dip_tol, reinit_dt,
@@ -162,7 +162,9 @@ def eskf_run(t, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, q0, b0, P0,
     """Run the filter over n samples at times t (n,) s; gyro (n, 3) rad/s; acc (n, 3) m/s^2 specific force (already lever-arm
     compensated in the sensor frame where that is possible); acc_world_offset (n, 3) m/s^2, a
     world-frame acceleration to remove as R^T offset (the elbow's, for the forearm; zeros
-    otherwise); mag (n, 3) T; acc_ok / mag_ok (n,) bool: samples usable as observations.
+    otherwise); mag (n, 3) T; acc_ok / mag_ok (n,) bool: samples usable as observations;
+    gyro_sat (n, 3) bool: the gyro axis was clipped, so the rotation about it over the step is
+    unknown by about sqrt(sat_rate_var) * dt (sat_rate_var in rad^2/s^2), added to its variance.
     Variances are in SI (rad^2/s etc., see :mod:`.fusion`). Outputs are written in place;
     var_out (n, 3) gets the attitude error variances (rad^2), for the smoother.
     """
@@ -197,6 +199,9 @@ def eskf_run(t, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, q0, b0, P0,
             _exp_right(q, v, tmp)
             _propagate(P, gyro[k, 0] - b[0], gyro[k, 1] - b[1], gyro[k, 2] - b[2], step, inv_tau,
                        gyro_noise_var, bias_rw_var, gyro_scale_var, T)
+            for i in range(3):
+                if gyro_sat[k, i] or gyro_sat[k - 1, i]:
+                    P[i, i] += sat_rate_var * step * step
         for i in range(6):
             dx[i] = 0.0
         nis = 0.0

@@ -46,6 +46,9 @@ class FusionSettings:
     init_window_s: s of data averaged for the initial attitude.
     gravity: m/s^2.
     reinit_gap_s: a sampling gap longer than this reinitialises the attitude.
+    saturated_rate_sigma: rad/s, how far the true rate may lie beyond a clipped gyro sample:
+        each clipped step adds (sigma dt)^2 to that axis's attitude variance, so that the observations
+        take over until the attitude is known again.
     """
 
     gyro_noise_density: float = 0.035 * DEG
@@ -63,6 +66,7 @@ class FusionSettings:
     init_window_s: float = 0.2
     gravity: float = 9.80665
     reinit_gap_s: float = 1.0
+    saturated_rate_sigma: float = 0.5
 
 
     @classmethod
@@ -125,17 +129,18 @@ def _field_reference(mag: np.ndarray, acc: np.ndarray) -> tuple[float, float]:
 
 
 def estimate_orientation(t_s, gyro, acc, mag=None, *, settings: FusionSettings | None = None,
-                         acc_world_offset=None, acc_ok=None, mag_ok=None, q0=None,
+                         acc_world_offset=None, acc_ok=None, mag_ok=None, gyro_saturated=None, q0=None,
                          smoother: bool = False) -> FusionResult:
     """Fuse one IMU: t_s (n,) s, gyro (n, 3) rad/s, acc (n, 3) m/s^2, mag (n, 3) T or None.
 
     acc_world_offset: (n, 3) m/s^2 world-frame acceleration to remove from the accelerometer
     (the elbow's, for the forearm). acc_ok / mag_ok: which samples may be observations
-    (saturated ones may not). q0: the initial attitude; default from the first samples.
+    (saturated ones may not). gyro_saturated: (n, 3) bool, clipped gyro axes (see
+    FusionSettings.saturated_rate_sigma). q0: the initial attitude; default from the first samples.
     smoother: combine with a backward pass (:func:`smooth_orientation`); offline only.
     """
     s = settings or FusionSettings()
-    args = (t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok)
+    args = (t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, gyro_saturated)
     run = _smoothed if smoother else _forward
     pieces = [(0, len(t_s))] if q0 is not None else _pieces(np.asarray(t_s, float), s.reinit_gap_s)
     if len(pieces) == 1:
@@ -156,7 +161,7 @@ def _pieces(t: np.ndarray, gap_s: float) -> list[tuple[int, int]]:
     return list(zip(cuts, cuts[1:] + [len(t)]))
 
 
-def _forward(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, s: FusionSettings, q0) -> FusionResult:
+def _forward(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, gyro_sat, s: FusionSettings, q0) -> FusionResult:
     """One forward pass of the kernel over a piece without long gaps."""
     t = np.asarray(t_s, float)
     gyro = np.ascontiguousarray(gyro, float)
@@ -180,6 +185,7 @@ def _forward(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, s: FusionSet
         np.zeros((n, 3)) if acc_world_offset is None else np.ascontiguousarray(acc_world_offset, float),
         np.ones(n, np.bool_) if acc_ok is None else np.asarray(acc_ok, np.bool_),
         (np.ones(n, np.bool_) if mag_ok is None else np.asarray(mag_ok, np.bool_)) & use_mag,
+        np.zeros((n, 3), np.bool_) if gyro_sat is None else np.ascontiguousarray(gyro_sat, np.bool_), s.saturated_rate_sigma**2,
         np.asarray(q0, float), np.zeros(3), P0,
         s.gyro_noise_density**2, s.bias_random_walk**2, s.gyro_scale_sigma**2,
         0.0 if not np.isfinite(s.bias_tau_s) else 1.0 / s.bias_tau_s,
@@ -191,13 +197,14 @@ def _forward(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, s: FusionSet
 
 
 def smooth_orientation(t_s, gyro, acc, mag=None, *, settings: FusionSettings | None = None,
-                       acc_world_offset=None, acc_ok=None, mag_ok=None) -> FusionResult:
+                       acc_world_offset=None, acc_ok=None, mag_ok=None, gyro_saturated=None) -> FusionResult:
     """Offline forward-backward smoothing (see :func:`_smoothed`), gaps handled as forwards."""
     return estimate_orientation(t_s, gyro, acc, mag, settings=settings, acc_world_offset=acc_world_offset,
-                                acc_ok=acc_ok, mag_ok=mag_ok, smoother=True)
+                                acc_ok=acc_ok, mag_ok=mag_ok, gyro_saturated=gyro_saturated, smoother=True)
 
 
-def _smoothed(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, settings: FusionSettings, q0) -> FusionResult:
+def _smoothed(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, gyro_sat, settings: FusionSettings,
+              q0) -> FusionResult:
     """The filter run forwards and backwards in time over one piece, the two attitudes
     combined sample by sample, weighted by their error variances (a two-filter smoother).
     fuse runs offline, so it can use the future.
@@ -214,9 +221,10 @@ def _smoothed(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, settings: F
             None if acc_world_offset is None else np.asarray(acc_world_offset)[rev],
             None if acc_ok is None else np.asarray(acc_ok)[rev],
             None if mag_ok is None else np.asarray(mag_ok)[rev],
+            None if gyro_sat is None else np.asarray(gyro_sat)[rev],
             settings, None,
         )
-        fwd = _forward(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, settings, q0)
+        fwd = _forward(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, gyro_sat, settings, q0)
         bwd = backward.result()
     qb = bwd.q[rev]
     var_b = bwd.attitude_var[rev]

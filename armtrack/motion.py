@@ -175,14 +175,24 @@ CALIBRATION_POSES_DEG = np.array([
 ])
 
 
+#: fastest joint rate of the calibration's moves between poses, rad/s
+CALIBRATION_JOINT_RATE = 90.0 * DEG
+
+
 def calibration(rng: np.random.Generator, hold_s: float = 3.0, move_s: float = 1.5,
                 tumble_s: float = 40.0, static_s: float = 30.0, poses: int = 16) -> Motion:
     """Poses with holds (accelerometer), a slow tumble (magnetometer), a long static (gyro bias)."""
     poses = CALIBRATION_POSES_DEG[:poses] * DEG
-    m = hold(REST_POSE, 2.0) + move(REST_POSE, poses[0], move_s)
+
+    def slow_move(a, b):
+        # a careful calibration turns no joint faster than CALIBRATION_JOINT_RATE (the quintic's
+        # peak rate is 1.875 x its mean), so that the sensors' rates stay within range
+        return move(a, b, max(move_s, 1.875 * float(np.abs(b - a).max()) / CALIBRATION_JOINT_RATE))
+
+    m = hold(REST_POSE, 2.0) + slow_move(REST_POSE, poses[0])
     for a, b in zip(poses[:-1], poses[1:]):
-        m = m + hold(a, hold_s) + move(a, b, move_s)
-    m = m + hold(poses[-1], hold_s) + move(poses[-1], REST_POSE, move_s)
+        m = m + hold(a, hold_s) + slow_move(a, b)
+    m = m + hold(poses[-1], hold_s) + slow_move(poses[-1], REST_POSE)
     center = np.array([0, 0, 0, 60, 0]) * DEG
     m = m + move(REST_POSE, center, 2.0)
     m = m + oscillate(center, [120, 80, 150, 50, 150], (0.02, 0.08), tumble_s, rng, terms=3, fade=4.0)

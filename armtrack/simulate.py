@@ -165,6 +165,8 @@ class ImuRecording:
     mag_t_ns: np.ndarray
     mag: np.ndarray  # (m, 3) T
     mag_saturated: np.ndarray  # (m,) bool
+    gyro_drift: np.ndarray | None = None  # (n, 3) rad/s, the gyro bias's drift from its turn-on value
+    accel_drift: np.ndarray | None = None  # (n, 3) m/s^2, the same for the accelerometer
 
 
 @dataclass
@@ -229,6 +231,7 @@ def simulate(settings: SimulationSettings) -> Simulation:
             t_ns=stamps[keep], gyro=gyro.values[keep], accel=acc.values[keep],
             saturated=(gyro.saturated | acc.saturated)[keep],
             mag_t_ns=mag_stamps[keep_mag], mag=mag.values[keep_mag], mag_saturated=mag.saturated[keep_mag],
+            gyro_drift=gyro.bias_drift[keep], accel_drift=acc.bias_drift[keep],
         )
         cal["segments"][segment] = {name: sm.calibration_truth(e) for name, e in errors.items()}
     return Simulation(settings, truth, recordings, cal, t_mag, disturbance)

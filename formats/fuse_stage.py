@@ -9,7 +9,6 @@ hand-held one, as in BROAD) is fused with :meth:`FusionSettings.free_imu`.
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -20,8 +19,10 @@ import numpy as np
 
 from armtrack.arm import ArmGeometry
 from armtrack.arm_fusion import SegmentInput, SegmentOutput, fuse_arm, fuse_segment, interpolate_rows
+from armtrack.calibration import apply_sensor, load_calibration
 from armtrack.errors import ArmtrackError
 from armtrack.fusion import FusionSettings
+from armtrack.saturation import rail_axes
 from armtrack.formats.output import atomic_output
 from armtrack.formats.provenance import PROVENANCE, provenance
 from armtrack.formats.reader import read_mcap
@@ -46,14 +47,6 @@ class FuseReport:
         return "\n".join(lines)
 
 
-def _apply_cal(values: np.ndarray, block: dict | None, kind: str) -> np.ndarray:
-    if block is None:
-        return values
-    if kind == "magnetometer":
-        return (np.asarray(block["soft_iron"]) @ (values - np.asarray(block["hard_iron"])).T).T
-    return (np.asarray(block["matrix"]) @ (values - np.asarray(block["bias"])).T).T
-
-
 def _segment_input(rec, seg: str, cal: dict | None) -> SegmentInput:
     calibrated = f"/{seg}/imu/calibrated" in rec.topics
     imu = rec.topic(f"/{seg}/imu/calibrated" if calibrated else f"/{seg}/imu")
@@ -67,8 +60,8 @@ def _segment_input(rec, seg: str, cal: dict | None) -> SegmentInput:
             f"fix the recording's clock (armtrack info shows where) before fusing"
         )
     seg_cal = None if calibrated or cal is None else cal.get("segments", {}).get(seg)
-    gyro = _apply_cal(imu["angular_velocity"], (seg_cal or {}).get("gyroscope"), "gyroscope")
-    acc = _apply_cal(imu["linear_acceleration"], (seg_cal or {}).get("accelerometer"), "accelerometer")
+    gyro = apply_sensor(imu["angular_velocity"], (seg_cal or {}).get("gyroscope"), "gyroscope")
+    acc = apply_sensor(imu["linear_acceleration"], (seg_cal or {}).get("accelerometer"), "accelerometer")
     if not np.isfinite(gyro).all():
         raise ArmtrackError(f"/{seg}/imu: {int((~np.isfinite(gyro).all(axis=1)).sum())} gyro samples are NaN; "
                             f"the strapdown integration needs every rate sample")
@@ -82,7 +75,7 @@ def _segment_input(rec, seg: str, cal: dict | None) -> SegmentInput:
     mag_name = f"/{seg}/mag/calibrated" if f"/{seg}/mag/calibrated" in rec.topics else f"/{seg}/mag"
     if mag_name in rec.topics and len(rec.topic(mag_name)) >= 2:
         m = rec.topic(mag_name)
-        values = _apply_cal(m["magnetic_field"], None if mag_name.endswith("calibrated") else
+        values = apply_sensor(m["magnetic_field"], None if mag_name.endswith("calibrated") else
                             (seg_cal or {}).get("magnetometer"), "magnetometer")
         good = np.isfinite(values).all(axis=1)
         tm, values = m.t[good], values[good]
@@ -91,7 +84,10 @@ def _segment_input(rec, seg: str, cal: dict | None) -> SegmentInput:
         nearest = np.clip(np.searchsorted(t_ns, tm), 0, len(t_ns) - 1)
         mag_ok = np.zeros(len(t_ns), bool)
         mag_ok[nearest] = True
-    return SegmentInput(t_ns / 1e9, gyro, acc, mag, acc_ok, mag_ok)
+    # clipped rates, found on the raw samples (calibration mixes the axes)
+    raw = rec.topic(f"/{seg}/imu") if f"/{seg}/imu" in rec.topics else imu
+    gyro_sat = rail_axes(raw["angular_velocity"]) if len(raw.t) == len(t_ns) else None
+    return SegmentInput(t_ns / 1e9, gyro, acc, mag, acc_ok, mag_ok, gyro_sat)
 
 
 def fuse_file(source, output, *, compensation: str = "both", cal_file: str | None = None,
@@ -110,7 +106,7 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
                        and not t.startswith("/truth/")})
     if not segments:
         raise ArmtrackError(f"{rec.source} has no /<segment>/imu topic to fuse (it has: {', '.join(sorted(rec.channels))})")
-    cal = _load_json(cal_file, "calibration") if cal_file else None
+    cal = load_calibration(_read(cal_file), cal_file) if cal_file else None
     geometry = None
     if arm_file:
         geometry = ArmGeometry.from_json(_read(arm_file))
@@ -205,13 +201,3 @@ def _read(path: str) -> str:
             return f.read()
     except OSError as e:
         raise ArmtrackError(f"cannot read {path}: {e.strerror}") from None
-
-
-def _load_json(path: str, what: str) -> dict:
-    try:
-        d = json.loads(_read(path))
-    except json.JSONDecodeError as e:
-        raise ArmtrackError(f"{path} is not valid JSON ({e}); give the {what} file armtrack wrote") from None
-    if not isinstance(d, dict) or "segments" not in d:
-        raise ArmtrackError(f"{path} has no 'segments': it is not an armtrack {what} file")
-    return d

@@ -1,0 +1,164 @@
+"""Gyroscope calibration: bias and noise from static intervals, scale and misalignment between poses.
+
+Model (cal.json): ``calibrated = matrix @ (raw - bias)``, rad/s.
+
+- :func:`fit_gyro_bias`: the bias is the mean rate over every static sample, per axis, with its
+  standard error sigma / sqrt(N) (sigma pooled within the intervals, so that motion between them
+  does not count); the white-noise density is sigma * sqrt(dt). The spread of the interval
+  means beside it shows drift.
+- :func:`fit_gyro_matrix`: after Tedaldi et al. (2014): between two consecutive static poses,
+  the rates integrated with ``matrix`` must turn the gravity direction of the first pose into
+  that of the second, both measured by the calibrated accelerometer. So the fitted matrix also
+  aligns the gyroscope's axes with the accelerometer's.
+- :func:`allan_deviation`: overlapping Allan deviation, with angle random walk and bias
+  instability read off it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from armtrack.errors import ArmtrackError
+from armtrack.quaternion import quaternion_from_rotation_vector, quaternion_multiply, quaternion_rotate, quaternion_conjugate
+from armtrack.static_intervals import StaticIntervals
+from armtrack.strapdown import rotation_increments
+
+
+#: fewest pose-to-pose motions for the 9-parameter gyro matrix (2 constraints each, with margin)
+MIN_MOTIONS = 6
+
+
+@dataclass(frozen=True)
+class GyroBias:
+    """bias (3,) rad/s; std_error (3,) rad/s; noise_density (3,) rad/s/sqrt(Hz);
+    interval_spread (3,) rad/s, standard deviation of the per-interval means; samples: N used."""
+
+    bias: np.ndarray
+    std_error: np.ndarray
+    noise_density: np.ndarray
+    interval_spread: np.ndarray
+    samples: int
+    intervals: int
+
+
+def fit_gyro_bias(t_s: np.ndarray, gyro: np.ndarray, intervals: StaticIntervals) -> GyroBias:
+    """Bias and noise of a gyroscope from its static intervals (see the module docstring)."""
+    if len(intervals) == 0:
+        raise ArmtrackError("no static intervals to fit the gyro bias from")
+    labels = intervals.labels(len(t_s))
+    used = labels >= 0
+    k = len(intervals)
+    counts = np.bincount(labels[used], minlength=k).astype(float)
+    sums = np.stack([np.bincount(labels[used], weights=gyro[used, i], minlength=k) for i in range(3)], axis=1)
+    means = sums / counts[:, None]
+    resid = gyro[used] - means[labels[used]]
+    n = int(used.sum())
+    sigma = np.sqrt((resid**2).sum(axis=0) / max(n - k, 1))
+    dt = float(np.median(np.diff(t_s)))
+    bias = gyro[used].mean(axis=0)
+    spread = means.std(axis=0, ddof=1) if k > 1 else np.zeros(3)
+    return GyroBias(bias, sigma / np.sqrt(n), sigma * np.sqrt(dt), spread, n, k)
+
+
+@dataclass(frozen=True)
+class GyroMatrixFit:
+    """matrix (3, 3); rms_error_deg: gravity-direction error after the fit, per motion, deg;
+    motions: the number of pose-to-pose motions used."""
+
+    matrix: np.ndarray
+    rms_error_deg: float
+    rms_error_before_deg: float
+    motions: int
+
+
+def _pose_directions(acc: np.ndarray, intervals: StaticIntervals) -> np.ndarray:
+    means = np.stack([acc[a:b].mean(axis=0) for a, b in zip(intervals.start, intervals.stop)])
+    return means / np.linalg.norm(means, axis=1, keepdims=True)
+
+
+def _reduce_products(q: np.ndarray) -> np.ndarray:
+    """Hamilton product along axis 1 of (k, L, 4) quaternions, by pairwise halving (vectorized)."""
+    while q.shape[1] > 1:
+        if q.shape[1] % 2:
+            q = np.concatenate([q, np.broadcast_to([1.0, 0, 0, 0], (q.shape[0], 1, 4))], axis=1)
+        q = quaternion_multiply(q[:, 0::2], q[:, 1::2])
+    return q[:, 0]
+
+
+def fit_gyro_matrix(t_s: np.ndarray, gyro_unbiased: np.ndarray, acc_calibrated: np.ndarray,
+                    intervals: StaticIntervals, usable: np.ndarray | None = None,
+                    max_motion_s: float = 30.0) -> GyroMatrixFit:
+    """Scale and misalignment of a gyroscope whose bias is removed (Tedaldi et al. 2014).
+
+    For each pair of consecutive static intervals no more than ``max_motion_s`` apart, the
+    rotation from the end of one to the start of the next is integrated (three-sample rule)
+    with ``matrix @ gyro``; the residual is the difference between the second pose's measured
+    gravity direction and the first's carried through that rotation. Each motion constrains two
+    of the nine parameters (a turn about gravity is invisible to it), so at least
+    :data:`MIN_MOTIONS` motions are needed, about different axes. ``usable`` (n,) bool: motions with any other sample (a
+    saturated rate, say) are left out, since their rotation cannot be integrated.
+    """
+    k = len(intervals)
+    dirs = _pose_directions(acc_calibrated, intervals) if k else np.zeros((0, 3))
+    pairs = [(i, i + 1) for i in range(k - 1)
+             if t_s[intervals.start[i + 1]] - t_s[intervals.stop[i] - 1] <= max_motion_s
+             and (usable is None or usable[intervals.stop[i] - 1:intervals.start[i + 1] + 1].all())]
+    if len(pairs) < MIN_MOTIONS:
+        raise ArmtrackError(f"the gyro scale fit needs at least {MIN_MOTIONS} unsaturated motions between static "
+                            f"poses; found {len(pairs)}")
+    spans = [(intervals.stop[i] - 1, intervals.start[j] + 1) for i, j in pairs]
+    length = max(b - a for a, b in spans) - 1
+    g_first = dirs[[i for i, _ in pairs]]
+
+    def rotated(matrix: np.ndarray) -> np.ndarray:
+        # each motion's increments, padded with zero rotations to one length, then multiplied out
+        phi = np.zeros((len(spans), length, 3))
+        for m, (a, b) in enumerate(spans):
+            phi[m, : b - a - 1] = rotation_increments(t_s[a:b], gyro_unbiased[a:b] @ matrix.T)
+        q = _reduce_products(quaternion_from_rotation_vector(phi))  # q_first<-second
+        # the first pose's up direction, seen in the frame of the second pose
+        return quaternion_rotate(quaternion_conjugate(q), g_first)
+
+    target = dirs[[j for _, j in pairs]]
+
+    def residual(p: np.ndarray) -> np.ndarray:
+        return (rotated(np.eye(3) + p.reshape(3, 3)) - target).ravel()
+
+    before = residual(np.zeros(9))
+    fit = least_squares(residual, np.zeros(9), method="lm", x_scale=0.01)
+    err = lambda r: float(np.degrees(np.sqrt(np.mean(np.sum(r.reshape(-1, 3) ** 2, axis=1)))))
+    return GyroMatrixFit(np.eye(3) + fit.x.reshape(3, 3), err(fit.fun), err(before), len(pairs))
+
+
+@dataclass(frozen=True)
+class AllanDeviation:
+    """tau (m,) s; adev (m, 3) rad/s; angle_random_walk (3,) rad/sqrt(s) (adev at tau = 1 s on
+    the -1/2 slope); bias_instability (3,) rad/s (minimum adev / 0.664)."""
+
+    tau: np.ndarray
+    adev: np.ndarray
+    angle_random_walk: np.ndarray
+    bias_instability: np.ndarray
+
+
+def allan_deviation(x: np.ndarray, dt: float, points: int = 40) -> AllanDeviation:
+    """Overlapping Allan deviation of evenly sampled rates ``x`` (n, 3), sample time ``dt`` s."""
+    x = np.asarray(x, float)
+    n = len(x)
+    if n < 100:
+        raise ArmtrackError(f"Allan deviation needs a long still recording; got {n} samples")
+    m = np.unique(np.logspace(0, np.log10((n - 1) // 3), points).astype(int))
+    theta = np.vstack([np.zeros((1, 3)), np.cumsum(x, axis=0) * dt])
+    adev = np.empty((len(m), 3))
+    for k, mk in enumerate(m):
+        tau = mk * dt
+        d = theta[2 * mk:] - 2 * theta[mk:-mk] + theta[:-2 * mk]
+        adev[k] = np.sqrt(np.mean(d**2, axis=0) / (2 * tau**2))
+    tau = m * dt
+    # angle random walk: the -1/2 slope line through the short-tau points, read at tau = 1 s
+    short = tau <= max(tau[min(3, len(tau) - 1)], 0.1)
+    arw = np.exp(np.mean(np.log(adev[short]) + 0.5 * np.log(tau[short])[:, None], axis=0))
+    return AllanDeviation(tau, adev, arw, adev.min(axis=0) / 0.664)

@@ -1,0 +1,59 @@
+"""``armtrack calibrate``: fit sensor calibrations from a recording, and apply them."""
+
+import click
+
+from armtrack.calibration_fit import CalibrationSettings
+from armtrack.formats.calibrate_stage import apply_file, fit_file
+from armtrack.mag_calibration import MODELS
+
+
+@click.group("calibrate")
+def command() -> None:
+    """Gyro bias, accelerometer scale/bias/misalignment, magnetometer hard and soft iron.
+
+    \b
+    Example:
+      armtrack simulate --motion calibration --seed 1 -o cal_session.mcap
+      armtrack calibrate fit cal_session.mcap -o cal.json
+      armtrack calibrate apply session.mcap --cal cal.json -o calibrated.mcap
+    """
+
+
+@command.command("fit")
+@click.argument("file", type=click.Path(dir_okay=False, allow_dash=True))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
+              help="cal.json to write (- for stdout).")
+@click.option("--gyro", is_flag=True, help="Fit the gyroscope (bias, noise, scale and misalignment).")
+@click.option("--accel", is_flag=True, help="Fit the accelerometer (bias, scale, misalignment).")
+@click.option("--mag", is_flag=True, help="Fit the magnetometer (hard and soft iron).")
+@click.option("--mag-model", type=click.Choice(MODELS), default="auto", show_default=True,
+              help="Soft-iron model; auto picks by the Bayesian information criterion.")
+@click.option("--field-strength", type=float, metavar="UT",
+              help="Local geomagnetic field, microtesla, to scale the calibrated field to (e.g. from WMM).")
+@click.option("--gravity", type=float, default=9.80665, show_default=True, help="Local gravity, m/s^2.")
+@click.option("--no-gyro-matrix", is_flag=True, help="Fit only the gyro bias, not its scale and misalignment.")
+@click.option("--skip-nan", is_flag=True, help="Leave samples with NaN out instead of stopping.")
+@click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
+def fit(file, output, gyro, accel, mag, mag_model, field_strength, gravity, no_gyro_matrix, skip_nan, quiet) -> None:
+    """Fit every sensor of every /<segment>/imu in FILE (all three unless some are named)."""
+    sensors = tuple(name for name, on in (("gyroscope", gyro), ("accelerometer", accel), ("magnetometer", mag)) if on)
+    settings = CalibrationSettings(
+        sensors=sensors or ("gyroscope", "accelerometer", "magnetometer"), mag_model=mag_model,
+        field_strength=None if field_strength is None else field_strength * 1e-6, gravity=gravity,
+        gyro_matrix=not no_gyro_matrix)
+    report = fit_file(file, output, settings, skip_nan=skip_nan)
+    if not quiet:
+        click.echo(report.to_text(), err=True)
+
+
+@command.command("apply")
+@click.argument("file", type=click.Path(dir_okay=False, allow_dash=True))
+@click.option("--cal", "cal_file", required=True, type=click.Path(dir_okay=False), help="cal.json from calibrate fit.")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
+              help="Output MCAP file (- for stdout).")
+@click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
+def apply(file, cal_file, output, quiet) -> None:
+    """Add /<segment>/imu/calibrated and /<segment>/mag/calibrated to FILE's topics."""
+    counts = apply_file(file, output, cal_file)
+    if not quiet:
+        click.echo("\n".join(f"{topic}: {n} messages" for topic, n in counts.items()), err=True)
