@@ -48,7 +48,10 @@ class AccelFit:
 
 
 def distinct_directions(directions: np.ndarray, min_angle_deg: float = DISTINCT_POSE_DEG) -> int:
-    """How many of the unit vectors (k, 3) are at least ``min_angle_deg`` from every one kept before."""
+    """How many of the unit vectors (k, 3) are at least ``min_angle_deg`` from every one kept before.
+
+    For the k static poses' mean directions (a few dozen), not for samples.
+    """
     kept: list[np.ndarray] = []
     cos_min = np.cos(np.radians(min_angle_deg))
     for d in directions:

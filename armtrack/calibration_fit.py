@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from armtrack.accel_calibration import STANDARD_GRAVITY, distinct_directions, fit_accelerometer
+from armtrack.accel_calibration import STANDARD_GRAVITY, fit_accelerometer
 from armtrack.errors import ArmtrackError
 from armtrack.gyro_calibration import fit_gyro_bias, fit_gyro_matrix
 from armtrack.mag_calibration import align_to_gravity, fit_magnetometer
@@ -56,10 +56,6 @@ class ModuleData:
     saturated: np.ndarray | None = None  # (n,) bool, from /<segment>/imu/saturated
     mag_t_s: np.ndarray | None = None
     mag: np.ndarray | None = None
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v, axis=1, keepdims=True)
 
 
 def _block_list(a) -> list:
@@ -158,7 +154,7 @@ def fit_module(name: str, data: ModuleData, settings: CalibrationSettings) -> tu
         if up is not None:
             still_mag = mag_ok & np.isfinite(up).all(axis=1)
             cal_field = (data.mag[still_mag] - mf.hard_iron) @ soft.T
-            if distinct_directions(_unit(up[still_mag])) >= MIN_ALIGNMENT_POSES:
+            if acc_fit.distinct_poses >= MIN_ALIGNMENT_POSES:
                 alignment = align_to_gravity(cal_field, up[still_mag])
                 soft = alignment.rotation @ soft
             else:

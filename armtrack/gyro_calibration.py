@@ -110,16 +110,33 @@ def fit_gyro_matrix(t_s: np.ndarray, gyro_unbiased: np.ndarray, acc_calibrated: 
         raise ArmtrackError(f"the gyro scale fit needs at least {MIN_MOTIONS} unsaturated motions between static "
                             f"poses; found {len(pairs)}")
     spans = [(intervals.stop[i] - 1, intervals.start[j] + 1) for i, j in pairs]
-    length = max(b - a for a, b in spans) - 1
     g_first = dirs[[i for i, _ in pairs]]
+    # The three-sample increment is linear in the rates but for its coning term, and
+    # (M a) x (M b) = cof(M) (a x b): so with the raw rates' linear part and coning term
+    # computed once, each trial matrix costs two matrix products. Motions are grouped by
+    # length (powers of two) and padded with zero rotations within a group.
+    groups: dict[int, list[int]] = {}
+    for m, (a, b) in enumerate(spans):
+        groups.setdefault(int(np.ceil(np.log2(max(b - a - 1, 1)))), []).append(m)
+    parts = []
+    for members in groups.values():
+        length = max(spans[m][1] - spans[m][0] - 1 for m in members)
+        linear = np.zeros((len(members), length, 3))
+        coning = np.zeros((len(members), length, 3))
+        for row, m in enumerate(members):
+            a, b = spans[m]
+            w = gyro_unbiased[a:b]
+            h = np.diff(t_s[a:b])[:, None]
+            coning[row, : b - a - 1] = (h**2 / 12.0) * np.cross(w[:-1], w[1:])
+            linear[row, : b - a - 1] = rotation_increments(t_s[a:b], w) - coning[row, : b - a - 1]
+        parts.append((np.array(members), linear, coning))
 
     def rotated(matrix: np.ndarray) -> np.ndarray:
-        # each motion's increments, padded with zero rotations to one length, then multiplied out
-        phi = np.zeros((len(spans), length, 3))
-        for m, (a, b) in enumerate(spans):
-            phi[m, : b - a - 1] = rotation_increments(t_s[a:b], gyro_unbiased[a:b] @ matrix.T)
-        q = _reduce_products(quaternion_from_rotation_vector(phi))  # q_first<-second
-        # the first pose's up direction, seen in the frame of the second pose
+        cofactor = np.linalg.det(matrix) * np.linalg.inv(matrix).T
+        q = np.empty((len(spans), 4))
+        for members, linear, coning in parts:
+            q[members] = _reduce_products(quaternion_from_rotation_vector(linear @ matrix.T + coning @ cofactor.T))
+        # q = q_first<-second: the first pose's up direction, seen in the frame of the second pose
         return quaternion_rotate(quaternion_conjugate(q), g_first)
 
     target = dirs[[j for _, j in pairs]]
@@ -151,12 +168,20 @@ def allan_deviation(x: np.ndarray, dt: float, points: int = 40) -> AllanDeviatio
     if n < 100:
         raise ArmtrackError(f"Allan deviation needs a long still recording; got {n} samples")
     m = np.unique(np.logspace(0, np.log10((n - 1) // 3), points).astype(int))
-    theta = np.vstack([np.zeros((1, 3)), np.cumsum(x, axis=0) * dt])
+    # theta: the integrated rate, one contiguous row per axis, so each tau is a few
+    # streaming passes without temporaries: d = theta[2m:] - 2 theta[m:-m] + theta[:-2m]
+    theta = np.zeros((3, n + 1))
+    np.cumsum(x.T, axis=1, out=theta[:, 1:])
+    theta *= dt
     adev = np.empty((len(m), 3))
-    for k, mk in enumerate(m):
-        tau = mk * dt
-        d = theta[2 * mk:] - 2 * theta[mk:-mk] + theta[:-2 * mk]
-        adev[k] = np.sqrt(np.mean(d**2, axis=0) / (2 * tau**2))
+    work = np.empty((3, n))
+    for k, mk in enumerate(m.tolist()):
+        length = n + 1 - 2 * mk
+        d = work[:, :length]
+        np.subtract(theta[:, 2 * mk:], theta[:, mk:-mk], out=d)
+        d -= theta[:, mk:-mk]
+        d += theta[:, :length]
+        adev[k] = np.sqrt(np.einsum("ij,ij->i", d, d) / length / (2 * (mk * dt) ** 2))
     tau = m * dt
     # angle random walk: the -1/2 slope line through the short-tau points, read at tau = 1 s
     short = tau <= max(tau[min(3, len(tau) - 1)], 0.1)

@@ -41,6 +41,11 @@ MAX_EIGENVALUE_RATIO = 1.5
 MIN_COVERAGE = 0.15
 FULL_MODEL_COVERAGE = 0.4
 COVERAGE_CELLS = 100
+#: a calibrated field whose norm still varies by more than this (% of the mean) fits no ellipsoid
+MAX_NORM_SPREAD_PERCENT = 10.0
+#: the least spread (standard deviation along the widest axis, T) of a magnetometer that turned:
+#: a quarter turn in a 25 uT field already spreads its samples by more
+MIN_EXTENT = 3e-6
 #: the least-squares refinement uses at most this many samples (evenly spread), for speed.
 MAX_FIT_SAMPLES = 20000
 
@@ -98,6 +103,14 @@ def _moved_too_little(visited: float) -> ArmtrackError:
     )
 
 
+def _not_one_ellipsoid() -> ArmtrackError:
+    return ArmtrackError(
+        "the magnetometer samples do not lie on one ellipsoid: either the field around the sensor changed "
+        "during the recording (a magnet or steel moved relative to it, or it came near steel) - fit a stretch "
+        "where it did not, with --start and --end - or the sensor turned through too few directions"
+    )
+
+
 def _algebraic_fit(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Centre and symmetric matrix of the quadric through the points (closed form).
 
@@ -114,14 +127,11 @@ def _algebraic_fit(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     try:
         c = -np.linalg.solve(q, u)
     except np.linalg.LinAlgError:
-        raise ArmtrackError("the magnetometer samples do not lie on an ellipsoid (degenerate fit)") from None
+        raise _not_one_ellipsoid() from None
     k = 1 + c @ q @ c
     w, vecs = np.linalg.eigh(q / k)
     if np.any(w <= 0):
-        # not an ellipsoid (too little of it seen): start from a sphere around the mean instead
-        c = y.mean(axis=0)
-        r = np.linalg.norm(y - c, axis=1).mean()
-        return c * s, np.eye(3) / (r * s)
+        raise _not_one_ellipsoid()
     return c * s, (vecs * np.sqrt(w)) @ vecs.T / s
 
 
@@ -174,9 +184,9 @@ def fit_magnetometer(mag: np.ndarray, model: str = "auto", *, field_strength: fl
     if n < 50:
         raise ArmtrackError(f"the magnetometer fit needs at least 50 samples; the recording has {n}")
     # A still (or barely turned) magnetometer: its samples spread by the noise only, far less
-    # than the field they measure; no ellipsoid can be fitted to that.
+    # than a turn in the Earth's field spreads them; no ellipsoid can be fitted to that.
     extent = float(np.sqrt(np.linalg.eigvalsh(np.cov(x.T)).max()))
-    if extent < 0.1 * float(np.linalg.norm(x.mean(axis=0))) or extent == 0.0:
+    if extent < MIN_EXTENT:
         raise _moved_too_little(0.0)
     fit_x = x[np.linspace(0, n - 1, min(n, MAX_FIT_SAMPLES)).astype(int)]
     start = _algebraic_fit(fit_x)
@@ -225,6 +235,8 @@ def fit_magnetometer(mag: np.ndarray, model: str = "auto", *, field_strength: fl
         warnings.append(f"the soft-iron matrix stretches one axis {ratio:.2f}x more than another (more than "
                         f"{MAX_EIGENVALUE_RATIO}x is suspect): strong soft iron near the sensor, or too little "
                         f"of the sphere covered")
+    if spread > MAX_NORM_SPREAD_PERCENT:
+        raise _not_one_ellipsoid()
     visited = coverage(cal / norm[:, None])
     if visited < MIN_COVERAGE:
         raise _moved_too_little(visited)

@@ -3,6 +3,7 @@
 import click
 
 from armtrack.calibration_fit import CalibrationSettings
+from armtrack.formats.allan_stage import allan_file
 from armtrack.formats.calibrate_stage import apply_file, fit_file
 from armtrack.mag_calibration import MODELS
 
@@ -32,16 +33,19 @@ def command() -> None:
               help="Local geomagnetic field, microtesla, to scale the calibrated field to (e.g. from WMM).")
 @click.option("--gravity", type=float, default=9.80665, show_default=True, help="Local gravity, m/s^2.")
 @click.option("--no-gyro-matrix", is_flag=True, help="Fit only the gyro bias, not its scale and misalignment.")
+@click.option("--start", "start_s", type=float, metavar="S", help="Fit from this many seconds into the recording.")
+@click.option("--end", "end_s", type=float, metavar="S", help="Fit up to this many seconds into the recording.")
 @click.option("--skip-nan", is_flag=True, help="Leave samples with NaN out instead of stopping.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
-def fit(file, output, gyro, accel, mag, mag_model, field_strength, gravity, no_gyro_matrix, skip_nan, quiet) -> None:
+def fit(file, output, gyro, accel, mag, mag_model, field_strength, gravity, no_gyro_matrix, start_s, end_s, skip_nan,
+        quiet) -> None:
     """Fit every sensor of every /<segment>/imu in FILE (all three unless some are named)."""
     sensors = tuple(name for name, on in (("gyroscope", gyro), ("accelerometer", accel), ("magnetometer", mag)) if on)
     settings = CalibrationSettings(
         sensors=sensors or ("gyroscope", "accelerometer", "magnetometer"), mag_model=mag_model,
         field_strength=None if field_strength is None else field_strength * 1e-6, gravity=gravity,
         gyro_matrix=not no_gyro_matrix)
-    report = fit_file(file, output, settings, skip_nan=skip_nan)
+    report = fit_file(file, output, settings, skip_nan=skip_nan, start_s=start_s, end_s=end_s)
     if not quiet:
         click.echo(report.to_text(), err=True)
 
@@ -57,3 +61,14 @@ def apply(file, cal_file, output, quiet) -> None:
     counts = apply_file(file, output, cal_file)
     if not quiet:
         click.echo("\n".join(f"{topic}: {n} messages" for topic, n in counts.items()), err=True)
+
+
+@command.command("allan")
+@click.argument("file", type=click.Path(dir_okay=False, allow_dash=True))
+@click.option("--segment", help="Which /<segment>/imu (default: the first).")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
+              help="PNG plot to write.")
+@click.option("--whole", is_flag=True, help="Use the whole recording, not its longest still interval.")
+def allan(file, segment, output, whole) -> None:
+    """Allan deviation of a gyroscope: angle random walk and bias instability, with a plot."""
+    click.echo(allan_file(file, segment, output, whole).to_text())

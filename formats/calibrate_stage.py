@@ -84,7 +84,7 @@ def _module_topics(topic: str) -> bool:
             and not topic.endswith("/calibrated"))
 
 
-def _module_data(rec, seg: str, skip_nan: bool) -> tuple[ModuleData, list[str]]:
+def _module_data(rec, seg: str, skip_nan: bool, window: tuple[float | None, float | None]) -> tuple[ModuleData, list[str]]:
     imu = rec.topic(f"/{seg}/imu")
     t = imu.t / 1e9
     if len(t) >= 2 and (np.diff(imu.t) <= 0).any():
@@ -117,12 +117,33 @@ def _module_data(rec, seg: str, skip_nan: bool) -> tuple[ModuleData, list[str]]:
                                     f"pass --skip-nan to leave them out")
             notes.append(f"{seg}: {int((~good).sum())} magnetometer samples with NaN left out (--skip-nan)")
             mag_t, mag = mag_t[good], mag[good]
-    return ModuleData(t, gyro, acc, sat, mag_t, mag), notes
+    data = ModuleData(t, gyro, acc, sat, mag_t, mag)
+    if window != (None, None):
+        data = _in_window(data, t[0] if len(t) else 0.0, window, seg)
+    return data, notes
+
+
+def _in_window(d: ModuleData, t0: float, window, seg: str) -> ModuleData:
+    """The samples between ``start`` and ``end`` seconds after the first IMU sample."""
+    lo = -np.inf if window[0] is None else t0 + window[0]
+    hi = np.inf if window[1] is None else t0 + window[1]
+    keep = (d.t_s >= lo) & (d.t_s <= hi)
+    if keep.sum() < 2:
+        raise ArmtrackError(f"/{seg}/imu has no samples between --start and --end "
+                            f"(it spans 0-{d.t_s[-1] - t0:.1f} s)")
+    mag_keep = None if d.mag_t_s is None else (d.mag_t_s >= lo) & (d.mag_t_s <= hi)
+    return ModuleData(d.t_s[keep], d.gyro[keep], d.acc[keep], None if d.saturated is None else d.saturated[keep],
+                      None if d.mag_t_s is None else d.mag_t_s[mag_keep], None if d.mag is None else d.mag[mag_keep])
 
 
 def fit_file(source, output, settings: CalibrationSettings | None = None, *, skip_nan: bool = False,
-             arguments: dict | None = None) -> FitReport:
-    """Fit every segment of ``source``; write cal.json to ``output`` (path or -)."""
+             start_s: float | None = None, end_s: float | None = None, arguments: dict | None = None) -> FitReport:
+    """Fit every segment of ``source``; write cal.json to ``output`` (path or -).
+
+    start_s / end_s: fit only the samples this many seconds after each module's first sample.
+    """
+    if start_s is not None and end_s is not None and end_s <= start_s:
+        raise ArmtrackError(f"--end ({end_s:g} s) must come after --start ({start_s:g} s)")
     settings = settings or CalibrationSettings()
     rec = read_mcap(source, _module_topics, hash_input=True)
     segments = sorted({t.split("/")[1] for t in rec.topics if t.count("/") == 2 and t.endswith("/imu")})
@@ -137,13 +158,14 @@ def fit_file(source, output, settings: CalibrationSettings | None = None, *, ski
         "settings": {"sensors": list(settings.sensors), "mag_model": settings.mag_model,
                      "field_strength": settings.field_strength, "gravity": settings.gravity,
                      "gyro_matrix": settings.gyro_matrix, "detector": vars(settings.detector).copy(),
+                     "start_s": start_s, "end_s": end_s,
                      **(arguments or {})},
         "units": UNITS,
         "segments": {},
     }
     report = FitReport(cal)
     for seg in segments:
-        data, notes = _module_data(rec, seg, skip_nan)
+        data, notes = _module_data(rec, seg, skip_nan, (start_s, end_s))
         block, warnings, plots = fit_module(seg, data, settings)
         cal["segments"][seg] = block
         report.warnings += notes + warnings

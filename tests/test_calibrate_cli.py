@@ -233,3 +233,45 @@ def test_apply_with_a_bad_calibration(session, tmp_path, runner, cli):
            "has no calibration for forearm, upper_arm (it has left_leg)")
     _fails(runner, cli, ["calibrate", "apply", str(sim), "--cal", str(tmp_path / "missing.json"), "-o", str(out)], out,
            "cannot read")
+
+
+def test_allan_deviation_plot_and_figures(tmp_path, runner, cli):
+    from armtrack.devices import profile
+
+    sim = tmp_path / "still.mcap"
+    r = runner.invoke(cli, ["simulate", "--motion", "static", "--duration", "300", "--seed", "3", "-q", "-o", str(sim)])
+    assert r.exit_code == 0
+    png = tmp_path / "allan.png"
+    r = runner.invoke(cli, ["calibrate", "allan", str(sim), "--segment", "forearm", "-o", str(png)])
+    assert r.exit_code == 0, r.output
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+    arw = [float(v) for v in r.output.split("angle random walk [")[1].split("]")[0].split(",")]
+    expected = np.degrees(profile("paper").gyro.noise_density) * 60  # deg/sqrt(h)
+    np.testing.assert_allclose(arw, expected, rtol=0.05)
+    assert r.output.startswith("forearm gyroscope, 300 s still: angle random walk [")
+    r = runner.invoke(cli, ["calibrate", "allan", str(sim), "--segment", "leg", "-o", str(png)])
+    assert r.exit_code == 1 and "has no /leg/imu (it has forearm, upper_arm); choose with --segment" in r.stderr
+
+
+def test_fit_window_and_a_field_that_changed(tmp_path, runner, cli):
+    """A field that changes mid-recording fits no ellipsoid: say so, and fit a stretch with --start/--end."""
+    rng = np.random.default_rng(4)
+    n = 6000
+    t = np.arange(n) * 10_000_000
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    field = d * 45e-6 + rng.normal(0, 0.3e-6, (n, 3))
+    field[n // 2:] += [0, 0, 60e-6]  # a magnet attached half way through
+    path = tmp_path / "magnet.mcap"
+    _write(path, t, rng.normal(0, 0.005, (n, 3)), np.tile([0, 0, 9.81], (n, 1)), field)
+    out = tmp_path / "cal.json"
+    _fails(runner, cli, ["calibrate", "fit", str(path), "--mag", "-o", str(out)], out,
+           "the magnetometer samples do not lie on one ellipsoid")
+    r = runner.invoke(cli, ["calibrate", "fit", str(path), "--mag", "--start", "35", "-o", str(out), "-q"])
+    assert r.exit_code == 0, r.output
+    mag = json.loads(out.read_text())["segments"]["upper_arm"]["magnetometer"]
+    np.testing.assert_allclose(mag["hard_iron"], [0, 0, 60e-6], atol=0.2e-6)
+    assert json.loads(out.read_text())["settings"]["start_s"] == 35
+    other = tmp_path / "other.json"
+    _fails(runner, cli, ["calibrate", "fit", str(path), "--mag", "--start", "35", "--end", "20", "-o", str(other)], other,
+           "--end (20 s) must come after --start (35 s)")

@@ -71,8 +71,7 @@ def test_accelerometer_scale_bias_and_misalignment(fits):
         b_true = np.array(truth["bias"]) + rec.accel_drift[used].mean(axis=0)
         bias.append(np.abs(np.array(block["accelerometer"]["bias"]) - b_true).max() / MG)
         assert block["accelerometer"]["quality"]["rms_residual_mg"] < 1.0
-    # the drift of the simulated bias (~1 mg over the poses) limits the scale: max 0.12 %
-    assert np.sqrt(np.mean(np.square(scale))) <= 1e-3 and max(scale) <= 1.5e-3
+    assert max(scale) <= 1e-3
     assert max(bias) <= 2.0
     assert max(mis) <= 0.1
 
