@@ -163,6 +163,7 @@ def fit_module(name: str, data: ModuleData, settings: CalibrationSettings) -> tu
         block["magnetometer"] = {
             "hard_iron": _block_list(mf.hard_iron), "soft_iron": _block_list(soft), "model": mf.model,
             "soft_iron_symmetric": _block_list(mf.soft_iron),
+            "hard_iron_std_error": _block_list(mf.hard_iron_std_error),
             "alignment": None if alignment is None else {
                 "rotation": _block_list(alignment.rotation),
                 "angle_deg": float(np.degrees(np.arccos(np.clip((np.trace(alignment.rotation) - 1) / 2, -1, 1)))),

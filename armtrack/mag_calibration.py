@@ -74,6 +74,7 @@ class MagFit:
     quality: MagQuality
     warnings: tuple[str, ...]
     samples: int
+    hard_iron_std_error: np.ndarray | None = None  # (3,) T, from the samples the refinement used
 
 
 def sphere_cells(n: int = COVERAGE_CELLS) -> np.ndarray:
@@ -153,8 +154,9 @@ def _pack(model: str, c: np.ndarray, a: np.ndarray) -> np.ndarray:
     return np.r_[c, np.diag(a), a[0, 1], a[0, 2], a[1, 2]]
 
 
-def _fit_model(x: np.ndarray, model: str, start: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, float]:
-    """Refine one model by geometric least squares; returns centre, matrix (unit sphere), RSS."""
+def _fit_model(x: np.ndarray, model: str, start: tuple[np.ndarray, np.ndarray]):
+    """Refine one model by geometric least squares; returns centre, matrix (unit sphere), RSS,
+    and the centre's standard error (from the Jacobian and the residual variance)."""
     scale = np.linalg.norm(x - start[0], axis=1).mean()
     xs = x / scale  # work near unit size
 
@@ -165,7 +167,13 @@ def _fit_model(x: np.ndarray, model: str, start: tuple[np.ndarray, np.ndarray]) 
     p0 = _pack(model, start[0] / scale, start[1] * scale)
     fit = least_squares(residual, p0, method="lm")
     c, a = _unpack(model, fit.x)
-    return c * scale, a / scale, float(np.sum(fit.fun**2))
+    rss = float(np.sum(fit.fun**2))
+    try:
+        cov = np.linalg.inv(fit.jac.T @ fit.jac) * rss / max(len(xs) - len(p0), 1)
+        centre_se = np.sqrt(np.maximum(np.diag(cov)[:3], 0.0)) * scale
+    except np.linalg.LinAlgError:
+        centre_se = np.full(3, np.nan)
+    return c * scale, a / scale, rss, centre_se
 
 
 def fit_magnetometer(mag: np.ndarray, model: str = "auto", *, field_strength: float | None = None,
@@ -196,7 +204,7 @@ def fit_magnetometer(mag: np.ndarray, model: str = "auto", *, field_strength: fl
     for m in candidates:
         fits[m] = _fit_model(fit_x, m, start)
     m_fit = len(fit_x)
-    bic = {m: float(m_fit * np.log(max(rss, 1e-300) / m_fit) + params[m] * np.log(m_fit)) for m, (_, _, rss) in fits.items()}
+    bic = {m: float(m_fit * np.log(max(rss, 1e-300) / m_fit) + params[m] * np.log(m_fit)) for m, (_, _, rss, _) in fits.items()}
     warnings: list[str] = []
     c_cov = coverage(np.asarray((fit_x - fits[candidates[-1]][0]) @ fits[candidates[-1]][1].T))
     chosen = model
@@ -206,7 +214,7 @@ def fit_magnetometer(mag: np.ndarray, model: str = "auto", *, field_strength: fl
     elif model == "full" and c_cov < FULL_MODEL_COVERAGE:
         warnings.append(f"the samples cover only {c_cov:.0%} of the directions; the full soft-iron model "
                         f"is poorly constrained below {FULL_MODEL_COVERAGE:.0%} (try --mag-model diag)")
-    centre, a_unit, _ = fits[chosen]
+    centre, a_unit, _, centre_se = fits[chosen]
     radius = float(np.linalg.det(a_unit) ** (-1 / 3))  # the field strength in the sensor's scale
     soft = a_unit * (field_strength if field_strength is not None else radius)
     cal = (x - centre) @ soft.T
@@ -242,7 +250,7 @@ def fit_magnetometer(mag: np.ndarray, model: str = "auto", *, field_strength: fl
         raise _moved_too_little(visited)
     quality = MagQuality(spread, float(raw_norm.std() / raw_norm.mean() * 100), beyond,
                          visited, ratio, dip_mean, dip_std, bic)
-    return MagFit(centre, soft, radius, chosen, quality, tuple(warnings), n)
+    return MagFit(centre, soft, radius, chosen, quality, tuple(warnings), n, centre_se)
 
 
 @dataclass(frozen=True)

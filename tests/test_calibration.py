@@ -100,6 +100,7 @@ def test_magnetometer_hard_and_soft_iron_and_norm_spread(fits):
         assert np.linalg.norm(np.array(m["soft_iron"]) - in_acc_frame) / np.linalg.norm(in_acc_frame) <= 0.01
         assert m["alignment"]["angle_deg"] > 0.2
         assert m["model"] == "full"
+        assert 0 < max(m["hard_iron_std_error"]) < 0.1e-6
         q = m["quality"]
         assert q["norm_spread_beyond_noise_percent"] <= 0.5
         assert q["norm_spread_before_percent"] > 5 * q["norm_spread_percent"]
