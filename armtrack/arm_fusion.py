@@ -14,7 +14,7 @@ import numpy as np
 from armtrack.arm import ArmGeometry
 from armtrack.fusion import FusionResult, FusionSettings, estimate_orientation
 from armtrack.lever_arm import angular_acceleration, compensate, elbow_acceleration_world
-from armtrack.quaternion import quaternion_normalize
+from armtrack.quaternion import matrix_from_quaternion, quaternion_normalize
 
 
 @dataclass
@@ -57,14 +57,17 @@ def fuse_arm(upper: SegmentInput, forearm: SegmentInput, geometry: ArmGeometry, 
     """Upper arm, then forearm (compensated with the upper arm's estimates)."""
     if not compensated:
         return fuse_segment(upper, settings, smoother=smoother), fuse_segment(forearm, settings, smoother=smoother)
-    up = fuse_segment(upper, settings, r=np.asarray(geometry.upper_sensor, float), smoother=smoother)
+    # the lever arms in the sensors' own frames: r_S = M^T r_seg, M = R_seg<-S (the mounts)
+    m_u = matrix_from_quaternion(np.asarray(geometry.upper_mount, float))
+    m_f = matrix_from_quaternion(np.asarray(geometry.forearm_mount, float))
+    up = fuse_segment(upper, settings, r=m_u.T @ np.asarray(geometry.upper_sensor, float), smoother=smoother)
     # the upper arm's state at the forearm's times
     w1 = interpolate_rows(forearm.t_s, upper.t_s, upper.gyro - up.result.bias)
     w1_dot = angular_acceleration(forearm.t_s, w1)
     q1 = quaternion_normalize(interpolate_rows(forearm.t_s, upper.t_s, _continuous(up.result.q)))
-    r_elbow = np.array([0.0, geometry.upper_arm_length, 0.0])
+    r_elbow = m_u.T @ np.array([0.0, geometry.upper_arm_length, 0.0])
     elbow = elbow_acceleration_world(q1, w1, w1_dot, r_elbow)
-    fore = fuse_segment(forearm, settings, r=np.asarray(geometry.forearm_sensor, float), elbow_world=elbow,
+    fore = fuse_segment(forearm, settings, r=m_f.T @ np.asarray(geometry.forearm_sensor, float), elbow_world=elbow,
                         smoother=smoother)
     return up, fore
 

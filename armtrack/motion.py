@@ -203,6 +203,24 @@ def _calibration(duration, rng):
     return calibration(rng)
 
 
+#: the N-pose: arm hanging, elbow straight, palm facing the thigh (rad)
+N_POSE = np.array([0.0, -90.0, 0.0, 0.0, 0.0]) * DEG
+
+
+def alignment(rng: np.random.Generator, hold_s: float = 3.0, bend_s: float = 12.0) -> Motion:
+    """For sensor-to-segment alignment: from the rest pose into an N-pose held still, then the
+    elbow bent and the forearm turned (slowly, 0.2-0.5 Hz) with the upper arm still hanging, then
+    the N-pose again, and back to rest."""
+    bent = np.array([0.0, -90.0, 0.0, 60.0, 0.0]) * DEG
+    m = move(REST_POSE, N_POSE, 1.5) + hold(N_POSE, hold_s) + move(N_POSE, bent, 1.5)
+    m = m + oscillate(bent, [0, 0, 0, 45, 70], (0.2, 0.5), bend_s, rng, terms=3, fade=2.0)
+    return m + move(bent, N_POSE, 1.5) + hold(N_POSE, 2.0) + move(N_POSE, REST_POSE, 1.5)
+
+
+def _alignment(duration, rng):
+    return alignment(rng)
+
+
 def _session(duration, rng):
     # a compact calibration (12 poses held 1.5 s, a 12 s tumble, 6 s still), then activity
     cal = calibration(rng, hold_s=1.5, move_s=1.0, tumble_s=12.0, static_s=6.0, poses=12)
@@ -216,13 +234,14 @@ MOTIONS = {
     "fast": _fast,
     "swing": _swing,
     "calibration": _calibration,
+    "alignment": _alignment,
     "session": _session,
 }
 
 
 def named_motion(names: str, duration: float, rng: np.random.Generator) -> Motion:
     """A motion by name, or several joined with '+' (e.g. ``calibration+fast``): each named
-    part gets ``duration`` seconds, except calibration, whose length is fixed."""
+    part gets ``duration`` seconds, except calibration and alignment, whose lengths are fixed."""
     parts = [p.strip() for p in names.split("+") if p.strip()]
     unknown = [p for p in parts if p not in MOTIONS]
     if not parts or unknown:

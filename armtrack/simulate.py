@@ -65,6 +65,8 @@ class ArmTruth:
     elbow: np.ndarray  # (n, 3) m, world
     wrist: np.ndarray  # (n, 3) m, world
     sensors: dict[str, SensorTruth] = field(default_factory=dict)
+    upper_rotation: np.ndarray | None = None  # (n, 3, 3) R_W<-U, the segment (not the sensor)
+    forearm_rotation: np.ndarray | None = None  # (n, 3, 3) R_W<-F
 
 
 def sample_times(duration_s: float, rate_hz: float) -> np.ndarray:
@@ -84,7 +86,7 @@ def arm_truth(motion, t_ns: np.ndarray, geometry: ArmGeometry, env: Environment)
     elbow = point_position(upper, r_e)
     wrist = elbow + point_position(fore, np.array([0.0, geometry.forearm_length, 0.0]))
     a_elbow = lever_acceleration(upper, r_e)
-    truth = ArmTruth(t_ns, q, qd, elbow, wrist)
+    truth = ArmTruth(t_ns, q, qd, elbow, wrist, upper_rotation=upper.rotation, forearm_rotation=fore.rotation)
     r1, r2 = np.asarray(geometry.upper_sensor), np.asarray(geometry.forearm_sensor)
     parts = {
         "upper_arm": (upper, geometry.upper_mount, point_position(upper, r1), lever_acceleration(upper, r1)),

@@ -61,9 +61,9 @@ def cli(ctx: click.Context, debug: bool) -> None:
 
 
 def _register() -> None:
-    from armtrack.cli import calibrate, evaluate, export, fuse, import_, info, recover, simulate
+    from armtrack.cli import calibrate, evaluate, export, fuse, import_, info, kinematics, recover, simulate
 
-    for module in (info, import_, export, recover, simulate, calibrate, fuse, evaluate):
+    for module in (info, import_, export, recover, simulate, calibrate, fuse, kinematics, evaluate):
         cli.add_command(module.command)
 
 

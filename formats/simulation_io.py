@@ -14,6 +14,7 @@ import json
 import numpy as np
 
 from armtrack.arm import JOINTS
+from armtrack.joint_angles import JOINT_NAMES, joint_angles
 from armtrack.formats.output import atomic_output
 from armtrack.formats.provenance import PROVENANCE, provenance
 from armtrack.formats.writer import McapWriter
@@ -60,9 +61,17 @@ def write_simulation(sim: Simulation, output) -> dict[str, int]:
               {"t": truth.t_ns, "point": truth.elbow}, frame_id="world")
         topic("/truth/arm/wrist", "geometry_msgs/msg/PointStamped",
               {"t": truth.t_ns, "point": truth.wrist}, frame_id="world")
+        # the joints kinematics writes, computed from the true segment orientations the same way;
+        # the chain's five are the motion's own angles, and their rates exact (the derived
+        # shoulder angles have no exact rate here: NaN)
+        angles = joint_angles(truth.upper_rotation, truth.forearm_rotation, sim.settings.geometry.heading)
+        position = angles.angles.copy()
+        position[:, : len(JOINTS)] = truth.joint_angles
+        velocity = np.full_like(position, np.nan)
+        velocity[:, : len(JOINTS)] = truth.joint_rates
         topic("/truth/arm/joint_angles", "sensor_msgs/msg/JointState",
-              {"t": truth.t_ns, "position": truth.joint_angles, "velocity": truth.joint_rates,
-               "effort": np.zeros((len(truth.t_ns), 0))}, strings={"name": list(JOINTS)}, frame_id="")
+              {"t": truth.t_ns, "position": position, "velocity": velocity,
+               "effort": np.zeros((len(truth.t_ns), 0))}, strings={"name": list(JOINT_NAMES)}, frame_id="")
         if sim.disturbance is not None:
             topic("/truth/magnetic_disturbance", "geometry_msgs/msg/Vector3Stamped",
                   {"t": sim.mag_t_ns, "vector": sim.disturbance}, frame_id="world")

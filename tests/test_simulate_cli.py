@@ -40,8 +40,11 @@ def test_topics_and_attachments(fast_file):
     assert len(rec.topic("/upper_arm/mag")) == 1000  # the HMC5843 runs at 50 Hz
     joints = rec.topic("/truth/arm/joint_angles")
     assert joints.strings["name"] == ["shoulder_horizontal", "shoulder_elevation", "shoulder_rotation",
-                                      "elbow_flexion", "forearm_pronation"]
-    assert joints["position"].shape == (4000, 5)
+                                      "elbow_flexion", "forearm_pronation", "shoulder_isb_plane_of_elevation",
+                                      "shoulder_isb_elevation", "shoulder_isb_axial_rotation", "shoulder_flexion",
+                                      "shoulder_abduction"]
+    assert joints["position"].shape == (4000, 10)
+    assert np.isfinite(joints["velocity"][:, :5]).all() and np.isnan(joints["velocity"][:, 5:]).all()
     cal = json.loads(rec.attachment("truth_calibration.json").data)
     for seg in ("upper_arm", "forearm"):
         assert set(cal["segments"][seg]) == {"gyroscope", "accelerometer", "magnetometer"}
@@ -104,7 +107,7 @@ def test_dropouts_and_jitter():
 
 
 @pytest.mark.parametrize("args, expect", [
-    (["--motion", "jog"], "unknown motion 'jog'; motions: static, slow, fast, swing, calibration, session"),
+    (["--motion", "jog"], "unknown motion 'jog'; motions: static, slow, fast, swing, calibration, alignment, session"),
     (["--duration", "-1"], "duration must be positive"),
     (["--rate", "0"], "rate must be positive"),
     (["--upper-arm-length", "3"], "segment lengths must be between 0 and 1 m"),

@@ -1,0 +1,40 @@
+"""``armtrack kinematics``: elbow and wrist positions, joint angles and /tf from fused orientations."""
+
+import click
+
+from armtrack.formats.kinematics_stage import ALIGN, kinematics_file
+
+
+@click.command("kinematics")
+@click.argument("file", type=click.Path(dir_okay=False, allow_dash=True))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
+              help="Output MCAP file (- for stdout).")
+@click.option("--arm", "arm_file", type=click.Path(dir_okay=False), help="arm.json (default: the file's attachment).")
+@click.option("--upper-arm-length", type=float, help="Shoulder to elbow, m (overrides arm.json).")
+@click.option("--forearm-length", type=float, help="Elbow to wrist, m (overrides arm.json).")
+@click.option("--align", "align_pose", type=click.Choice(ALIGN), default="none", show_default=True,
+              help="Align the sensors to their segments from this still pose (and the elbow's motion).")
+@click.option("--pose-at", type=float, metavar="S", help="When the pose starts, s (default: the first still stretch).")
+@click.option("--no-axes", is_flag=True, help="Align from the pose alone, without fitting the elbow's axes.")
+@click.option("--heading", type=float, metavar="DEG", help="The subject's heading, deg (0: facing magnetic north).")
+@click.option("--arm-out", type=click.Path(dir_okay=False), help="Also write the arm.json used (with the alignment).")
+@click.option("--csv", "csv_file", type=click.Path(dir_okay=False), help="Also write positions and angles (deg) as CSV.")
+@click.option("--sto", "sto_file", type=click.Path(dir_okay=False), help="Also write the joint angles as OpenSim .sto.")
+@click.option("--trc", "trc_file", type=click.Path(dir_okay=False), help="Also write shoulder, elbow and wrist as .trc.")
+@click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
+def command(file, output, arm_file, upper_arm_length, forearm_length, align_pose, pose_at, no_axes, heading, arm_out,
+            csv_file, sto_file, trc_file, quiet) -> None:
+    """Positions (eqs. 3-4), joint angles and the arm's transforms from /<segment>/orientation.
+
+    \b
+    Example:
+      armtrack simulate --motion alignment+fast --seed 1 -o sim.mcap
+      armtrack fuse sim.mcap --cal truth_calibration.json -o fused.mcap
+      armtrack kinematics fused.mcap --align npose --arm-out arm.json -o arm.mcap
+    """
+    report = kinematics_file(file, output, arm_file=arm_file, upper_arm_length=upper_arm_length,
+                             forearm_length=forearm_length, align_pose=align_pose, pose_at=pose_at,
+                             fit_axes=not no_axes, heading_deg=heading, arm_out=arm_out,
+                             exports={"csv": csv_file, "sto": sto_file, "trc": trc_file})
+    if not quiet:
+        click.echo(report.to_text(), err=True)
