@@ -17,13 +17,15 @@ from armtrack.formats.kinematics_stage import ALIGN, kinematics_file
 @click.option("--pose-at", type=float, metavar="S", help="When the pose starts, s (default: the first still stretch).")
 @click.option("--no-axes", is_flag=True, help="Align from the pose alone, without fitting the elbow's axes.")
 @click.option("--heading", type=float, metavar="DEG", help="The subject's heading, deg (0: facing magnetic north).")
+@click.option("--elbow-constraint", is_flag=True,
+              help="Take the forearm's heading from the elbow's two degrees of freedom (e.g. without a forearm magnetometer).")
 @click.option("--arm-out", type=click.Path(dir_okay=False), help="Also write the arm.json used (with the alignment).")
 @click.option("--csv", "csv_file", type=click.Path(dir_okay=False), help="Also write positions and angles (deg) as CSV.")
 @click.option("--sto", "sto_file", type=click.Path(dir_okay=False), help="Also write the joint angles as OpenSim .sto.")
 @click.option("--trc", "trc_file", type=click.Path(dir_okay=False), help="Also write shoulder, elbow and wrist as .trc.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
-def command(file, output, arm_file, upper_arm_length, forearm_length, align_pose, pose_at, no_axes, heading, arm_out,
-            csv_file, sto_file, trc_file, quiet) -> None:
+def command(file, output, arm_file, upper_arm_length, forearm_length, align_pose, pose_at, no_axes, heading,
+            elbow_constraint, arm_out, csv_file, sto_file, trc_file, quiet) -> None:
     """Positions (eqs. 3-4), joint angles and the arm's transforms from /<segment>/orientation.
 
     \b
@@ -35,6 +37,7 @@ def command(file, output, arm_file, upper_arm_length, forearm_length, align_pose
     report = kinematics_file(file, output, arm_file=arm_file, upper_arm_length=upper_arm_length,
                              forearm_length=forearm_length, align_pose=align_pose, pose_at=pose_at,
                              fit_axes=not no_axes, heading_deg=heading, arm_out=arm_out,
+                             elbow_constraint=elbow_constraint,
                              exports={"csv": csv_file, "sto": sto_file, "trc": trc_file})
     if not quiet:
         click.echo(report.to_text(), err=True)

@@ -12,6 +12,9 @@ pose and the elbow's motion. Writes, beside the input's topics:
   ``/arm/shoulder_gimbal_lock`` (BoolStamped: the ISB shoulder angles are in gimbal lock);
 - ``/tf`` (TFMessage): world -> body, world -> shoulder -> upper_arm -> forearm -> hand, and
   upper_arm -> upper_arm_imu, forearm -> forearm_imu, for Foxglove's 3D panel;
+- with ``elbow_constraint``, ``/forearm/orientation/constrained``: the forearm's orientation with
+  its heading taken from the elbow's two degrees of freedom (:mod:`armtrack.elbow_constraint`),
+  which the positions and angles then use;
 - the attachment ``arm.json`` with the geometry used (mounts and heading included).
 """
 
@@ -28,8 +31,9 @@ from armtrack.arm import ArmGeometry
 from armtrack.arm_fusion import interpolate_rows
 from armtrack.errors import ArmtrackError
 from armtrack.joint_angles import JOINT_NAMES
-from armtrack.kinematics import ArmKinematics, arm_kinematics, resample_quaternions, rotation_z
-from armtrack.quaternion import quaternion_from_matrix
+from armtrack.elbow_constraint import apply_heading_correction, forearm_heading_correction
+from armtrack.kinematics import ArmKinematics, arm_kinematics, resample_quaternions, rotation_z, segment_rotations
+from armtrack.quaternion import matrix_from_quaternion, quaternion_from_matrix
 from armtrack.static_intervals import static_intervals
 from armtrack.formats.opensim_export import write_sto, write_trc
 from armtrack.formats.output import atomic_output
@@ -42,7 +46,8 @@ SEGMENTS = ("upper_arm", "forearm")
 #: the shortest still stretch taken as the calibration pose, s
 MIN_POSE_S = 1.0
 _WRITTEN = ("/arm/elbow", "/arm/wrist", "/arm/body/elbow", "/arm/body/wrist", "/upper_arm/position",
-            "/forearm/position", "/arm/joint_angles", "/arm/shoulder_gimbal_lock", "/tf")
+            "/forearm/position", "/arm/joint_angles", "/arm/shoulder_gimbal_lock", "/tf",
+            "/forearm/orientation/constrained")
 
 
 @dataclass
@@ -121,7 +126,7 @@ def _pose_window(rec, t_ns: np.ndarray, pose_at: float | None) -> np.ndarray:
 def kinematics_file(source, output, *, arm_file: str | None = None, upper_arm_length: float | None = None,
                     forearm_length: float | None = None, align_pose: str = "none", pose_at: float | None = None,
                     fit_axes: bool = True, heading_deg: float | None = None, arm_out: str | None = None,
-                    exports: dict[str, str | None] | None = None, arguments: dict | None = None) -> KinematicsReport:
+                    elbow_constraint: bool = False, exports: dict[str, str | None] | None = None, arguments: dict | None = None) -> KinematicsReport:
     """Compute the arm from ``source``'s orientations and write ``output`` (see the module docstring).
 
     exports: optional extra files, ``{"csv": path, "sto": path, "trc": path}`` (None: not written).
@@ -164,10 +169,20 @@ def kinematics_file(source, output, *, arm_file: str | None = None, upper_arm_le
         method = f"{result.method}, pose {t_pose[0]:.2f}-{t_pose[-1]:.2f} s"
     if heading_deg is not None:
         geometry = replace(geometry, heading=float(np.radians(heading_deg)))
+    constrained = None
+    if elbow_constraint:
+        # the forearm's heading from the elbow's two degrees of freedom (no magnetometer needed)
+        r_u, r_f = segment_rotations(q1, q2, geometry)
+        correction = forearm_heading_correction(t_ns / 1e9, r_u, r_f)
+        m_f = matrix_from_quaternion(np.asarray(geometry.forearm_mount, float))
+        q2 = quaternion_from_matrix(apply_heading_correction(r_f, correction.delta) @ m_f)
+        constrained = q2
+        notes.append(f"elbow constraint: forearm heading corrected by {np.degrees(np.abs(correction.delta)).mean():.1f} deg "
+                     f"on average (peak {np.degrees(np.abs(correction.delta)).max():.1f})")
     kin = arm_kinematics(t_ns / 1e9, q1, q2, geometry)
     _write(rec, source, output, from_stdin, t_ns, kin, geometry,
            {"align": align_pose, "pose_at": pose_at, "axes": fit_axes, "heading_deg": heading_deg,
-            "arm": arm_file, **(arguments or {})})
+            "arm": arm_file, "elbow_constraint": elbow_constraint, **(arguments or {})}, constrained)
     if arm_out:
         with atomic_output(arm_out) as f:
             f.write(geometry.to_json().encode())
@@ -224,7 +239,8 @@ def _transforms(t_ns: np.ndarray, kin: ArmKinematics, g: ArmGeometry) -> tuple[d
     return columns, strings
 
 
-def _write(rec, source, output, from_stdin, t_ns, kin: ArmKinematics, geometry: ArmGeometry, arguments) -> None:
+def _write(rec, source, output, from_stdin, t_ns, kin: ArmKinematics, geometry: ArmGeometry, arguments,
+           constrained: np.ndarray | None) -> None:
     rewrites = set(_WRITTEN) & set(rec.channels)
     if rewrites and not from_stdin:  # a kinematics file again: copy the other topics message by message
         again = read_mcap(source, (), raw=True)
@@ -249,6 +265,9 @@ def _write(rec, source, output, from_stdin, t_ns, kin: ArmKinematics, geometry: 
                       {"t": t_ns, "data": kin.joints.isb_locked}, frame_id="")
         columns, strings = _transforms(t_ns, kin, geometry)
         w.write_topic("/tf", "tf2_msgs/msg/TFMessage", columns, strings=strings, log_time=t_ns)
+        if constrained is not None:
+            w.write_topic("/forearm/orientation/constrained", "geometry_msgs/msg/QuaternionStamped",
+                          {"t": t_ns, "quaternion": constrained}, frame_id="world")
         if rewrites:
             w.copy_recording(rec, skip_topics=set(_WRITTEN), skip_attachments={"arm.json"})
         w.add_attachment("arm.json", geometry.to_json().encode())
