@@ -130,9 +130,12 @@ def _heading_of(c: np.ndarray) -> float:
     return float(np.arctan2(c[1, 0] - c[0, 1], c[0, 0] + c[1, 1]))
 
 
-def _pose_segments(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def pose_segments(pose: str) -> tuple[np.ndarray, np.ndarray]:
+    """R_body<-U and R_body<-F (3, 3) of a named pose (heading 0)."""
+    if pose not in POSES:
+        raise ArmtrackError(f"unknown pose {pose!r}; poses: {', '.join(POSES)}")
     z = np.zeros((1, 5))
-    up, fore = segment_motion(pose[None, :], z, z, 0.0)
+    up, fore = segment_motion(POSES[pose][None, :], z, z, 0.0)
     return up.rotation[0], fore.rotation[0]
 
 
@@ -143,9 +146,7 @@ def align(q1_pose: np.ndarray, q2_pose: np.ndarray, pose: str = "npose", *, axes
     Without ``axes``: the pose alone, with ``heading`` (rad) or, if None, the heading that turns
     the upper-arm sensor least.
     """
-    if pose not in POSES:
-        raise ArmtrackError(f"unknown pose {pose!r}; poses: {', '.join(POSES)}")
-    ru_pose, rf_pose = _pose_segments(POSES[pose])
+    ru_pose, rf_pose = pose_segments(pose)
     r1 = _mean_rotation(matrix_from_quaternion(q1_pose))
     r2 = _mean_rotation(matrix_from_quaternion(q2_pose))
     up_w = np.array([0.0, 0.0, 1.0])

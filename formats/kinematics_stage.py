@@ -26,7 +26,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from armtrack.alignment import POSES, align, elbow_axes
+from armtrack.alignment import POSES, align, elbow_axes, pose_segments
 from armtrack.arm import ArmGeometry
 from armtrack.arm_fusion import interpolate_rows
 from armtrack.errors import ArmtrackError
@@ -45,6 +45,10 @@ ALIGN = ("none", *POSES)
 SEGMENTS = ("upper_arm", "forearm")
 #: the shortest still stretch taken as the calibration pose, s
 MIN_POSE_S = 1.0
+#: how far the sensors' up directions may be from the pose's to take a still stretch for it, deg,
+#: and how far the sensors' relative orientation from the pose's elbow (two mounts' worth)
+POSE_MATCH_DEG = 25.0
+ELBOW_MATCH_DEG = 35.0
 _WRITTEN = ("/arm/elbow", "/arm/wrist", "/arm/body/elbow", "/arm/body/wrist", "/upper_arm/position",
             "/forearm/position", "/arm/joint_angles", "/arm/shoulder_gimbal_lock", "/tf",
             "/forearm/orientation/constrained")
@@ -99,8 +103,11 @@ def _rates(rec, seg: str, t_ns: np.ndarray) -> np.ndarray:
     return interpolate_rows(t_ns, imu.t, w)
 
 
-def _pose_window(rec, t_ns: np.ndarray, pose_at: float | None) -> np.ndarray:
-    """(n,) bool: the calibration pose's samples, both modules still (first such stretch, or at pose_at s)."""
+def _pose_window(rec, t_ns: np.ndarray, q1: np.ndarray, q2: np.ndarray, pose: str, pose_at: float | None) -> np.ndarray:
+    """(n,) bool: the calibration pose's samples: both modules still for MIN_POSE_S, and either
+    starting at ``pose_at`` s or the first such stretch that looks like the pose, taking the
+    sensors as roughly along their segments: their up directions within POSE_MATCH_DEG of the
+    pose's, and their relative orientation within ELBOW_MATCH_DEG of the pose's elbow."""
     still = np.ones(len(t_ns), bool)
     for seg in SEGMENTS:
         name = f"/{seg}/imu/calibrated" if f"/{seg}/imu/calibrated" in rec.topics else f"/{seg}/imu"
@@ -108,19 +115,41 @@ def _pose_window(rec, t_ns: np.ndarray, pose_at: float | None) -> np.ndarray:
             raise ArmtrackError(f"finding the still pose needs /{seg}/imu, which the file lacks")
         imu = rec.topic(name)
         iv = static_intervals(imu.t / 1e9, imu["angular_velocity"], imu["linear_acceleration"])
-        mask = iv.mask(len(imu.t)).astype(float)
-        still &= np.interp(t_ns, imu.t, mask) > 0.5
+        still &= np.interp(t_ns, imu.t, iv.mask(len(imu.t)).astype(float)) > 0.5
     t = (t_ns - t_ns[0]) / 1e9
     edges = np.diff(np.r_[0, still.astype(np.int8), 0])
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    for a, b in zip(starts, stops):
-        if t[b - 1] - t[a] >= MIN_POSE_S and (pose_at is None or t[a] - 0.5 <= pose_at <= t[b - 1]):
+    long_enough = [(a, b) for a, b in zip(starts, stops) if t[b - 1] - t[a] >= MIN_POSE_S]
+    ru_pose, rf_pose = pose_segments(pose)
+    expected = [ru_pose.T @ [0.0, 0.0, 1.0], rf_pose.T @ [0.0, 0.0, 1.0]]
+    rel_pose = ru_pose.T @ rf_pose
+    seen = []
+    for a, b in long_enough:
+        if pose_at is not None:
+            if t[a] - 0.5 <= pose_at <= t[b - 1]:
+                window = np.zeros(len(t), bool)
+                window[max(a, int(np.searchsorted(t, pose_at))):b] = True
+                return window
+            continue
+        r1, r2 = matrix_from_quaternion(q1[a:b]), matrix_from_quaternion(q2[a:b])
+        ups = [(r.transpose(0, 2, 1) @ [0.0, 0.0, 1.0]).mean(axis=0) for r in (r1, r2)]
+        off = max(np.degrees(np.arccos(np.clip(u @ e / np.linalg.norm(u), -1, 1))) for u, e in zip(ups, expected))
+        # the elbow too: a turn about the vertical (shoulder rotation, pronation) keeps the up directions
+        rel = (r1.transpose(0, 2, 1) @ r2).mean(axis=0) @ rel_pose.T
+        elbow_off = np.degrees(np.arccos(np.clip((np.trace(rel) - 1) / 2, -1, 1)))
+        seen.append(f"{t[a]:.1f} s ({off:.0f} / {elbow_off:.0f} deg)")
+        if off <= POSE_MATCH_DEG and elbow_off <= ELBOW_MATCH_DEG:
             window = np.zeros(len(t), bool)
-            window[max(a, np.searchsorted(t, pose_at) if pose_at is not None else a):b] = True
+            window[a:b] = True
             return window
-    where = "" if pose_at is None else f" at {pose_at:g} s"
-    raise ArmtrackError(f"no still pose{where}: the alignment needs both sensors still for at least "
-                        f"{MIN_POSE_S:g} s in the pose (give its start with --pose-at, or record one)")
+    if pose_at is not None:
+        raise ArmtrackError(f"no still pose at {pose_at:g} s: the alignment needs both sensors still for at least "
+                            f"{MIN_POSE_S:g} s there")
+    raise ArmtrackError(
+        f"no still stretch looks like the {pose} (both sensors still for {MIN_POSE_S:g} s, tilted within "
+        f"{POSE_MATCH_DEG:g} deg of it and the elbow within {ELBOW_MATCH_DEG:g} deg; still stretches, tilt / elbow: "
+        f"{', '.join(seen) or 'none'}): give the pose's start with --pose-at, or record one"
+    )
 
 
 def kinematics_file(source, output, *, arm_file: str | None = None, upper_arm_length: float | None = None,
@@ -155,7 +184,7 @@ def kinematics_file(source, output, *, arm_file: str | None = None, upper_arm_le
     notes: list[str] = []
     method = "none (the mounts of arm.json)"
     if align_pose != "none":
-        window = _pose_window(rec, t_ns, pose_at)
+        window = _pose_window(rec, t_ns, q1, q2, align_pose, pose_at)
         axes = None
         if fit_axes:
             axes = elbow_axes(q1, _rates(rec, "upper_arm", t_ns), q2, _rates(rec, "forearm", t_ns))

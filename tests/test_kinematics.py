@@ -244,6 +244,11 @@ def test_kinematics_bad_inputs(pipeline, tmp_path, runner, cli):
     cal.write_bytes(read_mcap(static, ()).attachment("truth_calibration.json").data)
     runner.invoke(cli, ["fuse", str(static), "--cal", str(cal), "-q", "-o", str(tmp_path / "fs.mcap")])
     r = runner.invoke(cli, ["kinematics", str(tmp_path / "fs.mcap"), "--align", "npose", "-o", str(out)])
+    assert r.exit_code == 1 and r.stderr.startswith(
+        "Error: no still stretch looks like the npose (both sensors still for 1 s, tilted within 25 deg of it and "
+        "the elbow within 35 deg; still stretches, tilt / elbow: 0.1 s (30 / 20 deg)): give the pose's start with "
+        "--pose-at, or record one")
+    r = runner.invoke(cli, ["kinematics", str(tmp_path / "fs.mcap"), "--align", "npose", "--pose-at", "1", "-o", str(out)])
     assert r.exit_code == 1 and "the elbow hardly moved relative to the upper arm" in r.stderr
     r = runner.invoke(cli, ["kinematics", str(tmp_path / "fs.mcap"), "--align", "npose", "--pose-at", "50", "-o", str(out)])
     assert r.exit_code == 1 and "Error: no still pose at 50 s" in r.stderr
