@@ -14,7 +14,7 @@ import numpy as np
 from armtrack.arm import ArmGeometry
 from armtrack.fusion import FusionResult, FusionSettings, estimate_orientation
 from armtrack.lever_arm import angular_acceleration, compensate, elbow_acceleration_world
-from armtrack.quaternion import matrix_from_quaternion, quaternion_normalize
+from armtrack.quaternion import matrix_from_quaternion, quaternion_conjugate, quaternion_normalize, quaternion_rotate
 
 
 @dataclass
@@ -34,6 +34,8 @@ class SegmentInput:
 class SegmentOutput:
     result: FusionResult
     epsilon_raw: np.ndarray  # (n,) m/s^2, |a| - g of the raw specific force
+    specific_force: np.ndarray  # (n, 3) m/s^2, the accelerometer as given
+    compensated: np.ndarray  # (n, 3) m/s^2, after compensation (the input when there was none)
 
 
 def interpolate_rows(t_new, t, values):
@@ -49,7 +51,9 @@ def fuse_segment(x: SegmentInput, settings: FusionSettings, r=None, elbow_world=
         acc = compensate(acc, x.gyro, angular_acceleration(x.t_s, x.gyro), r)
     res = estimate_orientation(x.t_s, x.gyro, acc, x.mag, settings=settings, acc_world_offset=elbow_world,
                                acc_ok=x.acc_ok, mag_ok=x.mag_ok, gyro_saturated=x.gyro_saturated, smoother=smoother)
-    return SegmentOutput(res, np.linalg.norm(x.acc, axis=1) - settings.gravity)
+    if elbow_world is not None:  # the elbow's term, rotated with the fused attitude (eq. 15)
+        acc = acc - quaternion_rotate(quaternion_conjugate(res.q), elbow_world)
+    return SegmentOutput(res, np.linalg.norm(x.acc, axis=1) - settings.gravity, x.acc, acc)
 
 
 def fuse_arm(upper: SegmentInput, forearm: SegmentInput, geometry: ArmGeometry, settings: FusionSettings,

@@ -3,13 +3,16 @@
 import click
 
 from armtrack.cli.progress import Progress
+from armtrack.formats.batch import expand_inputs, output_paths, raise_failures, run_batch
 from armtrack.formats.fuse_stage import COMPENSATION, FILTERS, fuse_file
 
 
 @click.command("fuse")
-@click.argument("file", type=click.Path(dir_okay=False, allow_dash=True))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
-              help="Output MCAP file (- for stdout).")
+@click.argument("files", nargs=-1, required=True, type=click.Path(allow_dash=True))
+@click.option("-o", "--output", required=True, type=click.Path(allow_dash=True),
+              help="Output MCAP file (- for stdout); a folder for several inputs.")
+@click.option("-j", "--jobs", type=click.IntRange(1), default=1, show_default=True,
+              help="Files fused at once, each in its own process.")
 @click.option("--compensation", type=click.Choice(COMPENSATION), default="both", show_default=True,
               help="Lever-arm compensation of the accelerometers (both: compensated in "
                    "/<segment>/orientation, uncompensated beside it).")
@@ -21,15 +24,28 @@ from armtrack.formats.fuse_stage import COMPENSATION, FILTERS, fuse_file
 @click.option("--filter", "filter_kind", type=click.Choice(FILTERS), default="armtrack", show_default=True,
               help="armtrack: adaptive observation noise; paper: the paper's fixed R, for comparison.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
-def command(file, output, compensation, cal_file, arm_file, smoother, filter_kind, quiet) -> None:
+def command(files, output, jobs, compensation, cal_file, arm_file, smoother, filter_kind, quiet) -> None:
     """Fuse gyro, accelerometer and magnetometer of every /<segment>/imu into orientations.
+
+    FILES: one recording (or - for stdin), or several files or folders of *.mcap; with several,
+    -o is a folder and each result is named after its input.
 
     \b
     Example:
       armtrack simulate --motion fast --seed 1 -o sim.mcap
       armtrack fuse sim.mcap --cal truth_calibration.json -o fused.mcap
     """
-    report = fuse_file(file, output, compensation=compensation, cal_file=cal_file, arm_file=arm_file,
-                       smoother=smoother, filter_kind=filter_kind, progress=Progress("fuse", quiet))
+    inputs = expand_inputs(list(files))
+    outputs = output_paths(inputs, output, ".mcap")
+    options = dict(compensation=compensation, cal_file=cal_file, arm_file=arm_file, smoother=smoother,
+                   filter_kind=filter_kind)
+    if len(inputs) == 1:
+        report = fuse_file(inputs[0], outputs[0], progress=Progress("fuse", quiet), **options)
+        if not quiet:
+            click.echo(report.to_text(), err=True)
+        return
+    results, failures = run_batch(fuse_file, inputs, outputs, jobs, **options)
     if not quiet:
-        click.echo(report.to_text(), err=True)
+        for source, report in results:
+            click.echo(f"{source}:\n{report.to_text()}", err=True)
+    raise_failures(failures, len(inputs))

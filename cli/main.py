@@ -61,9 +61,10 @@ def cli(ctx: click.Context, debug: bool) -> None:
 
 
 def _register() -> None:
-    from armtrack.cli import calibrate, evaluate, export, fuse, import_, info, kinematics, recover, simulate
+    from armtrack.cli import (calibrate, demo, evaluate, export, fuse, import_, info, kinematics, recover, report,
+                              simulate)
 
-    for module in (info, import_, export, recover, simulate, calibrate, fuse, kinematics, evaluate):
+    for module in (info, import_, export, recover, simulate, calibrate, fuse, kinematics, evaluate, report, demo):
         cli.add_command(module.command)
 
 

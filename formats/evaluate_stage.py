@@ -59,7 +59,11 @@ class Evaluation:
 
 
 def evaluate_file(source) -> Evaluation:
-    rec = read_mcap(source, None)
+    return evaluate_recording(read_mcap(source, None))
+
+
+def evaluate_recording(rec) -> Evaluation:
+    """:func:`evaluate_file` on a recording already read (all topics)."""
     rows = []
     for topic in sorted(rec.topics):
         parts = topic.strip("/").split("/")

@@ -29,6 +29,7 @@ from armtrack.formats.reader import read_mcap
 from armtrack.formats.writer import McapWriter
 
 COMPENSATION = ("on", "off", "both")
+CALIBRATION_ATTACHMENT = "calibration.json"
 #: armtrack: adaptive tilt noise and the gyro scale-factor term; paper: fixed R, as published.
 FILTERS = ("armtrack", "paper")
 
@@ -106,7 +107,8 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
                        and not t.startswith("/truth/")})
     if not segments:
         raise ArmtrackError(f"{rec.source} has no /<segment>/imu topic to fuse (it has: {', '.join(sorted(rec.channels))})")
-    cal = load_calibration(_read(cal_file), cal_file) if cal_file else None
+    cal_text = _read(cal_file) if cal_file else None
+    cal = load_calibration(cal_text, cal_file) if cal_file else None
     geometry = None
     if arm_file:
         geometry = ArmGeometry.from_json(_read(arm_file))
@@ -153,7 +155,8 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
     with atomic_output(output) as f:
         w = McapWriter(f)
         if not rewrites:
-            w.copy_recording(rec)  # first, so the input's chunks are copied as they are
+            # first, so the input's chunks are copied as they are
+            w.copy_recording(rec, skip_attachments={CALIBRATION_ATTACHMENT} if cal_text else ())
         for seg, outs in results.items():
             t_ns = np.rint(inputs[seg].t_s * 1e9).astype(np.int64)
             main_key, topics = names[seg]
@@ -166,7 +169,10 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
                 "t": t_ns, "epsilon_raw": main.epsilon_raw,
                 "epsilon_compensated": comp.result.epsilon if comp else np.full(len(t_ns), np.nan),
                 "gyro_bias": main.result.bias, "innovation": main.result.innovation,
-                "nis": main.result.nis, "flags": main.result.flags.astype(np.uint32)}, frame_id=seg)
+                "nis": main.result.nis, "flags": main.result.flags.astype(np.uint32),
+                "specific_force": main.specific_force,
+                "specific_force_compensated": comp.compensated if comp else np.full((len(t_ns), 3), np.nan)},
+                frame_id=seg)
             report.segments[seg] = {
                 "samples": len(t_ns),
                 "mode": main_key if main_key != "free" else "single IMU, no lever arm known",
@@ -174,7 +180,10 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
                 "eps_comp_peak_g": float(np.nanmax(np.abs(comp.result.epsilon)) / settings.gravity) if comp else None,
             }
         if rewrites:
-            w.copy_recording(rec, skip_topics=written)
+            w.copy_recording(rec, skip_topics=written,
+                             skip_attachments={CALIBRATION_ATTACHMENT} if cal_text else ())
+        if cal_text:  # the calibration the raw topics were corrected with travels with them
+            w.add_attachment(CALIBRATION_ATTACHMENT, cal_text.encode())
         w.add_metadata(PROVENANCE, provenance("fuse", {"compensation": compensation, "cal": cal_file, "smoother": smoother, "filter": filter_kind,
                                                        "arm": arm_file, **(arguments or {})},
                                               {rec.source: rec.sha256}))

@@ -68,6 +68,8 @@ DEFINITIONS: dict[str, str] = {
         "geometry_msgs/Vector3 innovation # attitude innovation, rad\n"
         "float64 nis                  # normalised innovation squared\n"
         "uint32 flags                 # bit 0 update used, 1 gated, 2 rest, 3 saturated, 4 reset\n"
+        "geometry_msgs/Vector3 specific_force              # the accelerometer as fused (calibrated), m/s^2\n"
+        "geometry_msgs/Vector3 specific_force_compensated  # after lever-arm compensation (eqs. 11, 15), m/s^2\n"
     ),
 }
 

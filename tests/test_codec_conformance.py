@@ -159,6 +159,8 @@ def make_cases() -> list[Case]:
             ("epsilon_compensated", "f64", "epsilon_compensated", None),
             ("gyro_bias", "vec", "gyro_bias", None), ("innovation", "vec", "innovation", None),
             ("nis", "f64", "nis", None), ("flags", "u32", "flags", None),
+            ("specific_force", "vec", "specific_force", None),
+            ("specific_force_compensated", "vec", "specific_force_compensated", None),
         ]),
     ]
 

@@ -1,0 +1,34 @@
+"""``armtrack report``: the paper's figures and a summary, as PNG, CSV, JSON and one HTML page."""
+
+import click
+
+from armtrack.errors import ArmtrackError
+from armtrack.formats.batch import expand_inputs, output_paths, raise_failures, run_batch
+from armtrack.formats.report_stage import report_file
+
+
+@click.command("report")
+@click.argument("files", nargs=-1, required=True, type=click.Path(allow_dash=True))
+@click.option("-o", "--output", required=True, type=click.Path(file_okay=False),
+              help="Report folder to write (index.html, one PNG per figure, summary.csv, summary.json); "
+                   "with several inputs, a folder of report folders named after them.")
+@click.option("-j", "--jobs", type=click.IntRange(1), default=1, show_default=True,
+              help="Reports drawn at once, each in its own process.")
+@click.option("--pdf", is_flag=True, help="Also write report.pdf.")
+@click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
+def command(files, output, jobs, pdf, quiet) -> None:
+    """Figures and summary of fused or kinematics FILES: epsilon, attitude, errors, trajectories.
+
+    \b
+    Example:
+      armtrack fuse sim.mcap -o fused.mcap && armtrack report fused.mcap -o report
+    """
+    inputs = expand_inputs(list(files))
+    outputs = output_paths(inputs, output, "")
+    results, failures = run_batch(report_file, inputs, outputs, jobs, pdf=pdf)
+    if len(inputs) == 1 and failures:
+        raise ArmtrackError(failures[0].message)
+    if not quiet:
+        for _, result in results:
+            click.echo(result.to_text(), err=True)
+    raise_failures(failures, len(inputs))
