@@ -130,7 +130,8 @@ def test_apply_in_a_pipeline(session):
     env = dict(os.environ)
     with open(sim, "rb") as f:
         p = subprocess.run([sys.executable, "-m", "armtrack.cli.main", "calibrate", "apply", "-", "--cal", str(cal_path),
-                            "-o", "-", "-q"], stdin=f, capture_output=True, env=env, timeout=120)
+                            "-o", "-", "-q"], stdin=f, capture_output=True, env=env, timeout=120,
+                           cwd=d)  # not the checkout: its source folder armtrack/ is not the installed package
     assert p.returncode == 0, p.stderr.decode()
     out = d / "piped.mcap"
     out.write_bytes(p.stdout)

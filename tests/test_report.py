@@ -155,11 +155,13 @@ def test_a_shell_pipeline_from_a_simulated_stream(tmp_path):
     """simulate (standing in for capture) | fuse | kinematics, through pipes, as the docs show."""
     exe = f"{sys.executable} -m armtrack.cli.main"
     sim = tmp_path / "sim.mcap"
-    subprocess.run(f"{exe} simulate --motion fast --duration 10 --seed 2 -q -o {sim}", shell=True, check=True)
+    # run from tmp_path, not the checkout: its source folder armtrack/ is not the installed package
+    subprocess.run(f"{exe} simulate --motion fast --duration 10 --seed 2 -q -o {sim}", shell=True, check=True,
+                   cwd=tmp_path)
     (tmp_path / "cal.json").write_bytes(read_mcap(sim, ()).attachment("truth_calibration.json").data)
     cmd = (f"{exe} simulate --motion fast --duration 10 --seed 2 -q -o - | {exe} fuse - --cal {tmp_path / 'cal.json'} "
            f"-q -o - | {exe} kinematics - -q -o {tmp_path / 'arm.mcap'}")
-    p = subprocess.run(cmd, shell=True, capture_output=True, timeout=300, env=dict(os.environ))
+    p = subprocess.run(cmd, shell=True, capture_output=True, timeout=300, env=dict(os.environ), cwd=tmp_path)
     assert p.returncode == 0, p.stderr.decode()
     rec = read_mcap(tmp_path / "arm.mcap", None)
     assert {"/arm/wrist", "/forearm/orientation", "/upper_arm/imu", "/truth/arm/wrist"} <= set(rec.topics)
