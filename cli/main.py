@@ -61,10 +61,11 @@ def cli(ctx: click.Context, debug: bool) -> None:
 
 
 def _register() -> None:
-    from armtrack.cli import (calibrate, demo, evaluate, export, fuse, import_, info, kinematics, recover, report,
-                              simulate)
+    from armtrack.cli import (calibrate, capture, demo, emulate, evaluate, export, fuse, import_, info, kinematics,
+                              recover, report, simulate)
 
-    for module in (info, import_, export, recover, simulate, calibrate, fuse, kinematics, evaluate, report, demo):
+    for module in (info, import_, export, recover, capture, emulate, simulate, calibrate, fuse, kinematics, evaluate,
+                   report, demo):
         cli.add_command(module.command)
 
 

@@ -1,0 +1,48 @@
+"""``armtrack capture``: the sensor modules' stream (serial port or recorded bytes) to MCAP."""
+
+import click
+
+from armtrack.cli.progress import Progress
+from armtrack.devices import PROFILES
+from armtrack.errors import ArmtrackError
+from armtrack.wire_profile import WireProfile
+from armtrack.formats.capture_stage import capture_file, capture_port
+
+PROTOCOLS = ("binary",)
+
+
+@click.command("capture")
+@click.option("--port", help="Serial port, e.g. /dev/serial/by-id/usb-... or /dev/ttyUSB0.")
+@click.option("--baud", type=int, default=921600, show_default=True)
+@click.option("--from-file", "from_file", type=click.Path(dir_okay=False, allow_dash=True),
+              help="Replay recorded bytes from a file (- for stdin) instead of a port.")
+@click.option("--protocol", type=click.Choice(PROTOCOLS), default="binary", show_default=True,
+              help="Wire protocol (docs/wire.md).")
+@click.option("--profile", type=click.Choice(sorted(PROFILES)), default="paper", show_default=True,
+              help="Device profile: counts to SI.")
+@click.option("--duration", type=float, help="Stop after this many seconds (port).")
+@click.option("--max-frames", type=click.IntRange(1), help="Stop after this many frames (port).")
+@click.option("--start-time", type=float, help="Replay: the first frame's time, Unix seconds (default 0).")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
+              help="Output MCAP file (- for stdout).")
+@click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
+def command(port, baud, from_file, protocol, profile, duration, max_frames, start_time, output, quiet) -> None:
+    """Frames from the two sensor modules, split into /<segment>/imu and /<segment>/mag.
+
+    \b
+    Examples:
+      armtrack capture --port /dev/ttyUSB0 --protocol binary -o raw.mcap
+      armtrack capture --from-file bytes.bin --protocol binary -o raw.mcap
+    """
+    if (port is None) == (from_file is None):
+        raise ArmtrackError("give either --port (a live device) or --from-file (recorded bytes)")
+    wire = WireProfile.from_device(profile)
+    args = {"port": port, "from_file": from_file, "protocol": protocol, "profile": profile}
+    if from_file is not None:
+        report = capture_file(from_file, output, wire, start_ns=int(round((start_time or 0) * 1e9)), arguments=args)
+    else:
+        progress = Progress("capture", quiet)
+        report = capture_port(port, output, wire, baud=baud, duration_s=duration, max_frames=max_frames,
+                              arguments=args, status=progress)
+    if not quiet:
+        click.echo(report.to_text(), err=True)

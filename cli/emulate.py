@@ -1,0 +1,36 @@
+"""``armtrack emulate``: a recording streamed as device frames, to a port, a file or stdout."""
+
+import click
+
+from armtrack.devices import PROFILES
+from armtrack.wire_profile import WireProfile
+from armtrack.formats.emulate_stage import Faults, emulate
+
+
+@click.command("emulate")
+@click.argument("file", type=click.Path(dir_okay=False, allow_dash=True))
+@click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True),
+              help="Bytes file, or - for stdout.")
+@click.option("--port", help="A pty or serial device to write to (e.g. the slave side of a pty pair).")
+@click.option("--protocol", type=click.Choice(("binary",)), default="binary", show_default=True)
+@click.option("--profile", type=click.Choice(sorted(PROFILES)), default="paper", show_default=True)
+@click.option("--speed", type=float, help="1 real time, 10 ten times faster (default: as fast as possible).")
+@click.option("--junk", type=float, default=0.0, help="Junk bursts per frame (fraction).")
+@click.option("--bit-flips", type=float, default=0.0, help="Fraction of frames with one bit flipped.")
+@click.option("--drop", type=float, default=0.0, help="Fraction of frames not sent.")
+@click.option("--disconnect", type=float, metavar="S", help="Stop sending after S seconds of the recording.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seeds the faults.")
+def command(file, output, port, protocol, profile, speed, junk, bit_flips, drop, disconnect, seed) -> None:
+    """Stream FILE's IMU and magnetometer samples as the sensor modules would send them.
+
+    \b
+    Example:
+      armtrack simulate --motion fast -o sim.mcap
+      armtrack emulate sim.mcap --bit-flips 0.01 --junk 0.01 -o bytes.bin
+      armtrack capture --from-file bytes.bin -o raw.mcap
+    """
+    if (output is None) == (port is None):
+        raise click.UsageError("give either -o (a file or -) or --port")
+    report = emulate(file, output or port, WireProfile.from_device(profile),
+                     Faults(junk, bit_flips, drop, disconnect, seed), speed)
+    click.echo(report.to_text(), err=True)

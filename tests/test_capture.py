@@ -1,0 +1,189 @@
+"""armtrack capture and emulate: frames, faults, a live pty, signals, an unplugged device, and fuzzing."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from armtrack.wire_profile import WireProfile
+from armtrack.formats.emulate_stage import Faults, emulate, frame_stream
+from armtrack.formats.reader import read_mcap
+from armtrack.formats.wire_binary import FRAME_SIZE, FrameParser, crc16_ccitt, encode_frames
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    from click.testing import CliRunner
+
+    from armtrack.cli.main import cli
+
+    d = tmp_path_factory.mktemp("capture")
+    r = CliRunner().invoke(cli, ["simulate", "--motion", "fast", "--duration", "10", "--seed", "3", "-q",
+                                 "-o", str(d / "sim.mcap")])
+    assert r.exit_code == 0
+    return d
+
+
+def _frames(n, seed=0):
+    rng = np.random.default_rng(seed)
+    counts = rng.integers(-32768, 32768, (n, 9)).astype(np.int16)
+    data = encode_frames(np.where(np.arange(n) % 2, 2, 1), np.arange(n) % 65536, np.arange(n) * 5000, np.arange(n) % 2,
+                         counts)
+    return data, counts
+
+
+def test_crc_check_value_and_frame_size():
+    assert crc16_ccitt(b"123456789") == 0x29B1
+    data, _ = _frames(3)
+    assert len(data) == 3 * FRAME_SIZE == 93 and data[:3] == b"\xa5\x5a\x1a"
+
+
+def test_every_valid_frame_sent_is_in_the_file_in_count_and_content(simulated, runner, cli):
+    d = simulated
+    r = runner.invoke(cli, ["emulate", str(d / "sim.mcap"), "-o", str(d / "clean.bin")])
+    assert r.exit_code == 0 and r.stderr.startswith("sent 2000 frames (upper_arm 1000, forearm 1000), 62000 bytes")
+    r = runner.invoke(cli, ["capture", "--from-file", str(d / "clean.bin"), "--protocol", "binary", "-o", str(d / "cap.mcap")])
+    assert r.exit_code == 0, r.output
+    assert r.stderr.splitlines() == [
+        "upper_arm: 1000 frames over 9.99 s, 0 lost in 0 gaps, 0 duplicates, 0 saturated",
+        "forearm: 1000 frames over 9.99 s, 0 lost in 0 gaps, 0 duplicates, 0 saturated",
+        "rejected: 0 CRC errors, 0 resyncs (0 bytes skipped) of 62000 bytes read"]
+    src, cap = read_mcap(d / "sim.mcap", None), read_mcap(d / "cap.mcap", None)
+    for seg in ("upper_arm", "forearm"):
+        a, b = src.topic(f"/{seg}/imu"), cap.topic(f"/{seg}/imu")
+        np.testing.assert_array_equal(b.t - b.t[0], a.t - a.t[0])
+        # the simulator's 16-bit ADC and the frame's int16 counts have the same LSB: exact
+        np.testing.assert_array_equal(b["angular_velocity"], a["angular_velocity"])
+        np.testing.assert_array_equal(b["linear_acceleration"], a["linear_acceleration"])
+        ma, mb = src.topic(f"/{seg}/mag"), cap.topic(f"/{seg}/mag")
+        assert len(mb) == len(ma)
+        wire = WireProfile.from_device("paper")
+        np.testing.assert_allclose(mb["magnetic_field"], ma["magnetic_field"], atol=wire.mag_lsb / 2)
+
+
+def test_faults_are_rejected_counted_and_resynchronised(simulated, runner, cli):
+    d = simulated
+    faults = Faults(junk_rate=0.05, bit_flip_rate=0.03, drop_rate=0.02, seed=7)
+    sent = emulate(d / "sim.mcap", d / "bad.bin", faults=faults)
+    from armtrack.formats.capture_stage import capture_file
+
+    got = capture_file(d / "bad.bin", d / "bad.mcap")
+    assert sent.junk_bytes > 1000 and sent.corrupted > 30 and sent.dropped > 20
+    for seg, m in got.modules.items():
+        assert m.frames == sent.frames[seg]  # every intact frame, no corrupted one
+    lost = sum(m.lost for m in got.modules.values())
+    assert lost == sent.dropped + sent.corrupted  # dropped and corrupted frames show as gaps
+    # a flipped bit in the length byte is a resync, anywhere else a CRC error
+    assert got.crc_errors <= sent.corrupted and got.crc_errors >= 0.9 * sent.corrupted
+    assert got.resyncs >= got.crc_errors
+    rec = read_mcap(d / "bad.mcap", None)
+    logs = rec.topic("/armtrack/log")
+    assert len(logs) == sum(m.gaps for m in got.modules.values()) + 1
+    # the clean frames' content survives the faults
+    clean = read_mcap(d / "sim.mcap", None).topic("/forearm/imu")
+    cap = rec.topic("/forearm/imu")
+    idx = np.searchsorted(clean.t - clean.t[0], cap.t - cap.t[0])
+    np.testing.assert_array_equal(cap["angular_velocity"], clean["angular_velocity"][idx])
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=3000))
+def test_no_byte_stream_crashes_the_parser(data):
+    p = FrameParser()
+    frames = p.feed(data)
+    assert len(frames) * FRAME_SIZE + p.skipped_bytes + p.pending == len(data)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.binary(max_size=80).filter(lambda b: b"\xa5" not in b), min_size=1, max_size=12),
+       st.integers(1, 64))
+def test_valid_frames_in_noise_are_all_found_in_any_chunking(noise, chunk):
+    data, counts = _frames(len(noise), seed=len(noise))
+    stream = b"".join(n + data[i * FRAME_SIZE:(i + 1) * FRAME_SIZE] for i, n in enumerate(noise))
+    p = FrameParser()
+    parts = [p.feed(stream[i:i + chunk]) for i in range(0, len(stream), chunk)]
+    got = np.concatenate([f.counts for f in parts])
+    np.testing.assert_array_equal(got, counts)
+    assert p.crc_errors == 0 and p.skipped_bytes == sum(len(n) for n in noise)
+
+
+def test_capture_bad_inputs(tmp_path, runner, cli):
+    out = tmp_path / "cap.mcap"
+    r = runner.invoke(cli, ["capture", "-o", str(out)])
+    assert r.exit_code == 1 and "give either --port (a live device) or --from-file (recorded bytes)" in r.stderr
+    r = runner.invoke(cli, ["capture", "--from-file", str(tmp_path / "none.bin"), "-o", str(out)])
+    assert r.exit_code == 1 and "none.bin does not exist" in r.stderr
+    garbage = tmp_path / "garbage.bin"
+    garbage.write_bytes(bytes(np.random.default_rng(1).integers(0, 256, 5000).astype(np.uint8)))
+    r = runner.invoke(cli, ["capture", "--from-file", str(garbage), "-o", str(out)])
+    assert r.exit_code == 1 and r.stderr.startswith("Error: no valid frame was received: check --protocol")
+    stranger = tmp_path / "stranger.bin"
+    stranger.write_bytes(encode_frames(np.full(10, 9), np.arange(10), np.arange(10) * 1000, np.zeros(10),
+                                       np.zeros((10, 9), np.int16)))
+    r = runner.invoke(cli, ["capture", "--from-file", str(stranger), "-o", str(out)])
+    assert r.exit_code == 1 and "frames came only from module ids [9]" in r.stderr
+    r = runner.invoke(cli, ["capture", "--port", "/dev/does-not-exist", "-o", str(out)])
+    assert r.exit_code == 1 and r.stderr.startswith("Error: cannot open /dev/does-not-exist")
+    assert not out.exists()
+
+
+# --- a live device on a pty --------------------------------------------------------------------------------
+
+
+def _capture_on_pty(tmp_path, *args):
+    master, slave = os.openpty()
+    name = os.ttyname(slave)
+    out = tmp_path / "live.mcap"
+    proc = subprocess.Popen(["armtrack", "capture", "--port", name, *args, "-o", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
+    time.sleep(1.5)  # the port is open
+    return master, slave, proc, out
+
+
+def _write_paced(master, data, frames_per_write=40, pause=0.01):
+    step = FRAME_SIZE * frames_per_write
+    for i in range(0, len(data), step):
+        os.write(master, data[i:i + step])
+        time.sleep(pause)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_live_capture_over_a_pty_ends_cleanly_on_a_signal(simulated, tmp_path, sig):
+    data, module, _, _ = frame_stream(simulated / "sim.mcap", WireProfile.from_device("paper"))
+    master, slave, proc, out = _capture_on_pty(tmp_path)
+    try:
+        _write_paced(master, data)
+        time.sleep(0.5)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert proc.returncode == 0, err.decode()
+    rec = read_mcap(out, None)  # valid and indexed
+    assert len(rec.topic("/upper_arm/imu")) + len(rec.topic("/forearm/imu")) == len(module)
+    assert b"upper_arm: 1000 frames" in err
+
+
+def test_live_capture_stops_at_max_frames_and_reports_an_unplugged_device(simulated, tmp_path):
+    data, module, _, _ = frame_stream(simulated / "sim.mcap", WireProfile.from_device("paper"))
+    master, slave, proc, out = _capture_on_pty(tmp_path)
+    try:
+        _write_paced(master, data[: FRAME_SIZE * 600])
+        time.sleep(0.5)
+        os.close(slave)
+        os.close(master)  # the device is unplugged
+        _, err = proc.communicate(timeout=60)
+    except BaseException:
+        proc.kill()
+        raise
+    assert proc.returncode == 0, err.decode()
+    assert b"the device went away" in err and b"everything received until then is in the file" in err
+    rec = read_mcap(out, None)
+    assert len(rec.topic("/upper_arm/imu")) + len(rec.topic("/forearm/imu")) == 600
