@@ -6,9 +6,7 @@ from armtrack.cli.progress import Progress
 from armtrack.devices import PROFILES
 from armtrack.errors import ArmtrackError
 from armtrack.wire_profile import WireProfile
-from armtrack.formats.capture_stage import capture_file, capture_port
-
-PROTOCOLS = ("binary",)
+from armtrack.formats.capture_stage import PROTOCOLS, capture_file, capture_port
 
 
 @click.command("capture")
@@ -22,11 +20,15 @@ PROTOCOLS = ("binary",)
               help="Device profile: counts to SI.")
 @click.option("--duration", type=float, help="Stop after this many seconds (port).")
 @click.option("--max-frames", type=click.IntRange(1), help="Stop after this many frames (port).")
+@click.option("--flush-interval", type=float, default=2.0, show_default=True,
+              help="Seconds between writes to disk (port): a crash loses at most this much.")
+@click.option("--reconnect", is_flag=True, help="When the device goes away, wait for it and go on in the same file.")
 @click.option("--start-time", type=float, help="Replay: the first frame's time, Unix seconds (default 0).")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
               help="Output MCAP file (- for stdout).")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
-def command(port, baud, from_file, protocol, profile, duration, max_frames, start_time, output, quiet) -> None:
+def command(port, baud, from_file, protocol, profile, duration, max_frames, flush_interval, reconnect, start_time,
+            output, quiet) -> None:
     """Frames from the two sensor modules, split into /<segment>/imu and /<segment>/mag.
 
     \b
@@ -39,10 +41,14 @@ def command(port, baud, from_file, protocol, profile, duration, max_frames, star
     wire = WireProfile.from_device(profile)
     args = {"port": port, "from_file": from_file, "protocol": protocol, "profile": profile}
     if from_file is not None:
-        report = capture_file(from_file, output, wire, start_ns=int(round((start_time or 0) * 1e9)), arguments=args)
+        report = capture_file(from_file, output, wire, start_ns=int(round((start_time or 0) * 1e9)), arguments=args,
+                              protocol=protocol)
     else:
         progress = Progress("capture", quiet)
+        if flush_interval <= 0:
+            raise ArmtrackError("--flush-interval must be positive (seconds)")
         report = capture_port(port, output, wire, baud=baud, duration_s=duration, max_frames=max_frames,
-                              arguments=args, status=progress)
+                              flush_interval_s=flush_interval, reconnect=reconnect, arguments=args, status=progress,
+                              protocol=protocol)
     if not quiet:
         click.echo(report.to_text(), err=True)

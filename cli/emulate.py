@@ -12,7 +12,7 @@ from armtrack.formats.emulate_stage import Faults, emulate
 @click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True),
               help="Bytes file, or - for stdout.")
 @click.option("--port", help="A pty or serial device to write to (e.g. the slave side of a pty pair).")
-@click.option("--protocol", type=click.Choice(("binary",)), default="binary", show_default=True)
+@click.option("--protocol", type=click.Choice(("binary", "csv")), default="binary", show_default=True)
 @click.option("--profile", type=click.Choice(sorted(PROFILES)), default="paper", show_default=True)
 @click.option("--speed", type=float, help="1 real time, 10 ten times faster (default: as fast as possible).")
 @click.option("--junk", type=float, default=0.0, help="Junk bursts per frame (fraction).")
@@ -32,5 +32,5 @@ def command(file, output, port, protocol, profile, speed, junk, bit_flips, drop,
     if (output is None) == (port is None):
         raise click.UsageError("give either -o (a file or -) or --port")
     report = emulate(file, output or port, WireProfile.from_device(profile),
-                     Faults(junk, bit_flips, drop, disconnect, seed), speed)
+                     Faults(junk, bit_flips, drop, disconnect, seed), speed, protocol)
     click.echo(report.to_text(), err=True)

@@ -9,7 +9,8 @@ Time: the device's microsecond clock is unwrapped per module (it wraps after 71.
 header stamps are ``start + device time``; ``start`` is the host clock when the first frame
 arrived (a live port) or ``start_ns`` (0 for a replayed file unless given). Sequence numbers are
 unwrapped per module; a jump of k means k - 1 frames were lost, a repeat is a duplicate and
-dropped.
+dropped. A live capture writes its file as it goes (:class:`CaptureWriter`, flushed every
+``flush_interval_s``); a replay writes it at the end, atomically.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from armtrack.wire_profile import FULL_SCALE, WireProfile
 from armtrack.formats.output import atomic_output
 from armtrack.formats.provenance import PROVENANCE, provenance
 from armtrack.formats.wire_binary import FLAG_MAG_FRESH, FrameParser, Frames
+from armtrack.formats.wire_csv import LineParser
 from armtrack.formats.writer import McapWriter
 
 READ_SIZE = 1 << 16
@@ -51,13 +53,15 @@ class CaptureReport:
     unknown_modules: dict[int, int] = field(default_factory=dict)
     bytes_read: int = 0
     unplugged: str | None = None  # the device went away during the capture (what the port said)
+    protocol: str = "binary"
 
     def to_text(self) -> str:
         lines = []
         for seg, m in self.modules.items():
             lines.append(f"{seg}: {m.frames} frames over {m.duration_s:.2f} s, {m.lost} lost in {m.gaps} gaps, "
                          f"{m.duplicates} duplicates, {m.saturated} saturated")
-        lines.append(f"rejected: {self.crc_errors} CRC errors, {self.resyncs} resyncs ({self.skipped_bytes} bytes "
+        what = "CRC errors" if self.protocol == "binary" else "lines that did not parse"
+        lines.append(f"rejected: {self.crc_errors} {what}, {self.resyncs} resyncs ({self.skipped_bytes} bytes "
                      f"skipped) of {self.bytes_read} bytes read")
         for mid, n in sorted(self.unknown_modules.items()):
             lines.append(f"unknown module id {mid}: {n} frames (not in the device profile; kept out of the file)")
@@ -93,11 +97,24 @@ def read_stream(source, parser: FrameParser, report: CaptureReport) -> list[Fram
     return parts
 
 
-def _unwrap(values: np.ndarray, modulus: int) -> np.ndarray:
-    """Counters that wrap at ``modulus``, unwrapped to int64 (each step taken as the forward one)."""
-    v = values.astype(np.int64)
-    steps = np.diff(v) % modulus
-    return np.concatenate([[v[0]], v[0] + np.cumsum(steps)]) if len(v) else v
+class _Counter:
+    """A counter that wraps at ``modulus``, unwrapped across batches (each step the forward one)."""
+
+    def __init__(self, modulus: int):
+        self.modulus = modulus
+        self.raw: int | None = None
+        self.value = 0
+
+    def unwrap(self, values: np.ndarray) -> np.ndarray:
+        v = values.astype(np.int64)
+        if not len(v):
+            return v
+        if self.raw is None:
+            self.raw, self.value = int(v[0]), int(v[0])
+        steps = np.diff(np.r_[self.raw, v]) % self.modulus
+        out = self.value + np.cumsum(steps)
+        self.raw, self.value = int(v[-1]), int(out[-1])
+        return out
 
 
 def _log(t_ns: int, msg: str, level: int = 30) -> dict:
@@ -105,147 +122,224 @@ def _log(t_ns: int, msg: str, level: int = 30) -> dict:
             "name": "armtrack.capture", "msg": msg}
 
 
-def write_capture(frames: Frames, output, wire: WireProfile, report: CaptureReport, start_ns: int = 0,
-                  arguments: dict | None = None) -> None:
-    """The parsed frames as an MCAP file (or '-'), with the log of what went wrong."""
-    if not len(frames):
-        raise ArmtrackError("no valid frame was received: check --protocol and the device profile, and that the "
-                            f"device is sending ({report.bytes_read} bytes read, {report.crc_errors} CRC errors)")
-    logs: list[dict] = []
-    log_t: list[int] = []
-    with atomic_output(output) as f:
-        w = McapWriter(f)
-        for mid in sorted(set(np.unique(frames.module).tolist()) - set(wire.modules)):
-            report.unknown_modules[mid] = int((frames.module == mid).sum())
-        for mid, seg in sorted(wire.modules.items()):
+class CaptureWriter:
+    """Frames to topics, batch after batch, with the state that spans batches (counters, gaps).
+
+    ``add(frames)`` converts a batch and hands it to the MCAP writer; ``flush()`` puts what was
+    added on disk (chunks); ``finish()`` writes the log, the metadata and the summary.
+    """
+
+    def __init__(self, writer: McapWriter, wire: WireProfile, report: CaptureReport, start_ns: int = 0):
+        self.w, self.wire, self.report, self.start_ns = writer, wire, report, int(start_ns)
+        self.seq = {mid: _Counter(1 << 16) for mid in wire.modules}
+        self.clock = {mid: _Counter(1 << 32) for mid in wire.modules}
+        self.last_seq: dict[int, int] = {}
+        self.last_t: dict[int, int] = {}
+        self.first_t: dict[int, int] = {}
+        self.logs: list[tuple[int, dict]] = []
+        self.gap_logs = 0
+
+    def _note(self, t_ns: int, msg: str) -> None:
+        self.logs.append((int(t_ns), _log(int(t_ns), msg)))
+
+    def add(self, frames: Frames) -> None:
+        for mid in np.unique(frames.module).tolist():
+            if mid not in self.wire.modules:
+                self.report.unknown_modules[mid] = self.report.unknown_modules.get(mid, 0) + int((frames.module == mid).sum())
+        for mid, seg in sorted(self.wire.modules.items()):
             sel = frames.module == mid
-            if not sel.any():
-                continue
-            seq = _unwrap(frames.sequence[sel], 1 << 16)
-            t_us = _unwrap(frames.t_us[sel], 1 << 32)
-            step = np.diff(seq)
-            keep = np.r_[True, step > 0]  # a repeated sequence number is a duplicate
-            seq, t_us = seq[keep], t_us[keep]
-            counts, flags = frames.counts[sel][keep], frames.flags[sel][keep]
-            t_ns = start_ns + t_us * 1000
-            order_ok = np.all(np.diff(t_ns) > 0)
-            if not order_ok:
-                # a device clock that went back: keep every frame, in arrival order, stamps made increasing
-                t_ns = np.maximum.accumulate(t_ns) + np.arange(len(t_ns))
-                logs.append(_log(int(t_ns[0]), f"{seg}: the device clock went back; stamps were made increasing"))
-                log_t.append(int(t_ns[0]))
-            gyro, acc, mag = wire.to_si(counts)
-            saturated = ((counts[:, :6] >= FULL_SCALE - 1) | (counts[:, :6] <= -FULL_SCALE)).any(axis=1)
-            gaps = np.flatnonzero(np.diff(seq) > 1)
-            summary = ModuleSummary(len(seq), int((np.diff(seq)[gaps] - 1).sum()) if len(gaps) else 0, len(gaps),
-                                    int((~keep).sum()), int(saturated.sum()), float((t_ns[-1] - t_ns[0]) / 1e9))
-            report.modules[seg] = summary
-            for g in gaps[:MAX_GAP_LOGS]:
-                logs.append(_log(int(t_ns[g + 1]), f"{seg}: {int(seq[g + 1] - seq[g] - 1)} frames lost after "
-                                                   f"sequence {int(seq[g]) % 65536}"))
-                log_t.append(int(t_ns[g + 1]))
-            if len(gaps) > MAX_GAP_LOGS:
-                logs.append(_log(int(t_ns[-1]), f"{seg}: {len(gaps) - MAX_GAP_LOGS} more gaps not listed"))
-                log_t.append(int(t_ns[-1]))
-            cov = np.zeros((len(t_ns), 9))
-            cov[:, 0] = -1.0  # sensor_msgs/Imu: no orientation estimate in raw data
-            w.write_topic(f"/{seg}/imu", "sensor_msgs/msg/Imu",
-                          {"t": t_ns, "angular_velocity": gyro, "linear_acceleration": acc,
-                           "orientation_covariance": cov}, frame_id=seg)
-            fresh = (flags & FLAG_MAG_FRESH) != 0
-            if fresh.any():
-                w.write_topic(f"/{seg}/mag", "sensor_msgs/msg/MagneticField",
-                              {"t": t_ns[fresh], "magnetic_field": mag[fresh]}, frame_id=seg)
-            if saturated.any():
-                w.write_topic(f"/{seg}/imu/saturated", "armtrack_msgs/msg/BoolStamped",
-                              {"t": t_ns, "data": saturated}, frame_id=seg)
-        if not report.modules:
-            raise ArmtrackError(f"frames came only from module ids {sorted(report.unknown_modules)}, which the device "
-                                f"profile does not map to segments (it maps {wire.modules})")
-        first = min(int(start_ns), *(log_t or [int(start_ns)]))
-        for mid, n in report.unknown_modules.items():
-            logs.append(_log(first, f"{n} frames from unknown module id {mid} were left out"))
-            log_t.append(first)
-        if report.crc_errors or report.resyncs:
-            logs.append(_log(first, f"{report.crc_errors} frames failed their CRC; {report.resyncs} resyncs skipped "
-                                    f"{report.skipped_bytes} bytes"))
-            log_t.append(first)
-        if logs:
-            order = np.argsort(log_t, kind="stable")
-            w.write_messages("/armtrack/log", "rcl_interfaces/msg/Log", [logs[i] for i in order],
-                             np.asarray(log_t, np.int64)[order])
-        w.add_metadata("armtrack.capture", {k: str(v) for k, v in {
-            "frames": sum(m.frames for m in report.modules.values()), "crc_errors": report.crc_errors,
-            "resyncs": report.resyncs, "bytes_read": report.bytes_read}.items()})
-        w.add_metadata(PROVENANCE, provenance("capture", arguments or {}, {}))
-        w.finish()
+            if sel.any():
+                self._add_module(mid, seg, frames.sequence[sel], frames.t_us[sel], frames.flags[sel], frames.counts[sel])
+
+    def _add_module(self, mid, seg, seq_raw, t_raw, flags, counts) -> None:
+        seq = self.seq[mid].unwrap(seq_raw)
+        t_us = self.clock[mid].unwrap(t_raw)
+        previous = self.last_seq.get(mid)
+        keep = np.diff(np.r_[seq[0] - 1 if previous is None else previous, seq]) > 0  # repeats are duplicates
+        m = self.report.modules.setdefault(seg, ModuleSummary())
+        m.duplicates += int((~keep).sum())
+        seq, t_us, flags, counts = seq[keep], t_us[keep], flags[keep], counts[keep]
+        if not len(seq):
+            return
+        t_ns = self.start_ns + t_us * 1000
+        last_t = self.last_t.get(mid)
+        if np.any(np.diff(np.r_[-np.inf if last_t is None else last_t, t_ns]) <= 0):
+            # a device clock that went back: keep every frame, in arrival order, stamps made increasing
+            floor = np.maximum.accumulate(np.maximum(t_ns, (last_t if last_t is not None else t_ns[0] - 1) + 1))
+            t_ns = floor + np.arange(len(t_ns))
+            self._note(t_ns[0], f"{seg}: the device clock went back; stamps were made increasing")
+        steps = np.diff(np.r_[seq[0] - 1 if previous is None else previous, seq])
+        gaps = np.flatnonzero(steps > 1)
+        m.frames += len(seq)
+        m.gaps += len(gaps)
+        m.lost += int((steps[gaps] - 1).sum())
+        for g in gaps:
+            if self.gap_logs < MAX_GAP_LOGS:
+                self._note(t_ns[g], f"{seg}: {int(steps[g] - 1)} frames lost before sequence {int(seq[g]) % 65536}")
+            self.gap_logs += 1
+        gyro, acc, mag = self.wire.to_si(counts)
+        saturated = ((counts[:, :6] >= FULL_SCALE - 1) | (counts[:, :6] <= -FULL_SCALE)).any(axis=1)
+        m.saturated += int(saturated.sum())
+        self.first_t.setdefault(mid, int(t_ns[0]))
+        self.last_seq[mid], self.last_t[mid] = int(seq[-1]), int(t_ns[-1])
+        m.duration_s = (self.last_t[mid] - self.first_t[mid]) / 1e9
+        cov = np.zeros((len(t_ns), 9))
+        cov[:, 0] = -1.0  # sensor_msgs/Imu: no orientation estimate in raw data
+        self.w.write_topic(f"/{seg}/imu", "sensor_msgs/msg/Imu",
+                           {"t": t_ns, "angular_velocity": gyro, "linear_acceleration": acc,
+                            "orientation_covariance": cov}, frame_id=seg)
+        fresh = (flags & FLAG_MAG_FRESH) != 0
+        if fresh.any():
+            self.w.write_topic(f"/{seg}/mag", "sensor_msgs/msg/MagneticField",
+                               {"t": t_ns[fresh], "magnetic_field": mag[fresh]}, frame_id=seg)
+        if saturated.any():
+            self.w.write_topic(f"/{seg}/imu/saturated", "armtrack_msgs/msg/BoolStamped",
+                               {"t": t_ns[saturated], "data": saturated[saturated]}, frame_id=seg)
+
+    def flush(self) -> None:
+        self.w.flush()
+
+    def finish(self, arguments: dict | None = None) -> None:
+        r = self.report
+        if not r.modules or not any(m.frames for m in r.modules.values()):
+            if r.unknown_modules:
+                raise ArmtrackError(f"frames came only from module ids {sorted(r.unknown_modules)}, which the device "
+                                    f"profile does not map to segments (it maps {self.wire.modules})")
+            raise ArmtrackError("no valid frame was received: check --protocol and the device profile, and that the "
+                                f"device is sending ({r.bytes_read} bytes read, {r.crc_errors} CRC errors)")
+        first = min(self.first_t.values())
+        if self.gap_logs > MAX_GAP_LOGS:
+            self._note(max(self.last_t.values()), f"{self.gap_logs - MAX_GAP_LOGS} more gaps not listed")
+        for mid, n in r.unknown_modules.items():
+            self._note(first, f"{n} frames from unknown module id {mid} were left out")
+        if r.crc_errors or r.resyncs:
+            self._note(first, f"{r.crc_errors} frames failed their CRC; {r.resyncs} resyncs skipped {r.skipped_bytes} bytes")
+        if r.unplugged:
+            self._note(max(self.last_t.values()), f"the device went away: {r.unplugged}")
+        if self.logs:
+            self.logs.sort(key=lambda x: x[0])
+            self.w.write_messages("/armtrack/log", "rcl_interfaces/msg/Log", [m for _, m in self.logs],
+                                  np.array([t for t, _ in self.logs], np.int64))
+        self.w.add_metadata("armtrack.capture", {k: str(v) for k, v in {
+            "frames": sum(m.frames for m in r.modules.values()), "crc_errors": r.crc_errors,
+            "resyncs": r.resyncs, "bytes_read": r.bytes_read}.items()})
+        self.w.add_metadata(PROVENANCE, provenance("capture", arguments or {}, {}))
+        self.w.finish()
+
+
+PROTOCOLS = ("binary", "csv")
+
+
+def make_parser(protocol: str):
+    if protocol == "binary":
+        return FrameParser()
+    if protocol == "csv":
+        return LineParser()
+    raise ArmtrackError(f"unknown protocol {protocol!r}; protocols: {', '.join(PROTOCOLS)}")
 
 
 def capture_file(source, output, wire: WireProfile | None = None, start_ns: int = 0,
-                 arguments: dict | None = None) -> CaptureReport:
+                 arguments: dict | None = None, protocol: str = "binary") -> CaptureReport:
     """Replay recorded bytes (a file, or '-' for stdin) into ``output``."""
     wire = wire or WireProfile.from_device("paper")
     if str(source) != "-" and os.path.isdir(str(source)):
         raise ArmtrackError(f"{source} is a folder; --from-file takes a file of recorded bytes")
-    parser = FrameParser()
-    report = CaptureReport()
+    parser = make_parser(protocol)
+    report = CaptureReport(protocol=protocol)
     frames = Frames.concatenate(read_stream(source, parser, report))
     report.crc_errors, report.resyncs, report.skipped_bytes = parser.crc_errors, parser.resyncs, parser.skipped_bytes
     report.skipped_bytes += parser.pending  # a frame cut off at the end of the recording
-    write_capture(frames, output, wire, report, start_ns, arguments)
+    with atomic_output(output) as f:
+        cw = CaptureWriter(McapWriter(f), wire, report, start_ns)
+        cw.add(frames)
+        cw.finish(arguments)
     return report
 
 
 def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: int = 921600,
-                 duration_s: float | None = None, max_frames: int | None = None, arguments: dict | None = None,
-                 status=None) -> CaptureReport:
-    """Read a serial port until ``duration_s``, ``max_frames``, Ctrl-C or SIGTERM, then write ``output``.
+                 duration_s: float | None = None, max_frames: int | None = None, flush_interval_s: float = 2.0,
+                 reconnect: bool = False, arguments: dict | None = None, status=None,
+                 protocol: str = "binary") -> CaptureReport:
+    """Read a serial port until ``duration_s``, ``max_frames``, Ctrl-C or SIGTERM, writing ``output`` as it goes.
 
-    An unplugged device ends the capture with what was received written, and the report says so.
-    ``status(report_text)`` is called about once a second (the command's live status line).
+    Every ``flush_interval_s`` the frames received are written to the file as chunks and synced to
+    disk, so a crash loses at most that much (``armtrack recover`` rewrites the file's summary).
+    An unplugged device ends the capture with everything received written, or, with
+    ``reconnect``, capture waits for the device to come back and goes on in the same file.
+    ``status(text)`` is called about once a second (the command's live status line).
     """
     import signal
     import time
 
-    try:
-        import serial
-    except ImportError:  # pragma: no cover - pyserial is a dependency
-        raise ArmtrackError("capture from a port needs pyserial: pip install pyserial") from None
+    import serial
+
     wire = wire or WireProfile.from_device("paper")
+
+    def open_port():
+        return serial.Serial(port, baud, timeout=0.05)
+
     try:
-        dev = serial.Serial(port, baud, timeout=0.05)
+        dev = open_port()
     except (serial.SerialException, OSError) as e:
         raise ArmtrackError(f"cannot open {port}: {e}; check the cable, the port name "
                             f"(ls /dev/serial/by-id/) and that no other program holds it") from None
-    parser = FrameParser()
-    report = CaptureReport()
-    parts: list[Frames] = []
+    parser = make_parser(protocol)
+    report = CaptureReport(protocol=protocol)
     stop = {"why": None}
 
     def on_term(signum, frame):
         stop["why"] = "SIGTERM"
 
     previous = signal.signal(signal.SIGTERM, on_term)
-    start_ns = None
+    to_stdout = str(output) == "-"
+    f = sys.stdout.buffer if to_stdout else None
+    cw = None
+    pending: list[Frames] = []
     t_start = time.monotonic()
-    last_status = t_start
+    last_flush = last_status = t_start
     n_frames = 0
-    unplugged = None
     try:
         while stop["why"] is None:
             try:
                 chunk = dev.read(4096)
             except (serial.SerialException, OSError) as e:
-                unplugged = str(e)
-                break
+                if not reconnect:
+                    report.unplugged = str(e)
+                    break
+                dev.close()
+                gone = time.monotonic()
+                while stop["why"] is None:
+                    time.sleep(0.2)
+                    try:
+                        dev = open_port()
+                        break
+                    except (serial.SerialException, OSError):
+                        continue
+                if cw is not None and stop["why"] is None:
+                    cw._note(cw.start_ns + int((time.monotonic() - t_start) * 1e9),
+                             f"the device went away ({e}) and came back after {time.monotonic() - gone:.1f} s")
+                continue
+            now = time.monotonic()
             if chunk:
-                if start_ns is None:
-                    start_ns = time.time_ns()
                 report.bytes_read += len(chunk)
                 frames = parser.feed(chunk)
-                parts.append(frames)
-                n_frames += len(frames)
-            now = time.monotonic()
+                if len(frames):
+                    if cw is None:
+                        if f is None:
+                            try:
+                                f = open(output, "wb")
+                            except OSError as e:
+                                raise ArmtrackError(f"cannot write {output}: {e.strerror}") from None
+                        cw = CaptureWriter(McapWriter(f), wire, report, time.time_ns())
+                    pending.append(frames)
+                    n_frames += len(frames)
+            if cw is not None and pending and now - last_flush >= flush_interval_s:
+                cw.add(Frames.concatenate(pending))
+                pending = []
+                cw.flush()
+                if not to_stdout:
+                    os.fsync(f.fileno())
+                last_flush = now
             if status is not None and now - last_status >= 1.0:
                 status(f"{n_frames} frames, {parser.crc_errors} CRC errors, {parser.resyncs} resyncs, "
                        f"{now - t_start:.0f} s")
@@ -260,11 +354,17 @@ def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: in
         signal.signal(signal.SIGTERM, previous)
         dev.close()
     report.crc_errors, report.resyncs, report.skipped_bytes = parser.crc_errors, parser.resyncs, parser.skipped_bytes
-    frames = Frames.concatenate(parts)
-    if unplugged is not None and not len(frames):
-        raise ArmtrackError(f"{port} went away before any frame arrived ({unplugged}): is the device plugged in "
-                            f"and sending?")
-    write_capture(frames, output, wire, report, start_ns or 0, arguments)
-    if unplugged is not None:
-        report.unplugged = unplugged
+    if cw is None:
+        if report.unplugged:
+            raise ArmtrackError(f"{port} went away before any frame arrived ({report.unplugged}): is the device "
+                                f"plugged in and sending?")
+        raise ArmtrackError(f"no valid frame was received from {port} ({report.bytes_read} bytes read, "
+                            f"{report.crc_errors} CRC errors): check --baud, --protocol and the device profile")
+    try:
+        if pending:
+            cw.add(Frames.concatenate(pending))
+        cw.finish(arguments)
+    finally:
+        if not to_stdout:
+            f.close()
     return report

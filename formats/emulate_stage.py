@@ -20,6 +20,7 @@ from armtrack.wire_profile import WireProfile
 from armtrack.formats.output import atomic_output
 from armtrack.formats.reader import read_mcap
 from armtrack.formats.wire_binary import FLAG_MAG_FRESH, FRAME_SIZE, encode_frames
+from armtrack.formats.wire_csv import encode_lines
 
 
 @dataclass(frozen=True)
@@ -53,8 +54,9 @@ class EmulateReport:
         return text
 
 
-def frame_stream(source, wire: WireProfile) -> tuple[bytes, np.ndarray, np.ndarray, np.ndarray]:
-    """The clean frames of a recording: (bytes, module id (n,), device time s (n,), counts (n, 9))."""
+def frame_fields(source, wire: WireProfile):
+    """The frames' fields of a recording, in send order: module (n,), sequence (n,), t_us (n,),
+    fresh-field flags (n,), counts (n, 9), device time (n,) s."""
     rec = read_mcap(source, lambda t: t.count("/") == 2 and t.split("/")[2] in ("imu", "mag")
                     and not t.startswith("/truth/"))
     parts = []
@@ -86,18 +88,29 @@ def frame_stream(source, wire: WireProfile) -> tuple[bytes, np.ndarray, np.ndarr
     module, t_ns, fresh, counts, seq = module[order], t_ns[order], fresh[order], counts[order], seq[order]
     t_dev = (t_ns - t_ns[0]) / 1e9
     t_us = (np.rint(t_dev * 1e6).astype(np.int64) % 2**32).astype(np.uint32)
-    data = encode_frames(module, seq.astype(np.uint16), t_us, np.where(fresh, FLAG_MAG_FRESH, 0), counts)
-    return data, module, t_dev, counts
+    return module, seq.astype(np.uint16), t_us, np.where(fresh, FLAG_MAG_FRESH, 0).astype(np.uint8), counts, t_dev
+
+
+def frame_stream(source, wire: WireProfile) -> tuple[bytes, np.ndarray, np.ndarray, np.ndarray]:
+    """The clean binary frames of a recording: (bytes, module id (n,), device time s (n,), counts (n, 9))."""
+    module, seq, t_us, flags, counts, t_dev = frame_fields(source, wire)
+    return encode_frames(module, seq, t_us, flags, counts), module, t_dev, counts
 
 
 def emulate(source, output, wire: WireProfile | None = None, faults: Faults | None = None,
-            speed: float | None = None) -> EmulateReport:
+            speed: float | None = None, protocol: str = "binary") -> EmulateReport:
     """Stream ``source`` as frames to ``output`` (a path, '-' or a pty/serial device path).
 
     speed: None as fast as possible; 1.0 real time, 2.0 twice as fast (paced in 10 ms steps).
+    protocol: ``binary`` or ``csv`` (docs/wire.md; CSV has no CRC, so a flipped bit there can
+    go unnoticed).
     """
     wire = wire or WireProfile.from_device("paper")
     faults = faults or Faults()
+    if protocol == "csv":
+        return _emulate_csv(source, output, wire, faults, speed)
+    if protocol != "binary":
+        raise ArmtrackError(f"unknown protocol {protocol!r}; protocols: binary, csv")
     data, module, t_dev, _ = frame_stream(source, wire)
     rng = np.random.default_rng(faults.seed)
     n = len(module)
@@ -138,6 +151,50 @@ def emulate(source, output, wire: WireProfile | None = None, faults: Faults | No
             f.write(payload)
         return report
     _paced(output, payload, starts + FRAME_SIZE, t_dev[kept], speed)
+    return report
+
+
+def _emulate_csv(source, output, wire: WireProfile, faults: Faults, speed: float | None) -> EmulateReport:
+    """The CSV protocol: lines dropped, junk lines between them, a disconnect; bit flips in a line."""
+    module, seq, t_us, _, counts, t_dev = frame_fields(source, wire)
+    rng = np.random.default_rng(faults.seed)
+    n = len(module)
+    keep = rng.random(n) >= faults.drop_rate
+    report = EmulateReport()
+    before = np.ones(n, bool) if faults.disconnect_s is None else t_dev < faults.disconnect_s
+    report.dropped = int((~keep & before).sum())
+    keep &= before
+    if faults.disconnect_s is not None:
+        report.disconnected_at_s = float(faults.disconnect_s)
+    kept = np.flatnonzero(keep)
+    lines = encode_lines(module[kept], seq[kept], t_us[kept], counts[kept]).split(b"\n")[:-1]
+    flip = rng.random(len(kept)) < faults.bit_flip_rate
+    junk = rng.random(len(kept)) < faults.junk_rate
+    report.corrupted = int(flip.sum())
+    out = []
+    for i in np.flatnonzero(flip | junk):  # only the faulty lines, a small fraction, are touched one by one
+        line = bytearray(lines[i])
+        if flip[i]:
+            pos = rng.integers(0, len(line))
+            line[pos] ^= 1 << int(rng.integers(0, 8))
+            line = line.replace(b"\n", b"?")
+        lines[i] = bytes(line)
+        if junk[i]:
+            garbage = rng.integers(32, 127, rng.integers(1, 41)).astype(np.uint8).tobytes()
+            lines[i] += b"\n" + garbage
+            report.junk_bytes += len(garbage) + 1
+    for mid, seg in wire.modules.items():
+        if (module == mid).any():
+            report.frames[seg] = int(((module[kept] == mid) & ~flip).sum())
+    payload = b"\n".join(lines) + b"\n"
+    out.append(payload)
+    report.bytes_sent = len(payload)
+    if speed is None:
+        with atomic_output(output) if not _is_device(output) else open(output, "wb", buffering=0) as f:
+            f.write(payload)
+        return report
+    ends = np.cumsum([len(x) + 1 for x in lines])
+    _paced(output, payload, ends, t_dev[kept], speed)
     return report
 
 

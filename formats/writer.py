@@ -92,6 +92,12 @@ class McapWriter:
         self._attachments: list[tuple[int, int, str, str, bytes]] = []
         self._finished = False
         self._chunk_count = 0
+        # incremental writing (flush): what is on the stream already
+        self._started = False
+        self._written_schemas = 0
+        self._written_channels: set[str] = set()
+        self._chunk_indexes: list[bytes] = []
+        self._stats = (0, 0, 0, {})
 
     # --- declaring channels ---------------------------------------------------------------
 
@@ -119,6 +125,17 @@ class McapWriter:
         cid = max((c.id for c in self._channels.values()), default=0) + 1
         ch = _Channel(cid, sid, topic, message_encoding, dict(metadata or {}))
         self._channels[topic] = ch
+        return ch.id
+
+    def _topic_channel(self, topic: str, type_name: str) -> int:
+        """The channel of a topic of a known type: declared on first use; later batches of the same
+        topic (written between flushes, or all at once) join it."""
+        ch = self._channels.get(topic)
+        if ch is None:
+            return self.add_channel(topic, type_name, schema_data=schema_text(type_name).encode())
+        schema = next((sid for (name, _, _), sid in self._schemas.items() if name == type_name), None)
+        if schema != ch.schema_id:
+            raise ValueError(f"topic {topic} is written with two types")
         return ch.id
 
     # --- adding messages ------------------------------------------------------------------
@@ -173,7 +190,7 @@ class McapWriter:
         log_time = np.asarray(log_time, np.int64)
         if log_time.shape != (n,):
             raise ValueError(f"topic {topic}: log_time must have shape ({n},)")
-        cid = self.add_channel(topic, type_name, schema_data=schema_text(type_name).encode())
+        cid = self._topic_channel(topic, type_name)
         if n:
             self._sources.append(_Source(cid, log_time, log_time, np.arange(n, dtype=np.uint32),
                                          layout=layout, plan=plan))
@@ -183,7 +200,7 @@ class McapWriter:
         type_name = normalize_type_name(type_name)
         defs = message_defs(type_name)
         payloads = [encode_message(defs, type_name, m) for m in messages]
-        cid = self.add_channel(topic, type_name, schema_data=schema_text(type_name).encode())
+        cid = self._topic_channel(topic, type_name)
         self.write_block(cid, MessageBlock.from_payloads(payloads, log_time))
 
     def copy_recording(self, rec, skip_topics=(), skip_attachments=()) -> None:
@@ -239,23 +256,49 @@ class McapWriter:
 
     # --- writing --------------------------------------------------------------------------
 
+    def _write_head(self) -> None:
+        """The magic, the header (once), and every schema and channel not yet on the stream."""
+        out = self._out
+        if not self._started:
+            out.write(R.MAGIC)
+            out.write(R.record(R.OP_HEADER, R.pack_string(self._profile) + R.pack_string(f"armtrack {__version__}")))
+            self._started = True
+        for sch in self._schema_records[self._written_schemas:]:
+            out.write(self._schema_record(*sch))
+        self._written_schemas = len(self._schema_records)
+        for topic, c in self._channels.items():
+            if topic not in self._written_channels:
+                out.write(self._channel_record(c))
+                self._written_channels.add(topic)
+
+    def flush(self) -> None:
+        """Write the messages added so far as chunks, now, and flush the stream.
+
+        For long recordings written as they arrive (capture): after a crash, every flushed
+        chunk is in the file, and ``armtrack recover`` rewrites it with a summary. Topics may
+        be added between flushes; their schema and channel records go before their first chunk.
+        """
+        if self._finished:
+            raise RuntimeError("flush() after finish()")
+        self._write_head()
+        verbatim_indexes, verbatim_stats = self._write_verbatim()
+        self._verbatim = []
+        chunk_indexes, stats = self._write_chunks()
+        self._sources = []
+        self._chunk_indexes += verbatim_indexes + chunk_indexes
+        self._stats = _merge_stats(self._stats, _merge_stats(verbatim_stats, stats))
+        self._out.stream.flush()
+
     def finish(self) -> None:
-        """Write the whole file. The writer cannot be used afterwards."""
+        """Write the whole file (what is left of it, after flushes). The writer cannot be used afterwards."""
         if self._finished:
             raise RuntimeError("finish() called twice")
+        self.flush()
         self._finished = True
         out = self._out
-        out.write(R.MAGIC)
-        out.write(R.record(R.OP_HEADER, R.pack_string(self._profile) + R.pack_string(f"armtrack {__version__}")))
         schema_recs = [self._schema_record(*s) for s in self._schema_records]
         channel_recs = [self._channel_record(c) for c in self._channels.values()]
-        for rec in schema_recs + channel_recs:
-            out.write(rec)
-
-        verbatim_indexes, verbatim_stats = self._write_verbatim()
-        chunk_indexes, stats = self._write_chunks()
-        chunk_indexes = verbatim_indexes + chunk_indexes
-        stats = _merge_stats(verbatim_stats, stats)
+        chunk_indexes, stats = self._chunk_indexes, self._stats
 
         metadata_index = []
         for name, values in self._metadata:

@@ -187,3 +187,116 @@ def test_live_capture_stops_at_max_frames_and_reports_an_unplugged_device(simula
     assert b"the device went away" in err and b"everything received until then is in the file" in err
     rec = read_mcap(out, None)
     assert len(rec.topic("/upper_arm/imu")) + len(rec.topic("/forearm/imu")) == 600
+
+
+def test_kill_9_then_recover_loses_at_most_the_flush_interval(simulated, tmp_path, runner, cli):
+    data, module, _, _ = frame_stream(simulated / "sim.mcap", WireProfile.from_device("paper"))
+    rate = 200  # frames per second, both modules
+    master, slave, proc, out = _capture_on_pty(tmp_path, "--flush-interval", "0.5")
+    sent = 0
+    try:
+        t0 = time.monotonic()
+        while sent < 800:  # 4 s
+            os.write(master, data[sent * FRAME_SIZE:(sent + 20) * FRAME_SIZE])
+            sent += 20
+            delay = t0 + sent / rate - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        proc.kill()  # SIGKILL: no chance to finish the file
+        proc.wait(timeout=30)
+    finally:
+        os.close(master)
+        os.close(slave)
+    with pytest.raises(Exception):
+        read_mcap(out, None)  # no summary, no footer
+    fixed = tmp_path / "fixed.mcap"
+    r = runner.invoke(cli, ["recover", str(out), "-o", str(fixed)])
+    assert r.exit_code == 0, r.output
+    rec = read_mcap(fixed, None)
+    got = len(rec.topic("/upper_arm/imu")) + len(rec.topic("/forearm/imu"))
+    assert sent - (0.5 + 0.3) * rate <= got <= sent
+    imu = rec.topic("/upper_arm/imu")
+    np.testing.assert_array_equal(np.diff(imu.t), 10_000_000)  # the frames kept are whole and in order
+
+
+def test_reconnect_continues_in_the_same_file(simulated, tmp_path):
+    data, _, _, _ = frame_stream(simulated / "sim.mcap", WireProfile.from_device("paper"))
+    link = tmp_path / "device"
+    m1, s1 = os.openpty()
+    os.symlink(os.ttyname(s1), link)
+    out = tmp_path / "re.mcap"
+    proc = subprocess.Popen(["armtrack", "capture", "--port", str(link), "--reconnect", "--flush-interval", "0.5",
+                             "-o", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
+    try:
+        time.sleep(1.5)
+        _write_paced(m1, data[: FRAME_SIZE * 400])
+        time.sleep(0.5)
+        os.close(s1)
+        os.close(m1)  # unplugged
+        time.sleep(1.0)
+        m2, s2 = os.openpty()  # plugged in again, under the same name
+        os.unlink(link)
+        os.symlink(os.ttyname(s2), link)
+        time.sleep(1.5)
+        _write_paced(m2, data[FRAME_SIZE * 400: FRAME_SIZE * 800])
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        os.close(m2)
+        os.close(s2)
+    except BaseException:
+        proc.kill()
+        raise
+    assert proc.returncode == 0, err.decode()
+    rec = read_mcap(out, None)
+    assert len(rec.topic("/upper_arm/imu")) + len(rec.topic("/forearm/imu")) == 800
+    logs = np.atleast_1d(rec.topic("/armtrack/log").strings["msg"]).tolist()
+    assert any("and came back after" in m for m in logs), logs
+
+
+# --- the CSV line protocol ----------------------------------------------------------------------------------
+
+
+def test_csv_protocol_round_trip_and_junk_lines(simulated, tmp_path, runner, cli):
+    from armtrack.formats.capture_stage import capture_file
+
+    d = simulated
+    r = runner.invoke(cli, ["emulate", str(d / "sim.mcap"), "--protocol", "csv", "-o", str(tmp_path / "clean.txt")])
+    assert r.exit_code == 0
+    first = (tmp_path / "clean.txt").read_text().splitlines()[0].split(",")
+    assert len(first) == 12 and first[:3] == ["1", "0", "0"]
+    got = capture_file(tmp_path / "clean.txt", tmp_path / "clean.mcap", protocol="csv")
+    assert got.crc_errors == 0 and {m.frames for m in got.modules.values()} == {1000}
+    src, cap = read_mcap(d / "sim.mcap", None), read_mcap(tmp_path / "clean.mcap", None)
+    for seg in ("upper_arm", "forearm"):
+        np.testing.assert_array_equal(cap.topic(f"/{seg}/imu")["angular_velocity"],
+                                      src.topic(f"/{seg}/imu")["angular_velocity"])
+    sent = emulate(d / "sim.mcap", tmp_path / "bad.txt", faults=Faults(junk_rate=0.05, drop_rate=0.02, seed=5),
+                   protocol="csv")
+    got = capture_file(tmp_path / "bad.txt", tmp_path / "bad.mcap", protocol="csv")
+    assert {seg: m.frames for seg, m in got.modules.items()} == sent.frames
+    assert sum(m.lost for m in got.modules.values()) == sent.dropped
+    assert got.crc_errors > 50 and "lines that did not parse" in got.to_text()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=2000), st.integers(1, 50))
+def test_no_byte_stream_crashes_the_line_parser(data, chunk):
+    from armtrack.formats.wire_csv import LineParser
+
+    p = LineParser()
+    n = sum(len(p.feed(data[i:i + chunk])) for i in range(0, len(data), chunk))
+    assert n >= 0 and p.skipped_bytes + p.pending <= len(data)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.text(alphabet="abc ,-;xyz", max_size=30), min_size=1, max_size=10))
+def test_valid_lines_between_garbage_lines_are_all_found(garbage):
+    from armtrack.formats.wire_csv import LineParser, encode_lines
+
+    n = len(garbage)
+    counts = np.random.default_rng(n).integers(-32768, 32768, (n, 9))
+    good = encode_lines(np.ones(n, int), np.arange(n), np.arange(n) * 10, counts).split(b"\n")[:-1]
+    stream = b"".join(g.encode() + b"\n" + line + b"\n" for g, line in zip(garbage, good))
+    frames = LineParser().feed(stream)
+    np.testing.assert_array_equal(frames.counts, counts)
