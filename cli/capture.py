@@ -23,12 +23,14 @@ from armtrack.formats.capture_stage import PROTOCOLS, capture_file, capture_port
 @click.option("--flush-interval", type=float, default=2.0, show_default=True,
               help="Seconds between writes to disk (port): a crash loses at most this much.")
 @click.option("--reconnect", is_flag=True, help="When the device goes away, wait for it and go on in the same file.")
+@click.option("--split-size", type=float, metavar="MB", help="Start a new numbered file after this many megabytes.")
+@click.option("--split-duration", type=float, metavar="S", help="Start a new numbered file after this many seconds.")
 @click.option("--start-time", type=float, help="Replay: the first frame's time, Unix seconds (default 0).")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
               help="Output MCAP file (- for stdout).")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
-def command(port, baud, from_file, protocol, profile, duration, max_frames, flush_interval, reconnect, start_time,
-            output, quiet) -> None:
+def command(port, baud, from_file, protocol, profile, duration, max_frames, flush_interval, reconnect, split_size,
+            split_duration, start_time, output, quiet) -> None:
     """Frames from the two sensor modules, split into /<segment>/imu and /<segment>/mag.
 
     \b
@@ -39,16 +41,19 @@ def command(port, baud, from_file, protocol, profile, duration, max_frames, flus
     if (port is None) == (from_file is None):
         raise ArmtrackError("give either --port (a live device) or --from-file (recorded bytes)")
     wire = WireProfile.from_device(profile)
+    if (split_size is not None and split_size <= 0) or (split_duration is not None and split_duration <= 0):
+        raise ArmtrackError("--split-size and --split-duration must be positive")
+    split = {"split_bytes": None if split_size is None else int(split_size * 1e6), "split_s": split_duration}
     args = {"port": port, "from_file": from_file, "protocol": protocol, "profile": profile}
     if from_file is not None:
         report = capture_file(from_file, output, wire, start_ns=int(round((start_time or 0) * 1e9)), arguments=args,
-                              protocol=protocol)
+                              protocol=protocol, **split)
     else:
         progress = Progress("capture", quiet)
         if flush_interval <= 0:
             raise ArmtrackError("--flush-interval must be positive (seconds)")
         report = capture_port(port, output, wire, baud=baud, duration_s=duration, max_frames=max_frames,
                               flush_interval_s=flush_interval, reconnect=reconnect, arguments=args, status=progress,
-                              protocol=protocol)
+                              protocol=protocol, **split)
     if not quiet:
         click.echo(report.to_text(), err=True)

@@ -15,6 +15,7 @@ dropped. A live capture writes its file as it goes (:class:`CaptureWriter`, flus
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 from dataclasses import dataclass, field
@@ -70,33 +71,6 @@ class CaptureReport:
         return "\n".join(lines)
 
 
-def read_stream(source, parser: FrameParser, report: CaptureReport) -> list[Frames]:
-    """Every frame of a file or stdin ('-'), read in chunks."""
-    if str(source) == "-":
-        f = sys.stdin.buffer
-        close = False
-    else:
-        try:
-            f = open(source, "rb")
-        except FileNotFoundError:
-            raise ArmtrackError(f"{source} does not exist") from None
-        except OSError as e:
-            raise ArmtrackError(f"cannot read {source}: {e.strerror}") from None
-        close = True
-    parts = []
-    try:
-        while True:
-            chunk = f.read(READ_SIZE)
-            if not chunk:
-                break
-            report.bytes_read += len(chunk)
-            parts.append(parser.feed(chunk))
-    finally:
-        if close:
-            f.close()
-    return parts
-
-
 class _Counter:
     """A counter that wraps at ``modulus``, unwrapped across batches (each step the forward one)."""
 
@@ -123,14 +97,20 @@ def _log(t_ns: int, msg: str, level: int = 30) -> dict:
 
 
 class CaptureWriter:
-    """Frames to topics, batch after batch, with the state that spans batches (counters, gaps).
+    """Frames to topics, batch after batch, with the state that spans batches (counters, gaps),
+    into ``output`` or, with a split size or duration, into numbered parts (``raw_000.mcap``, ...).
 
-    ``add(frames)`` converts a batch and hands it to the MCAP writer; ``flush()`` puts what was
-    added on disk (chunks); ``finish()`` writes the log, the metadata and the summary.
+    ``add(frames)`` converts a batch; ``flush()`` puts what was added on disk (chunks, synced) and
+    starts a new part when the current one is full; ``finish()`` writes the log, the metadata and
+    the summary of the last part; ``abort()`` removes every part written (a capture that failed).
     """
 
-    def __init__(self, writer: McapWriter, wire: WireProfile, report: CaptureReport, start_ns: int = 0):
-        self.w, self.wire, self.report, self.start_ns = writer, wire, report, int(start_ns)
+    def __init__(self, output, wire: WireProfile, report: CaptureReport, start_ns: int = 0,
+                 split_bytes: int | None = None, split_s: float | None = None, stream=None):
+        if (split_bytes or split_s) and str(output) == "-":
+            raise ArmtrackError("--split-size and --split-duration need a file name, not stdout")
+        self.output, self.wire, self.report, self.start_ns = output, wire, report, int(start_ns)
+        self.split_bytes, self.split_s = split_bytes, split_s
         self.seq = {mid: _Counter(1 << 16) for mid in wire.modules}
         self.clock = {mid: _Counter(1 << 32) for mid in wire.modules}
         self.last_seq: dict[int, int] = {}
@@ -138,6 +118,42 @@ class CaptureWriter:
         self.first_t: dict[int, int] = {}
         self.logs: list[tuple[int, dict]] = []
         self.gap_logs = 0
+        self.w: McapWriter | None = None
+        self._file = None
+        self._part_start_t: int | None = None
+        self.parts: list[str] = []
+        self.arguments: dict = {}
+        self._stream = stream  # an open binary stream to write to (not ours to close), or None
+        self._rotate = False  # the current part is full: the next frames start a new one
+
+    def _part_path(self) -> str:
+        if not (self.split_bytes or self.split_s):
+            return str(self.output)
+        stem, ext = os.path.splitext(str(self.output))
+        return f"{stem}_{len(self.parts):03d}{ext or '.mcap'}"
+
+    def _owns_file(self) -> bool:
+        return self._file is not None and self._file is not self._stream and self._file is not sys.stdout.buffer
+
+    def _writer(self) -> McapWriter:
+        if self._rotate and self.w is not None:
+            self._close_part()
+        self._rotate = False
+        if self.w is None:
+            if self._stream is not None:
+                self._file = self._stream
+            elif str(self.output) == "-":
+                self._file = sys.stdout.buffer
+            else:
+                path = self._part_path()
+                try:
+                    self._file = open(path, "wb")
+                except OSError as e:
+                    raise ArmtrackError(f"cannot write {path}: {e.strerror}") from None
+                self.parts.append(path)
+            self.w = McapWriter(self._file)
+            self._part_start_t = None
+        return self.w
 
     def _note(self, t_ns: int, msg: str) -> None:
         self.logs.append((int(t_ns), _log(int(t_ns), msg)))
@@ -161,6 +177,7 @@ class CaptureWriter:
         seq, t_us, flags, counts = seq[keep], t_us[keep], flags[keep], counts[keep]
         if not len(seq):
             return
+        w = self._writer()  # before any log line of these frames: they belong to this part
         t_ns = self.start_ns + t_us * 1000
         last_t = self.last_t.get(mid)
         if np.any(np.diff(np.r_[-np.inf if last_t is None else last_t, t_ns]) <= 0):
@@ -183,24 +200,54 @@ class CaptureWriter:
         self.first_t.setdefault(mid, int(t_ns[0]))
         self.last_seq[mid], self.last_t[mid] = int(seq[-1]), int(t_ns[-1])
         m.duration_s = (self.last_t[mid] - self.first_t[mid]) / 1e9
+        if self._part_start_t is None:
+            self._part_start_t = int(t_ns[0])
         cov = np.zeros((len(t_ns), 9))
         cov[:, 0] = -1.0  # sensor_msgs/Imu: no orientation estimate in raw data
-        self.w.write_topic(f"/{seg}/imu", "sensor_msgs/msg/Imu",
-                           {"t": t_ns, "angular_velocity": gyro, "linear_acceleration": acc,
-                            "orientation_covariance": cov}, frame_id=seg)
+        w.write_topic(f"/{seg}/imu", "sensor_msgs/msg/Imu",
+                      {"t": t_ns, "angular_velocity": gyro, "linear_acceleration": acc,
+                       "orientation_covariance": cov}, frame_id=seg)
         fresh = (flags & FLAG_MAG_FRESH) != 0
         if fresh.any():
-            self.w.write_topic(f"/{seg}/mag", "sensor_msgs/msg/MagneticField",
-                               {"t": t_ns[fresh], "magnetic_field": mag[fresh]}, frame_id=seg)
+            w.write_topic(f"/{seg}/mag", "sensor_msgs/msg/MagneticField",
+                          {"t": t_ns[fresh], "magnetic_field": mag[fresh]}, frame_id=seg)
         if saturated.any():
-            self.w.write_topic(f"/{seg}/imu/saturated", "armtrack_msgs/msg/BoolStamped",
-                               {"t": t_ns[saturated], "data": saturated[saturated]}, frame_id=seg)
+            w.write_topic(f"/{seg}/imu/saturated", "armtrack_msgs/msg/BoolStamped",
+                          {"t": t_ns[saturated], "data": saturated[saturated]}, frame_id=seg)
 
-    def flush(self) -> None:
+    def flush(self, sync: bool = True) -> None:
+        """What was added, on disk; a new part next when this one is full."""
+        if self.w is None:
+            return
         self.w.flush()
+        if sync and self._owns_file():
+            os.fsync(self._file.fileno())
+        full = self.split_bytes is not None and self.w._out.pos >= self.split_bytes
+        if self.split_s is not None and self._part_start_t is not None and self.last_t:
+            full |= (max(self.last_t.values()) - self._part_start_t) / 1e9 >= self.split_s
+        self._rotate |= full
+
+    def _close_part(self) -> None:
+        r = self.report
+        if self.logs:
+            self.logs.sort(key=lambda x: x[0])
+            self.w.write_messages("/armtrack/log", "rcl_interfaces/msg/Log", [m for _, m in self.logs],
+                                  np.array([t for t, _ in self.logs], np.int64))
+            self.logs = []
+        self.w.add_metadata("armtrack.capture", {k: str(v) for k, v in {
+            "frames": sum(m.frames for m in r.modules.values()), "crc_errors": r.crc_errors,
+            "resyncs": r.resyncs, "bytes_read": r.bytes_read, "part": len(self.parts) - 1}.items()})
+        self.w.add_metadata(PROVENANCE, provenance("capture", self.arguments, {}))
+        self.w.finish()
+        if self._owns_file():
+            self._file.close()
+        else:
+            self._file.flush()
+        self.w = self._file = None
 
     def finish(self, arguments: dict | None = None) -> None:
         r = self.report
+        self.arguments = arguments or {}
         if not r.modules or not any(m.frames for m in r.modules.values()):
             if r.unknown_modules:
                 raise ArmtrackError(f"frames came only from module ids {sorted(r.unknown_modules)}, which the device "
@@ -208,23 +255,26 @@ class CaptureWriter:
             raise ArmtrackError("no valid frame was received: check --protocol and the device profile, and that the "
                                 f"device is sending ({r.bytes_read} bytes read, {r.crc_errors} CRC errors)")
         first = min(self.first_t.values())
+        last = max(self.last_t.values())
         if self.gap_logs > MAX_GAP_LOGS:
-            self._note(max(self.last_t.values()), f"{self.gap_logs - MAX_GAP_LOGS} more gaps not listed")
+            self._note(last, f"{self.gap_logs - MAX_GAP_LOGS} more gaps not listed")
         for mid, n in r.unknown_modules.items():
             self._note(first, f"{n} frames from unknown module id {mid} were left out")
         if r.crc_errors or r.resyncs:
-            self._note(first, f"{r.crc_errors} frames failed their CRC; {r.resyncs} resyncs skipped {r.skipped_bytes} bytes")
+            self._note(last, f"{r.crc_errors} frames failed their check; {r.resyncs} resyncs skipped {r.skipped_bytes} bytes")
         if r.unplugged:
-            self._note(max(self.last_t.values()), f"the device went away: {r.unplugged}")
-        if self.logs:
-            self.logs.sort(key=lambda x: x[0])
-            self.w.write_messages("/armtrack/log", "rcl_interfaces/msg/Log", [m for _, m in self.logs],
-                                  np.array([t for t, _ in self.logs], np.int64))
-        self.w.add_metadata("armtrack.capture", {k: str(v) for k, v in {
-            "frames": sum(m.frames for m in r.modules.values()), "crc_errors": r.crc_errors,
-            "resyncs": r.resyncs, "bytes_read": r.bytes_read}.items()})
-        self.w.add_metadata(PROVENANCE, provenance("capture", arguments or {}, {}))
-        self.w.finish()
+            self._note(last, f"the device went away: {r.unplugged}")
+        self._rotate = False  # a full last part takes the final log lines all the same
+        self._writer()
+        self._close_part()
+
+    def abort(self) -> None:
+        """Close and remove every part written: nothing half-written is left."""
+        if self._owns_file():
+            self._file.close()
+        for path in self.parts:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(path)
 
 
 PROTOCOLS = ("binary", "csv")
@@ -239,27 +289,71 @@ def make_parser(protocol: str):
 
 
 def capture_file(source, output, wire: WireProfile | None = None, start_ns: int = 0,
-                 arguments: dict | None = None, protocol: str = "binary") -> CaptureReport:
-    """Replay recorded bytes (a file, or '-' for stdin) into ``output``."""
+                 arguments: dict | None = None, protocol: str = "binary", split_bytes: int | None = None,
+                 split_s: float | None = None) -> CaptureReport:
+    """Replay recorded bytes (a file, or '-' for stdin) into ``output`` (parts with a split)."""
     wire = wire or WireProfile.from_device("paper")
     if str(source) != "-" and os.path.isdir(str(source)):
         raise ArmtrackError(f"{source} is a folder; --from-file takes a file of recorded bytes")
     parser = make_parser(protocol)
     report = CaptureReport(protocol=protocol)
-    frames = Frames.concatenate(read_stream(source, parser, report))
+    if str(source) == "-":
+        f, close = sys.stdin.buffer, False
+    else:
+        try:
+            f, close = open(source, "rb"), True
+        except FileNotFoundError:
+            raise ArmtrackError(f"{source} does not exist") from None
+        except OSError as e:
+            raise ArmtrackError(f"cannot read {source}: {e.strerror}") from None
+    if str(output) == "-" or split_bytes or split_s:
+        cw = CaptureWriter(output, wire, report, start_ns, split_bytes, split_s)
+        try:
+            _replay(f, parser, report, cw, arguments)
+        except BaseException:
+            cw.abort()
+            raise
+        finally:
+            if close:
+                f.close()
+        return report
+    with atomic_output(output) as out:  # one file: it appears complete or not at all
+        cw = CaptureWriter(output, wire, report, start_ns, stream=out)
+        try:
+            _replay(f, parser, report, cw, arguments)
+        finally:
+            if close:
+                f.close()
+    return report
+
+
+def _replay(f, parser, report: CaptureReport, cw: CaptureWriter, arguments) -> None:
+    """Read, parse and add in chunks (memory stays bounded), flushing every few megabytes."""
+    since_flush = 0
+    # with a split, parts are cut at flushes: flush every small read, so a part ends close to its limit
+    size = 4096 if (cw.split_bytes or cw.split_s) else READ_SIZE
+    while True:
+        chunk = f.read(size)
+        if not chunk:
+            break
+        report.bytes_read += len(chunk)
+        frames = parser.feed(chunk)
+        if len(frames):
+            cw.add(frames)
+        since_flush += len(chunk)
+        if since_flush >= 64 * READ_SIZE or cw.split_bytes or cw.split_s:  # parts are cut at flushes
+            cw.flush(sync=False)
+            since_flush = 0
     report.crc_errors, report.resyncs, report.skipped_bytes = parser.crc_errors, parser.resyncs, parser.skipped_bytes
     report.skipped_bytes += parser.pending  # a frame cut off at the end of the recording
-    with atomic_output(output) as f:
-        cw = CaptureWriter(McapWriter(f), wire, report, start_ns)
-        cw.add(frames)
-        cw.finish(arguments)
-    return report
+    cw.finish(arguments)
 
 
 def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: int = 921600,
                  duration_s: float | None = None, max_frames: int | None = None, flush_interval_s: float = 2.0,
                  reconnect: bool = False, arguments: dict | None = None, status=None,
-                 protocol: str = "binary") -> CaptureReport:
+                 protocol: str = "binary", split_bytes: int | None = None,
+                 split_s: float | None = None) -> CaptureReport:
     """Read a serial port until ``duration_s``, ``max_frames``, Ctrl-C or SIGTERM, writing ``output`` as it goes.
 
     Every ``flush_interval_s`` the frames received are written to the file as chunks and synced to
@@ -291,8 +385,6 @@ def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: in
         stop["why"] = "SIGTERM"
 
     previous = signal.signal(signal.SIGTERM, on_term)
-    to_stdout = str(output) == "-"
-    f = sys.stdout.buffer if to_stdout else None
     cw = None
     pending: list[Frames] = []
     t_start = time.monotonic()
@@ -325,20 +417,13 @@ def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: in
                 frames = parser.feed(chunk)
                 if len(frames):
                     if cw is None:
-                        if f is None:
-                            try:
-                                f = open(output, "wb")
-                            except OSError as e:
-                                raise ArmtrackError(f"cannot write {output}: {e.strerror}") from None
-                        cw = CaptureWriter(McapWriter(f), wire, report, time.time_ns())
+                        cw = CaptureWriter(output, wire, report, time.time_ns(), split_bytes, split_s)
                     pending.append(frames)
                     n_frames += len(frames)
             if cw is not None and pending and now - last_flush >= flush_interval_s:
                 cw.add(Frames.concatenate(pending))
                 pending = []
                 cw.flush()
-                if not to_stdout:
-                    os.fsync(f.fileno())
                 last_flush = now
             if status is not None and now - last_status >= 1.0:
                 status(f"{n_frames} frames, {parser.crc_errors} CRC errors, {parser.resyncs} resyncs, "
@@ -360,11 +445,7 @@ def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: in
                                 f"plugged in and sending?")
         raise ArmtrackError(f"no valid frame was received from {port} ({report.bytes_read} bytes read, "
                             f"{report.crc_errors} CRC errors): check --baud, --protocol and the device profile")
-    try:
-        if pending:
-            cw.add(Frames.concatenate(pending))
-        cw.finish(arguments)
-    finally:
-        if not to_stdout:
-            f.close()
+    if pending:
+        cw.add(Frames.concatenate(pending))
+    cw.finish(arguments)
     return report

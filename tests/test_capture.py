@@ -300,3 +300,27 @@ def test_valid_lines_between_garbage_lines_are_all_found(garbage):
     stream = b"".join(g.encode() + b"\n" + line + b"\n" for g, line in zip(garbage, good))
     frames = LineParser().feed(stream)
     np.testing.assert_array_equal(frames.counts, counts)
+
+
+def test_split_by_duration_and_size_loses_nothing(simulated, tmp_path, runner, cli):
+    d = simulated
+    runner.invoke(cli, ["emulate", str(d / "sim.mcap"), "-o", str(tmp_path / "clean.bin")])
+    r = runner.invoke(cli, ["capture", "--from-file", str(tmp_path / "clean.bin"), "--split-duration", "3",
+                            "-q", "-o", str(tmp_path / "part.mcap")])
+    assert r.exit_code == 0, r.output
+    parts = sorted(tmp_path.glob("part_*.mcap"))
+    assert len(parts) >= 3 and parts[0].name == "part_000.mcap"
+    recs = [read_mcap(p, None) for p in parts]
+    for r_ in recs[:-1]:  # a part ends at the first flush past its limit
+        t_part = r_.topic("/upper_arm/imu").t
+        assert 3.0 <= (t_part[-1] - t_part[0]) / 1e9 < 4.0
+    t = np.concatenate([r_.topic("/forearm/imu").t for r_ in recs])
+    np.testing.assert_array_equal(np.diff(t), 10_000_000)  # every frame, once, in order
+    assert len(t) == 1000
+    r = runner.invoke(cli, ["capture", "--from-file", str(tmp_path / "clean.bin"), "--split-size", "0.02",
+                            "-q", "-o", str(tmp_path / "size.mcap")])
+    assert r.exit_code == 0
+    sizes = sorted(tmp_path.glob("size_*.mcap"))
+    assert len(sizes) >= 3 and sum(len(read_mcap(p, None).topic("/upper_arm/imu")) for p in sizes) == 1000
+    r = runner.invoke(cli, ["capture", "--from-file", str(tmp_path / "clean.bin"), "--split-size", "1", "-o", "-"])
+    assert r.exit_code == 1 and "need a file name, not stdout" in r.stderr
