@@ -7,7 +7,8 @@ rail) and ``/armtrack/log`` (each sequence gap, unknown module, and a summary of
 
 Time: the device's microsecond clock is unwrapped per module (it wraps after 71.6 min) and the
 header stamps are ``start + device time``; ``start`` is the host clock when the first frame
-arrived (a live port) or ``start_ns`` (0 for a replayed file unless given). Sequence numbers are
+arrived (a live port, with the drift of the device's clock against the host's estimated as frames
+arrive: :mod:`armtrack.host_clock`) or ``start_ns`` (0 for a replayed file unless given). Sequence numbers are
 unwrapped per module; a jump of k means k - 1 frames were lost, a repeat is a duplicate and
 dropped. A live capture writes its file as it goes (:class:`CaptureWriter`, flushed every
 ``flush_interval_s``); a replay writes it at the end, atomically.
@@ -23,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from armtrack.errors import ArmtrackError
+from armtrack.host_clock import HostClock
 from armtrack.wire_profile import FULL_SCALE, WireProfile
 from armtrack.formats.output import atomic_output
 from armtrack.formats.provenance import PROVENANCE, provenance
@@ -106,7 +108,8 @@ class CaptureWriter:
     """
 
     def __init__(self, output, wire: WireProfile, report: CaptureReport, start_ns: int = 0,
-                 split_bytes: int | None = None, split_s: float | None = None, stream=None):
+                 split_bytes: int | None = None, split_s: float | None = None, stream=None,
+                 host_clocks: dict | None = None):
         if (split_bytes or split_s) and str(output) == "-":
             raise ArmtrackError("--split-size and --split-duration need a file name, not stdout")
         self.output, self.wire, self.report, self.start_ns = output, wire, report, int(start_ns)
@@ -125,6 +128,8 @@ class CaptureWriter:
         self.arguments: dict = {}
         self._stream = stream  # an open binary stream to write to (not ours to close), or None
         self._rotate = False  # the current part is full: the next frames start a new one
+        # live: per module id a HostClock (device time to host time); replay: start_ns + device time
+        self.host_clocks = host_clocks
 
     def _part_path(self) -> str:
         if not (self.split_bytes or self.split_s):
@@ -178,7 +183,10 @@ class CaptureWriter:
         if not len(seq):
             return
         w = self._writer()  # before any log line of these frames: they belong to this part
-        t_ns = self.start_ns + t_us * 1000
+        if self.host_clocks is not None:
+            t_ns = self.host_clocks[mid].map(t_us / 1e6)
+        else:
+            t_ns = self.start_ns + t_us * 1000
         last_t = self.last_t.get(mid)
         if np.any(np.diff(np.r_[-np.inf if last_t is None else last_t, t_ns]) <= 0):
             # a device clock that went back: keep every frame, in arrival order, stamps made increasing
@@ -387,6 +395,8 @@ def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: in
     previous = signal.signal(signal.SIGTERM, on_term)
     cw = None
     pending: list[Frames] = []
+    host_clocks = {mid: HostClock() for mid in wire.modules}
+    device_clock = {mid: _Counter(1 << 32) for mid in wire.modules}  # the device times the clocks see
     t_start = time.monotonic()
     last_flush = last_status = t_start
     n_frames = 0
@@ -416,8 +426,14 @@ def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: in
                 report.bytes_read += len(chunk)
                 frames = parser.feed(chunk)
                 if len(frames):
+                    arrived = time.time_ns()
+                    for mid in host_clocks:
+                        sel = frames.module == mid
+                        if sel.any():
+                            host_clocks[mid].observe(device_clock[mid].unwrap(frames.t_us[sel])[-1] / 1e6, arrived)
                     if cw is None:
-                        cw = CaptureWriter(output, wire, report, time.time_ns(), split_bytes, split_s)
+                        cw = CaptureWriter(output, wire, report, arrived, split_bytes, split_s,
+                                           host_clocks=host_clocks)
                     pending.append(frames)
                     n_frames += len(frames)
             if cw is not None and pending and now - last_flush >= flush_interval_s:

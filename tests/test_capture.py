@@ -324,3 +324,26 @@ def test_split_by_duration_and_size_loses_nothing(simulated, tmp_path, runner, c
     assert len(sizes) >= 3 and sum(len(read_mcap(p, None).topic("/upper_arm/imu")) for p in sizes) == 1000
     r = runner.invoke(cli, ["capture", "--from-file", str(tmp_path / "clean.bin"), "--split-size", "1", "-o", "-"])
     assert r.exit_code == 1 and "need a file name, not stdout" in r.stderr
+
+
+def test_host_clock_follows_a_drifting_device_clock_smoothly():
+    from armtrack.host_clock import HostClock
+
+    rng = np.random.default_rng(11)
+    device = np.arange(0, 120, 0.01)  # 120 s at 100 Hz
+    drift = 200e-6  # the device's crystal 200 ppm slow against the host
+    origin = 1_700_000_000 * 10**9
+    true_host = origin + np.rint((0.05 + device * (1 + drift)) * 1e9).astype(np.int64)
+    arrival = true_host + (rng.exponential(2e-3, len(device)) * 1e9).astype(np.int64)
+    clock = HostClock()
+    stamps = []
+    for batch in np.array_split(np.arange(len(device)), 120):  # one read a second
+        for i in batch[::10]:
+            clock.observe(device[i], int(arrival[i]))
+        stamps.append(clock.map(device[batch]))
+    stamps = np.concatenate(stamps)
+    step = np.diff(stamps)
+    assert (step > 0).all() and np.abs(step - 10_000_000).max() < 10_000  # smooth: within 10 us of 10 ms
+    assert abs(clock.drift - drift) < 30e-6
+    late = slice(len(device) // 2, None)
+    assert np.abs(stamps[late] - true_host[late]).max() < 5e6  # within 5 ms of the host's clock
