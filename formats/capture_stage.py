@@ -339,7 +339,7 @@ def _replay(f, parser, report: CaptureReport, cw: CaptureWriter, arguments) -> N
     """Read, parse and add in chunks (memory stays bounded), flushing every few megabytes."""
     since_flush = 0
     # with a split, parts are cut at flushes: flush every small read, so a part ends close to its limit
-    size = 4096 if (cw.split_bytes or cw.split_s) else READ_SIZE
+    size = 4096 if (cw.split_bytes or cw.split_s) else 16 * READ_SIZE
     while True:
         chunk = f.read(size)
         if not chunk:
