@@ -13,7 +13,7 @@ def command(file: str, as_json: bool) -> None:
 
     \b
     Example:
-      armtrack info sample_logs/broad_slow_rotation.mcap
+      armtrack info sample_logs/broad_09_excerpt.mcap
       armtrack info recording.mcap --json | jq '.topics[].rate_hz'
     """
     info = describe(file)

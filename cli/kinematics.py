@@ -26,7 +26,7 @@ from armtrack.formats.kinematics_stage import ALIGN, kinematics_file
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
 def command(file, output, arm_file, upper_arm_length, forearm_length, align_pose, pose_at, no_axes, heading,
             elbow_constraint, arm_out, csv_file, sto_file, trc_file, quiet) -> None:
-    """Positions (eqs. 3-4), joint angles and the arm's transforms from /<segment>/orientation.
+    """Elbow and wrist positions, joint angles and /tf from the fused orientations (paper eqs 3-4).
 
     \b
     Example:

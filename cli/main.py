@@ -52,9 +52,10 @@ class ArmtrackGroup(click.Group):
 def cli(ctx: click.Context, debug: bool) -> None:
     """Track a human arm from two body-worn 9-axis IMUs.
 
-    Every stage reads an MCAP file (or - for stdin) and writes one (or - for stdout):
+    Every stage reads an MCAP file (or - for stdin) and writes one (or - for stdout).
+    The whole pipeline on a simulated session, ending in a report:
 
-        armtrack info sample_logs/broad_slow_rotation.mcap
+        armtrack demo
     """
     ctx.ensure_object(dict)
     ctx.obj["debug"] = debug
