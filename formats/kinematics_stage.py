@@ -11,7 +11,8 @@ pose and the elbow's motion. Writes, beside the input's topics:
 - ``/arm/joint_angles`` (JointState, rad, :data:`armtrack.joint_angles.JOINT_NAMES`) and
   ``/arm/shoulder_gimbal_lock`` (BoolStamped: the ISB shoulder angles are in gimbal lock);
 - ``/tf`` (TFMessage): world -> body, world -> shoulder -> upper_arm -> forearm -> hand, and
-  upper_arm -> upper_arm_imu, forearm -> forearm_imu, for Foxglove's 3D panel;
+  upper_arm -> upper_arm_imu, forearm -> forearm_imu, for Foxglove's 3D panel, and
+  ``/arm/markers`` (visualization_msgs/Marker, Humble's definition): the arm as a line strip;
 - with ``elbow_constraint``, ``/forearm/orientation/constrained``: the forearm's orientation with
   its heading taken from the elbow's two degrees of freedom (:mod:`armtrack.elbow_constraint`),
   which the positions and angles then use;
@@ -50,7 +51,7 @@ MIN_POSE_S = 1.0
 POSE_MATCH_DEG = 25.0
 ELBOW_MATCH_DEG = 35.0
 _WRITTEN = ("/arm/elbow", "/arm/wrist", "/arm/body/elbow", "/arm/body/wrist", "/upper_arm/position",
-            "/forearm/position", "/arm/joint_angles", "/arm/shoulder_gimbal_lock", "/tf",
+            "/forearm/position", "/arm/joint_angles", "/arm/shoulder_gimbal_lock", "/tf", "/arm/markers",
             "/forearm/orientation/constrained")
 
 
@@ -268,6 +269,18 @@ def _transforms(t_ns: np.ndarray, kin: ArmKinematics, g: ArmGeometry) -> tuple[d
     return columns, strings
 
 
+def _arm_marker(t_ns: np.ndarray, kin: ArmKinematics) -> dict:
+    """The arm as a line strip shoulder -> elbow -> wrist (visualization_msgs/Marker, 2 cm wide)."""
+    n = len(t_ns)
+    return {
+        "t": t_ns, "type": np.full(n, 4, np.int32),  # LINE_STRIP
+        "pose.orientation": np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)), "scale": np.tile([0.02, 0.0, 0.0], (n, 1)),
+        "color.r": np.full(n, 0.1, np.float32), "color.g": np.full(n, 0.5, np.float32),
+        "color.b": np.full(n, 0.9, np.float32), "color.a": np.ones(n, np.float32),
+        "points[0]": np.zeros((n, 3)), "points[1]": kin.elbow, "points[2]": kin.wrist,
+    }
+
+
 def _write(rec, source, output, from_stdin, t_ns, kin: ArmKinematics, geometry: ArmGeometry, arguments,
            constrained: np.ndarray | None) -> None:
     rewrites = set(_WRITTEN) & set(rec.channels)
@@ -294,6 +307,8 @@ def _write(rec, source, output, from_stdin, t_ns, kin: ArmKinematics, geometry: 
                       {"t": t_ns, "data": kin.joints.isb_locked}, frame_id="")
         columns, strings = _transforms(t_ns, kin, geometry)
         w.write_topic("/tf", "tf2_msgs/msg/TFMessage", columns, strings=strings, log_time=t_ns)
+        w.write_topic("/arm/markers", "visualization_msgs/msg/Marker", _arm_marker(t_ns, kin), frame_id="world",
+                      strings={"ns": "arm", "points": 3})
         if constrained is not None:
             w.write_topic("/forearm/orientation/constrained", "geometry_msgs/msg/QuaternionStamped",
                           {"t": t_ns, "quaternion": constrained}, frame_id="world")

@@ -170,8 +170,12 @@ CASE_IDS = [c.id for c in CASES]
 DEPENDENCY_ONLY = {
     "builtin_interfaces/msg/Time", "std_msgs/msg/Header", "geometry_msgs/msg/Vector3",
     "geometry_msgs/msg/Point", "geometry_msgs/msg/Quaternion", "geometry_msgs/msg/Transform",
-    "geometry_msgs/msg/TransformStamped",
+    "geometry_msgs/msg/TransformStamped", "builtin_interfaces/msg/Duration", "geometry_msgs/msg/Pose",
+    "std_msgs/msg/ColorRGBA", "sensor_msgs/msg/CompressedImage", "visualization_msgs/msg/UVCoordinate",
+    "visualization_msgs/msg/MeshFile",
 }
+#: top-level types checked against the reference decoder elsewhere, with the columns armtrack writes
+CHECKED_ELSEWHERE = {"visualization_msgs/msg/Marker"}  # tests/test_kinematics.py, /arm/markers
 
 # --- seeded data -------------------------------------------------------------------------------
 
@@ -385,7 +389,7 @@ def write_reference_file(topics, compression="zstd", chunk_size=4096) -> bytes:
 
 
 def test_cases_cover_every_top_level_type():
-    assert {c.type_name for c in CASES} == set(DEFINITIONS) - DEPENDENCY_ONLY
+    assert {c.type_name for c in CASES} == set(DEFINITIONS) - DEPENDENCY_ONLY - CHECKED_ELSEWHERE
 
 
 @pytest.mark.parametrize("case", CASES, ids=CASE_IDS)

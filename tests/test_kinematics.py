@@ -206,7 +206,7 @@ def test_kinematics_file_topics_tf_and_exports(pipeline, tmp_path):
                                                "alignment: none (the mounts of arm.json)")
     rec = read_mcap(tmp_path / "k.mcap", None)
     for topic in ("/arm/elbow", "/arm/wrist", "/arm/body/elbow", "/arm/body/wrist", "/upper_arm/position",
-                  "/forearm/position", "/arm/joint_angles", "/arm/shoulder_gimbal_lock", "/tf"):
+                  "/forearm/position", "/arm/joint_angles", "/arm/shoulder_gimbal_lock", "/tf", "/arm/markers"):
         assert len(rec.topic(topic)) == 6300, topic
     assert list(rec.topic("/arm/joint_angles").strings["name"]) == list(JOINT_NAMES)
     assert rec.topic("/arm/elbow").strings["frame_id"] == "world"
@@ -219,6 +219,13 @@ def test_kinematics_file_topics_tf_and_exports(pipeline, tmp_path):
                     ("forearm", "hand"), ("upper_arm", "upper_arm_imu"), ("forearm", "forearm_imu")]
     elbow_tf = first.transforms[3].transform.translation
     assert (elbow_tf.x, elbow_tf.y, elbow_tf.z) == (0.0, 0.3, 0.0)
+    with open(tmp_path / "k.mcap", "rb") as f:
+        marker = next(iter(make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+            topics=["/arm/markers"])))[3]
+    assert marker.type == 4 and marker.ns == "arm" and marker.header.frame_id == "world" and marker.scale.x == 0.02
+    wrist0 = rec.topic("/arm/wrist")["point"][0]
+    assert [(p.x, p.y, p.z) for p in marker.points][2] == tuple(wrist0)
+    assert (marker.points[0].x, marker.points[0].y, marker.points[0].z) == (0.0, 0.0, 0.0)
     table = np.loadtxt(tmp_path / "k.csv", delimiter=",", skiprows=1)
     assert table.shape == (6300, 1 + 12 + 10 + 1)
     np.testing.assert_allclose(table[:, 4:7], rec.topic("/arm/wrist")["point"], atol=1e-6)
