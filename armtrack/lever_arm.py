@@ -19,11 +19,14 @@ import numpy as np
 from armtrack.quaternion import quaternion_rotate
 
 #: Savitzky-Golay window (s) and polynomial order for w'. Measured on the simulator's `fast`
-#: motion, paper profile at 200 Hz, peak |epsilon| left after compensation: (2, 0.05 s)
-#: 0.027 g, (3, 0.05 s) 0.036 g, (4, 0.08 s) 0.024 g; with ideal (noise-free) sensors a short
+#: motion, paper profile at 100 Hz, seeds 1-3, peak tilt error of the compensated accelerometer
+#: against the truth (the paper's observation comparison), forearm: (4, 0.08 s) 3.49 / 4.60 /
+#: 4.18 deg, (4, 0.12 s) 1.89 / 1.86 / 2.40, (4, 0.16 s) 1.92 / 1.09 / 2.53, (3, 0.16 s) 1.12 / 1.09 /
+#: 1.19 deg, with the fused forearm's RMSE 0.30 / 0.25 / 0.38 deg for (4, 0.08 s) and 0.28 / 0.26 /
+#: 0.31 for (3, 0.16 s), peak |epsilon| <= 0.028 g for both. With ideal (noise-free) sensors a short
 #: window is best: (3, 0.03 s) 0.00096 g.
-DERIVATIVE_WINDOW_S = 0.08
-DERIVATIVE_POLYORDER = 4
+DERIVATIVE_WINDOW_S = 0.16
+DERIVATIVE_POLYORDER = 3
 
 
 def angular_acceleration(t_s: np.ndarray, gyro: np.ndarray, window_s: float = DERIVATIVE_WINDOW_S,
