@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from armtrack.errors import ArmtrackError
 from armtrack.static_intervals import StaticIntervals
@@ -67,6 +66,7 @@ def _symmetric(p: np.ndarray) -> np.ndarray:
 
 def fit_accelerometer(acc: np.ndarray, intervals: StaticIntervals, gravity: float = STANDARD_GRAVITY) -> AccelFit:
     """Fit bias and symmetric matrix from the static intervals of raw accelerometer samples (n, 3)."""
+    from scipy.optimize import least_squares  # here, not at import: the CLI starts faster
     k = len(intervals)
     if k == 0:
         raise ArmtrackError("no static intervals to fit the accelerometer from")

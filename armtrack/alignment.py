@@ -29,7 +29,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from armtrack.arm import segment_motion
 from armtrack.errors import ArmtrackError
@@ -81,6 +80,7 @@ def _spherical(theta: float, phi: float) -> np.ndarray:
 def elbow_axes(q1: np.ndarray, w1: np.ndarray, q2: np.ndarray, w2: np.ndarray) -> ElbowAxes:
     """Fit the flexion axis (in S1) and the pronation axis (in S2) from q_W<-S (n, 4) and the
     sensors' own rates (n, 3) rad/s, all at the same times."""
+    from scipy.optimize import least_squares  # here, not at import: the CLI starts faster
     r1, r2 = matrix_from_quaternion(q1), matrix_from_quaternion(q2)
     w_rel = np.einsum("nij,nj->ni", r2, w2) - np.einsum("nij,nj->ni", r1, w1)  # world frame
     moving = np.linalg.norm(w_rel, axis=1) > MOVING_RATE

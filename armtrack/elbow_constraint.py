@@ -22,7 +22,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import minimum_filter1d
 
 #: the delta grid, rad
 _GRID = np.radians(np.arange(-180.0, 180.0, 0.1))
@@ -46,6 +45,7 @@ def _window_sums(values: np.ndarray, window: np.ndarray) -> np.ndarray:
 def forearm_heading_correction(t_s: np.ndarray, r_upper: np.ndarray, r_forearm: np.ndarray,
                                window_s: float = 1.0, max_rate_deg_s: float = 5.0) -> HeadingCorrection:
     """delta(t) that keeps x_U perpendicular to y_F, for R_W<-U and R_W<-F (n, 3, 3)."""
+    from scipy.ndimage import minimum_filter1d  # here, not at import: the CLI starts faster
     t = np.asarray(t_s, float)
     x = r_upper[:, :, 0]
     y = r_forearm[:, :, 1]

@@ -19,7 +19,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from armtrack.errors import ArmtrackError
 from armtrack.quaternion import quaternion_from_rotation_vector, quaternion_multiply, quaternion_rotate, quaternion_conjugate
@@ -101,6 +100,7 @@ def fit_gyro_matrix(t_s: np.ndarray, gyro_unbiased: np.ndarray, acc_calibrated: 
     :data:`MIN_MOTIONS` motions are needed, about different axes. ``usable`` (n,) bool: motions with any other sample (a
     saturated rate, say) are left out, since their rotation cannot be integrated.
     """
+    from scipy.optimize import least_squares  # here, not at import: the CLI starts faster
     k = len(intervals)
     dirs = _pose_directions(acc_calibrated, intervals) if k else np.zeros((0, 3))
     pairs = [(i, i + 1) for i in range(k - 1)

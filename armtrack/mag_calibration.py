@@ -28,7 +28,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from armtrack.errors import ArmtrackError
 
@@ -157,6 +156,7 @@ def _pack(model: str, c: np.ndarray, a: np.ndarray) -> np.ndarray:
 def _fit_model(x: np.ndarray, model: str, start: tuple[np.ndarray, np.ndarray]):
     """Refine one model by geometric least squares; returns centre, matrix (unit sphere), RSS,
     and the centre's standard error (from the Jacobian and the residual variance)."""
+    from scipy.optimize import least_squares  # here, not at import: the CLI starts faster
     scale = np.linalg.norm(x - start[0], axis=1).mean()
     xs = x / scale  # work near unit size
 
@@ -274,6 +274,7 @@ def align_to_gravity(field: np.ndarray, up: np.ndarray) -> GravityAlignment:
     dip. It makes the magnetometer's axes agree with the accelerometer's, which an ellipsoid
     fit alone cannot (it sees only |field|). Needs still poses in many orientations.
     """
+    from scipy.optimize import least_squares  # here, not at import: the CLI starts faster
     from armtrack.quaternion import matrix_from_quaternion, quaternion_from_rotation_vector
 
     u = up / np.linalg.norm(up, axis=1, keepdims=True)
