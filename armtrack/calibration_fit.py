@@ -63,7 +63,8 @@ def _block_list(a) -> list:
 
 
 def fit_module(name: str, data: ModuleData, settings: CalibrationSettings) -> tuple[dict, list[str], dict]:
-    """Fit one module; returns its cal.json block, warnings, and the arrays the report plots."""
+    """Fit one module; returns its cal.json block, warnings, and the static intervals found
+    (``{"intervals": StaticIntervals}``, for a caller that needs the samples the fits used)."""
     s = settings
     warnings: list[str] = []
     block: dict = {}
@@ -83,7 +84,7 @@ def fit_module(name: str, data: ModuleData, settings: CalibrationSettings) -> tu
             )
     usable = ~rail
     intervals = static_intervals(data.t_s, data.gyro, data.acc, usable, s.detector)
-    plot: dict = {"intervals": intervals}
+    found: dict = {"intervals": intervals}
     need_static = {"gyroscope", "accelerometer"} & set(s.sensors)
     if need_static and len(intervals) == 0:
         raise ArmtrackError(
@@ -183,8 +184,7 @@ def fit_module(name: str, data: ModuleData, settings: CalibrationSettings) -> tu
             },
         }
         warnings += [f"{name}: {w}" for w in mf.warnings]
-        plot["mag"] = (data.mag[mag_ok], mf)
-    return block, warnings, plot
+    return block, warnings, found
 
 
 def _static_noise(data: ModuleData, intervals) -> float | None:

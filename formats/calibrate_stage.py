@@ -31,7 +31,6 @@ ATTACHMENT = "calibration.json"
 class FitReport:
     calibration: dict
     warnings: list[str] = field(default_factory=list)
-    plots: dict = field(default_factory=dict)
 
     def to_text(self) -> str:
         """The quality figures, one line per sensor, in physical units."""
@@ -166,10 +165,9 @@ def fit_file(source, output, settings: CalibrationSettings | None = None, *, ski
     report = FitReport(cal)
     for seg in segments:
         data, notes = _module_data(rec, seg, skip_nan, (start_s, end_s))
-        block, warnings, plots = fit_module(seg, data, settings)
+        block, warnings, _ = fit_module(seg, data, settings)
         cal["segments"][seg] = block
         report.warnings += notes + warnings
-        report.plots[seg] = plots
     with atomic_output(output) as f:
         f.write((json.dumps(cal, indent=2) + "\n").encode())
     return report
