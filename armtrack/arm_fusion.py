@@ -14,7 +14,7 @@ import numpy as np
 from armtrack.arm import ArmGeometry
 from armtrack.fusion import FusionResult, FusionSettings, estimate_orientation
 from armtrack.lever_arm import angular_acceleration, compensate, elbow_acceleration_world
-from armtrack.quaternion import matrix_from_quaternion, quaternion_conjugate, quaternion_normalize, quaternion_rotate
+from armtrack.quaternion import matrix_from_quaternion, quaternion_conjugate, quaternion_interpolate, quaternion_rotate
 
 
 @dataclass
@@ -68,17 +68,9 @@ def fuse_arm(upper: SegmentInput, forearm: SegmentInput, geometry: ArmGeometry, 
     # the upper arm's state at the forearm's times
     w1 = interpolate_rows(forearm.t_s, upper.t_s, upper.gyro - up.result.bias)
     w1_dot = angular_acceleration(forearm.t_s, w1)
-    q1 = quaternion_normalize(interpolate_rows(forearm.t_s, upper.t_s, _continuous(up.result.q)))
+    q1 = quaternion_interpolate(forearm.t_s, upper.t_s, up.result.q)
     r_elbow = m_u.T @ np.array([0.0, geometry.upper_arm_length, 0.0])
     elbow = elbow_acceleration_world(q1, w1, w1_dot, r_elbow)
     fore = fuse_segment(forearm, settings, r=m_f.T @ np.asarray(geometry.forearm_sensor, float), elbow_world=elbow,
                         smoother=smoother)
     return up, fore
-
-
-def _continuous(q: np.ndarray) -> np.ndarray:
-    """Flip signs so consecutive quaternions are on the same hemisphere (for interpolation)."""
-    q = q.copy()
-    flip = np.cumsum(np.concatenate([[0], (np.einsum("ij,ij->i", q[1:], q[:-1]) < 0).astype(int)])) % 2
-    q[flip == 1] *= -1
-    return q

@@ -21,7 +21,7 @@ import numpy as np
 
 from armtrack.arm import ArmGeometry
 from armtrack.joint_angles import JointAngles, joint_angles
-from armtrack.quaternion import matrix_from_quaternion, quaternion_normalize
+from armtrack.quaternion import matrix_from_quaternion
 
 
 @dataclass(frozen=True)
@@ -55,18 +55,10 @@ def segment_rotations(q_upper_sensor: np.ndarray, q_forearm_sensor: np.ndarray,
     return matrix_from_quaternion(q_upper_sensor) @ m_u.T, matrix_from_quaternion(q_forearm_sensor) @ m_f.T
 
 
-def resample_quaternions(t_new: np.ndarray, t: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """q (n, 4) at times t, linearly interpolated (on one hemisphere, renormalized) at t_new."""
-    q = np.array(q, float)
-    flip = np.cumsum(np.r_[0, (np.einsum("ij,ij->i", q[1:], q[:-1]) < 0).astype(int)]) % 2 == 1
-    q[flip] *= -1
-    out = np.stack([np.interp(t_new, t, q[:, i]) for i in range(4)], axis=1)
-    return quaternion_normalize(out)
-
-
 def arm_kinematics(t_s: np.ndarray, q_upper_sensor: np.ndarray, q_forearm_sensor: np.ndarray,
                    geometry: ArmGeometry, heading: float | None = None) -> ArmKinematics:
-    """Positions and joint angles; both orientations at the times t_s (see :func:`resample_quaternions`).
+    """Positions and joint angles; both orientations at the times t_s
+    (:func:`armtrack.quaternion.quaternion_interpolate` brings them there).
 
     heading: the subject's heading, rad; None uses ``geometry.heading``.
     """

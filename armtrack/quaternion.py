@@ -106,3 +106,18 @@ def rotation_vector_from_quaternion(q: np.ndarray) -> np.ndarray:
     angle = 2.0 * np.arctan2(s, q[..., :1])
     k = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
     return v * k
+
+
+def quaternion_continuous(q: np.ndarray) -> np.ndarray:
+    """Rows of q (n, 4) sign-flipped onto one hemisphere, each near the one before (q and -q are
+    the same rotation), so that the rows can be interpolated component by component."""
+    q = np.array(q, float)
+    flip = np.cumsum(np.r_[0, (np.einsum("ij,ij->i", q[1:], q[:-1]) < 0).astype(int)]) % 2 == 1
+    q[flip] *= -1
+    return q
+
+
+def quaternion_interpolate(t_new: np.ndarray, t: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Unit quaternions (n, 4) at times t, linearly interpolated (normalized lerp) at t_new."""
+    q = quaternion_continuous(q)
+    return quaternion_normalize(np.stack([np.interp(t_new, t, q[:, i]) for i in range(4)], axis=1))

@@ -22,7 +22,8 @@ from armtrack.errors import ArmtrackError
 from armtrack.formats.output import atomic_output
 from armtrack.formats.provenance import PROVENANCE, provenance
 from armtrack.formats.reader import read_mcap
-from armtrack.formats.writer import McapWriter
+from armtrack.formats.schemas import no_orientation_covariance
+from armtrack.formats.stage_io import read_stage_input, stage_writer
 
 ATTACHMENT = "calibration.json"
 
@@ -181,8 +182,7 @@ def apply_file(source, output, cal_file: str, arguments: dict | None = None) -> 
     except OSError as e:
         raise ArmtrackError(f"cannot read {cal_file}: {e.strerror}") from None
     cal = load_calibration(text, cal_file)
-    from_stdin = not isinstance(source, (str, os.PathLike)) or str(source) == "-"
-    rec = read_mcap(source, _module_topics, raw=from_stdin, keep_chunks=True, hash_input=True)
+    rec = read_stage_input(source, _module_topics)
     segments = sorted({t.split("/")[1] for t in rec.topics if t.count("/") == 2 and t.endswith("/imu")})
     if not segments:
         raise ArmtrackError(f"{rec.source} has no /<segment>/imu topic to calibrate")
@@ -196,32 +196,19 @@ def apply_file(source, output, cal_file: str, arguments: dict | None = None) -> 
             continue
         block = segment_block(cal, seg)
         imu = rec.topic(f"/{seg}/imu")
-        cov = np.zeros((len(imu.t), 9))
-        cov[:, 0] = -1.0
         written[f"/{seg}/imu/calibrated"] = ("sensor_msgs/msg/Imu", {
             "t": imu.t, "angular_velocity": apply_sensor(imu["angular_velocity"], block.get("gyroscope"), "gyroscope"),
             "linear_acceleration": apply_sensor(imu["linear_acceleration"], block.get("accelerometer"), "accelerometer"),
-            "orientation_covariance": cov}, seg)
+            "orientation_covariance": no_orientation_covariance(len(imu.t))}, seg)
         if f"/{seg}/mag" in rec.topics:
             m = rec.topic(f"/{seg}/mag")
             written[f"/{seg}/mag/calibrated"] = ("sensor_msgs/msg/MagneticField", {
                 "t": m.t, "magnetic_field": apply_sensor(m["magnetic_field"], block.get("magnetometer"), "magnetometer")},
                 seg)
-    rewrites = set(written) & set(rec.channels)
-    if rewrites and not from_stdin:
-        again = read_mcap(source, (), raw=True)
-        again.sha256 = rec.sha256
-        rec = again
-    with atomic_output(output) as f:
-        w = McapWriter(f)
-        if not rewrites:
-            w.copy_recording(rec, skip_attachments={ATTACHMENT})
+    with stage_writer(output, source, rec, written, skip_attachments={ATTACHMENT}) as w:
         for topic, (type_name, columns, frame) in written.items():
             w.write_topic(topic, type_name, columns, frame_id=frame)
-        if rewrites:
-            w.copy_recording(rec, skip_topics=set(written), skip_attachments={ATTACHMENT})
         w.add_attachment(ATTACHMENT, text.encode())
         w.add_metadata(PROVENANCE, provenance("calibrate apply", {"cal": cal_file, **(arguments or {})},
                                               {rec.source: rec.sha256}))
-        w.finish()
     return {topic: len(cols["t"]) for topic, (_, cols, _) in written.items()}

@@ -26,8 +26,10 @@ import numpy as np
 from armtrack.errors import ArmtrackError
 from armtrack.host_clock import HostClock
 from armtrack.wire_profile import FULL_SCALE, WireProfile
+from armtrack.formats.log_records import log_record
 from armtrack.formats.output import atomic_output
 from armtrack.formats.provenance import PROVENANCE, provenance
+from armtrack.formats.schemas import no_orientation_covariance
 from armtrack.formats.wire_binary import FLAG_MAG_FRESH, FrameParser, Frames
 from armtrack.formats.wire_csv import LineParser
 from armtrack.formats.writer import McapWriter
@@ -93,11 +95,6 @@ class _Counter:
         return out
 
 
-def _log(t_ns: int, msg: str, level: int = 30) -> dict:
-    return {"stamp": {"sec": int(t_ns // 1_000_000_000), "nanosec": int(t_ns % 1_000_000_000)}, "level": level,
-            "name": "armtrack.capture", "msg": msg}
-
-
 class CaptureWriter:
     """Frames to topics, batch after batch, with the state that spans batches (counters, gaps),
     into ``output`` or, with a split size or duration, into numbered parts (``raw_000.mcap``, ...).
@@ -161,7 +158,7 @@ class CaptureWriter:
         return self.w
 
     def _note(self, t_ns: int, msg: str) -> None:
-        self.logs.append((int(t_ns), _log(int(t_ns), msg)))
+        self.logs.append((int(t_ns), log_record(t_ns, msg, "armtrack.capture")))
 
     def add(self, frames: Frames) -> None:
         for mid in np.unique(frames.module).tolist():
@@ -210,11 +207,9 @@ class CaptureWriter:
         m.duration_s = (self.last_t[mid] - self.first_t[mid]) / 1e9
         if self._part_start_t is None:
             self._part_start_t = int(t_ns[0])
-        cov = np.zeros((len(t_ns), 9))
-        cov[:, 0] = -1.0  # sensor_msgs/Imu: no orientation estimate in raw data
         w.write_topic(f"/{seg}/imu", "sensor_msgs/msg/Imu",
                       {"t": t_ns, "angular_velocity": gyro, "linear_acceleration": acc,
-                       "orientation_covariance": cov}, frame_id=seg)
+                       "orientation_covariance": no_orientation_covariance(len(t_ns))}, frame_id=seg)
         fresh = (flags & FLAG_MAG_FRESH) != 0
         if fresh.any():
             w.write_topic(f"/{seg}/mag", "sensor_msgs/msg/MagneticField",

@@ -15,8 +15,10 @@ from dataclasses import asdict, dataclass, field, fields, replace
 import numpy as np
 
 from armtrack.formats.errors import CsvFormatError
+from armtrack.formats.log_records import log_record
 from armtrack.formats.output import atomic_output
 from armtrack.formats.provenance import PROVENANCE, file_sha256, provenance
+from armtrack.formats.schemas import no_orientation_covariance
 from armtrack.formats.writer import McapWriter
 from armtrack.timing import sample_timing
 
@@ -209,7 +211,7 @@ def import_csv(path: str, mapping: CsvMapping, segment: str, output) -> ImportRe
     with atomic_output(output) as f:
         w = McapWriter(f)
         if mapping.gyro or mapping.accel:
-            cols = {"t": t, "orientation_covariance": _unknown_orientation(len(t))}
+            cols = {"t": t, "orientation_covariance": no_orientation_covariance(len(t))}
             if mapping.gyro:
                 cols["angular_velocity"] = vec(mapping.gyro, GYRO_UNITS[mapping.gyro_unit], "gyro")
             if mapping.accel:
@@ -249,7 +251,7 @@ def import_csv(path: str, mapping: CsvMapping, segment: str, output) -> ImportRe
             w.write_messages(
                 "/armtrack/log",
                 "rcl_interfaces/msg/Log",
-                [_log(int(t[0]), msg) for msg in warnings],
+                [log_record(int(t[0]), msg, "armtrack.import") for msg in warnings],
                 np.full(len(warnings), t[0]),
             )
         w.add_metadata(
@@ -262,19 +264,3 @@ def import_csv(path: str, mapping: CsvMapping, segment: str, output) -> ImportRe
         )
         w.finish()
     return ImportReport(len(t), topics, warnings)
-
-
-def _unknown_orientation(n: int) -> np.ndarray:
-    """sensor_msgs/Imu: orientation_covariance[0] = -1 says 'no orientation estimate'."""
-    cov = np.zeros((n, 9))
-    cov[:, 0] = -1.0
-    return cov
-
-
-def _log(t_ns: int, msg: str) -> dict:
-    return {
-        "stamp": {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000},
-        "level": 30,  # WARN
-        "name": "armtrack.import",
-        "msg": msg,
-    }

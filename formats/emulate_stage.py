@@ -171,7 +171,6 @@ def _emulate_csv(source, output, wire: WireProfile, faults: Faults, speed: float
     flip = rng.random(len(kept)) < faults.bit_flip_rate
     junk = rng.random(len(kept)) < faults.junk_rate
     report.corrupted = int(flip.sum())
-    out = []
     for i in np.flatnonzero(flip | junk):  # only the faulty lines, a small fraction, are touched one by one
         line = bytearray(lines[i])
         if flip[i]:
@@ -187,7 +186,6 @@ def _emulate_csv(source, output, wire: WireProfile, faults: Faults, speed: float
         if (module == mid).any():
             report.frames[seg] = int(((module[kept] == mid) & ~flip).sum())
     payload = b"\n".join(lines) + b"\n"
-    out.append(payload)
     report.bytes_sent = len(payload)
     if speed is None:
         with atomic_output(output) if not _is_device(output) else open(output, "wb", buffering=0) as f:

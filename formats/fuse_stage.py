@@ -23,10 +23,8 @@ from armtrack.calibration import apply_sensor, load_calibration
 from armtrack.errors import ArmtrackError
 from armtrack.fusion import FusionSettings
 from armtrack.saturation import rail_axes
-from armtrack.formats.output import atomic_output
 from armtrack.formats.provenance import PROVENANCE, provenance
-from armtrack.formats.reader import read_mcap
-from armtrack.formats.writer import McapWriter
+from armtrack.formats.stage_io import read_stage_input, stage_writer
 
 COMPENSATION = ("on", "off", "both")
 CALIBRATION_ATTACHMENT = "calibration.json"
@@ -99,10 +97,7 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
     progress("reading")
     if compensation not in COMPENSATION:
         raise ArmtrackError(f"--compensation must be one of {', '.join(COMPENSATION)}")
-    from_stdin = not isinstance(source, (str, os.PathLike)) or str(source) == "-"  # no second pass
-    # Chunks are kept to be copied as they are; from stdin there is no second pass, so the raw
-    # messages are kept too, in case the output rewrites one of the input's topics.
-    rec = read_mcap(source, _sensor_topic, raw=from_stdin, keep_chunks=True, hash_input=True)
+    rec = read_stage_input(source, _sensor_topic)
     segments = sorted({t.split("/")[1] for t in rec.channels if t.count("/") >= 2 and t.split("/")[2] == "imu"
                        and not t.startswith("/truth/")})
     if not segments:
@@ -148,15 +143,9 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
         names[seg] = (main_key, {key: f"/{seg}/orientation" if key == main_key else f"/{seg}/orientation/{key}"
                                  for key in outs})
     written = {t for _, topics in names.values() for t in topics.values()} | {f"/{seg}/fusion" for seg in results}
-    rewrites = written & set(rec.channels)
-    if rewrites and not from_stdin:  # re-fusing a fused file: copy the other topics message by message
-        rec = _with_raw(source, rec)
     progress("writing")
-    with atomic_output(output) as f:
-        w = McapWriter(f)
-        if not rewrites:
-            # first, so the input's chunks are copied as they are
-            w.copy_recording(rec, skip_attachments={CALIBRATION_ATTACHMENT} if cal_text else ())
+    with stage_writer(output, source, rec, written,
+                      skip_attachments={CALIBRATION_ATTACHMENT} if cal_text else ()) as w:
         for seg, outs in results.items():
             t_ns = np.rint(inputs[seg].t_s * 1e9).astype(np.int64)
             main_key, topics = names[seg]
@@ -179,23 +168,12 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
                 "eps_raw_peak_g": float(np.nanmax(np.abs(main.epsilon_raw)) / settings.gravity),
                 "eps_comp_peak_g": float(np.nanmax(np.abs(comp.result.epsilon)) / settings.gravity) if comp else None,
             }
-        if rewrites:
-            w.copy_recording(rec, skip_topics=written,
-                             skip_attachments={CALIBRATION_ATTACHMENT} if cal_text else ())
         if cal_text:  # the calibration the raw topics were corrected with travels with them
             w.add_attachment(CALIBRATION_ATTACHMENT, cal_text.encode())
         w.add_metadata(PROVENANCE, provenance("fuse", {"compensation": compensation, "cal": cal_file, "smoother": smoother, "filter": filter_kind,
                                                        "arm": arm_file, **(arguments or {})},
                                               {rec.source: rec.sha256}))
-        w.finish()
     return report
-
-
-def _with_raw(source, rec):
-    """The recording read again with every topic's raw messages (files only)."""
-    again = read_mcap(source, (), raw=True)
-    again.sha256 = rec.sha256
-    return again
 
 
 def _sensor_topic(topic: str) -> bool:

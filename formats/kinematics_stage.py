@@ -22,7 +22,6 @@ pose and the elbow's motion. Writes, beside the input's topics:
 from __future__ import annotations
 
 import io
-import os
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -33,14 +32,13 @@ from armtrack.arm_fusion import interpolate_rows
 from armtrack.errors import ArmtrackError
 from armtrack.joint_angles import JOINT_NAMES
 from armtrack.elbow_constraint import apply_heading_correction, forearm_heading_correction
-from armtrack.kinematics import ArmKinematics, arm_kinematics, resample_quaternions, rotation_z, segment_rotations
-from armtrack.quaternion import matrix_from_quaternion, quaternion_from_matrix
+from armtrack.kinematics import ArmKinematics, arm_kinematics, rotation_z, segment_rotations
+from armtrack.quaternion import matrix_from_quaternion, quaternion_from_matrix, quaternion_interpolate
 from armtrack.static_intervals import static_intervals
 from armtrack.formats.opensim_export import write_sto, write_trc
 from armtrack.formats.output import atomic_output
 from armtrack.formats.provenance import PROVENANCE, provenance
-from armtrack.formats.reader import read_mcap
-from armtrack.formats.writer import McapWriter
+from armtrack.formats.stage_io import read_stage_input, stage_writer
 
 ALIGN = ("none", *POSES)
 SEGMENTS = ("upper_arm", "forearm")
@@ -163,7 +161,6 @@ def kinematics_file(source, output, *, arm_file: str | None = None, upper_arm_le
     """
     if align_pose not in ALIGN:
         raise ArmtrackError(f"--align must be one of {', '.join(ALIGN)}")
-    from_stdin = not isinstance(source, (str, os.PathLike)) or str(source) == "-"
     wanted = {f"/{s}/orientation" for s in SEGMENTS}
 
     def needed(topic: str) -> bool:
@@ -171,7 +168,7 @@ def kinematics_file(source, output, *, arm_file: str | None = None, upper_arm_le
         return topic in wanted or (len(parts) >= 2 and parts[0] in SEGMENTS and parts[1] in ("imu", "fusion")
                                    and not topic.endswith("saturated"))
 
-    rec = read_mcap(source, needed, raw=from_stdin, keep_chunks=True, hash_input=True)
+    rec = read_stage_input(source, needed)
     missing = sorted(wanted - set(rec.topics))
     if missing:
         raise ArmtrackError(f"{rec.source} has no {', '.join(missing)}: run armtrack fuse on it first")
@@ -181,7 +178,7 @@ def kinematics_file(source, output, *, arm_file: str | None = None, upper_arm_le
         raise ArmtrackError("the orientation topics hold fewer than 2 samples")
     t_ns = up.t
     q1 = up["quaternion"]
-    q2 = resample_quaternions(t_ns, fore.t, fore["quaternion"])
+    q2 = quaternion_interpolate(t_ns, fore.t, fore["quaternion"])
     notes: list[str] = []
     method = "none (the mounts of arm.json)"
     if align_pose != "none":
@@ -210,7 +207,7 @@ def kinematics_file(source, output, *, arm_file: str | None = None, upper_arm_le
         notes.append(f"elbow constraint: forearm heading corrected by {np.degrees(np.abs(correction.delta)).mean():.1f} deg "
                      f"on average (peak {np.degrees(np.abs(correction.delta)).max():.1f})")
     kin = arm_kinematics(t_ns / 1e9, q1, q2, geometry)
-    _write(rec, source, output, from_stdin, t_ns, kin, geometry,
+    _write(rec, source, output, t_ns, kin, geometry,
            {"align": align_pose, "pose_at": pose_at, "axes": fit_axes, "heading_deg": heading_deg,
             "arm": arm_file, "elbow_constraint": elbow_constraint, **(arguments or {})}, constrained)
     if arm_out:
@@ -281,18 +278,10 @@ def _arm_marker(t_ns: np.ndarray, kin: ArmKinematics) -> dict:
     }
 
 
-def _write(rec, source, output, from_stdin, t_ns, kin: ArmKinematics, geometry: ArmGeometry, arguments,
+def _write(rec, source, output, t_ns, kin: ArmKinematics, geometry: ArmGeometry, arguments,
            constrained: np.ndarray | None) -> None:
-    rewrites = set(_WRITTEN) & set(rec.channels)
-    if rewrites and not from_stdin:  # a kinematics file again: copy the other topics message by message
-        again = read_mcap(source, (), raw=True)
-        again.sha256 = rec.sha256
-        rec = again
     n = len(t_ns)
-    with atomic_output(output) as f:
-        w = McapWriter(f)
-        if not rewrites:
-            w.copy_recording(rec, skip_attachments={"arm.json"})
+    with stage_writer(output, source, rec, _WRITTEN, skip_attachments={"arm.json"}) as w:
         point = "geometry_msgs/msg/PointStamped"
         for topic, values, frame in (("/arm/elbow", kin.elbow, "world"), ("/arm/wrist", kin.wrist, "world"),
                                      ("/arm/body/elbow", kin.elbow_body, "body"),
@@ -312,8 +301,5 @@ def _write(rec, source, output, from_stdin, t_ns, kin: ArmKinematics, geometry: 
         if constrained is not None:
             w.write_topic("/forearm/orientation/constrained", "geometry_msgs/msg/QuaternionStamped",
                           {"t": t_ns, "quaternion": constrained}, frame_id="world")
-        if rewrites:
-            w.copy_recording(rec, skip_topics=set(_WRITTEN), skip_attachments={"arm.json"})
         w.add_attachment("arm.json", geometry.to_json().encode())
         w.add_metadata(PROVENANCE, provenance("kinematics", arguments, {rec.source: rec.sha256}))
-        w.finish()

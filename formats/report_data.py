@@ -16,7 +16,7 @@ import numpy as np
 from armtrack.arm_fusion import interpolate_rows
 from armtrack.calibration import apply_sensor, segment_block, validate_calibration
 from armtrack.errors import ArmtrackError
-from armtrack.kinematics import resample_quaternions
+from armtrack.quaternion import quaternion_interpolate
 from armtrack.metrics import observation_tilt_error
 from armtrack.formats.evaluate_stage import Evaluation, evaluate_recording
 from armtrack.formats.reader import read_mcap
@@ -91,7 +91,7 @@ def read_report_data(source) -> ReportData:
             if topic not in rec.topics:
                 return None
             td = rec.topic(topic)
-            return resample_quaternions(t_ns, td.t, td["quaternion"])
+            return quaternion_interpolate(t_ns, td.t, td["quaternion"])
 
         eps_c = fusion["epsilon_compensated"]
         data.segments[seg] = SegmentSeries(

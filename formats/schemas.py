@@ -7,6 +7,8 @@ full MCAP schema: its own definition, then each dependency after a separator lin
 
 from __future__ import annotations
 
+import numpy as np
+
 from armtrack.formats.errors import UnknownSchemaError
 from armtrack.formats.ros2msg import (
     MessageDef,
@@ -89,6 +91,14 @@ DEFINITIONS: dict[str, str] = {
         "geometry_msgs/Vector3 specific_force_compensated  # after lever-arm compensation (eqs. 11, 15), m/s^2\n"
     ),
 }
+
+
+def no_orientation_covariance(n: int):
+    """sensor_msgs/Imu ``orientation_covariance`` (n, 9) for raw data: element 0 = -1 says
+    'no orientation estimate' (the message's own convention)."""
+    cov = np.zeros((n, 9))
+    cov[:, 0] = -1.0
+    return cov
 
 
 def _dependencies(name: str, seen: list[str]) -> None:

@@ -17,6 +17,7 @@ from armtrack.arm import JOINTS
 from armtrack.joint_angles import JOINT_NAMES, joint_angles
 from armtrack.formats.output import atomic_output
 from armtrack.formats.provenance import PROVENANCE, provenance
+from armtrack.formats.schemas import no_orientation_covariance
 from armtrack.formats.writer import McapWriter
 from armtrack.simulate import Simulation
 
@@ -24,12 +25,6 @@ from armtrack.simulate import Simulation
 #: /<segment>/imu/saturated (armtrack_msgs/BoolStamped), written when any sample saturated.
 CALIBRATION_ATTACHMENT = "truth_calibration.json"
 ARM_ATTACHMENT = "arm.json"
-
-
-def _unknown_orientation(n: int) -> np.ndarray:
-    cov = np.zeros((n, 9))
-    cov[:, 0] = -1.0  # sensor_msgs/Imu: no orientation estimate in raw data
-    return cov
 
 
 def write_simulation(sim: Simulation, output) -> dict[str, int]:
@@ -46,7 +41,7 @@ def write_simulation(sim: Simulation, output) -> dict[str, int]:
         for segment, rec in sim.recordings.items():
             topic(f"/{segment}/imu", "sensor_msgs/msg/Imu",
                   {"t": rec.t_ns, "angular_velocity": rec.gyro, "linear_acceleration": rec.accel,
-                   "orientation_covariance": _unknown_orientation(len(rec.t_ns))}, frame_id=segment)
+                   "orientation_covariance": no_orientation_covariance(len(rec.t_ns))}, frame_id=segment)
             topic(f"/{segment}/mag", "sensor_msgs/msg/MagneticField",
                   {"t": rec.mag_t_ns, "magnetic_field": rec.mag}, frame_id=segment)
             if rec.saturated.any():

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from armtrack.formats import cdr_kernels as K
 from armtrack.formats.cdr import Layout, compile_layout, template_of
 from armtrack.formats.errors import CorruptFileError, LayoutError
 from armtrack.formats.ros2msg import MessageDef, normalize_type_name

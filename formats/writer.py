@@ -456,7 +456,6 @@ class McapWriter:
 
     def _write_chunks(self):
         """Merge every source in log-time order and write it as chunks; returns the indexes."""
-        out = self._out
         sources = self._sources
         if not sources:
             return [], (0, 0, 0, {})
