@@ -7,6 +7,8 @@ a bug and is reported as such, with the traceback only under ``--debug``.
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
 import traceback
 
@@ -14,6 +16,7 @@ import click
 
 from armtrack import __version__
 from armtrack.errors import ArmtrackError
+from armtrack.formats.io_faults import io_fault, is_broken_pipe
 
 
 class ArmtrackGroup(click.Group):
@@ -28,10 +31,13 @@ class ArmtrackGroup(click.Group):
             raise click.ClickException(str(e)) from None
         except (click.ClickException, click.exceptions.Exit, click.Abort, KeyboardInterrupt):
             raise
-        except BrokenPipeError:
-            # the reader of our stdout went away (e.g. `| head`): not an error of ours
-            sys.stderr.close()
-            raise SystemExit(1) from None
+        except OSError as e:
+            if is_broken_pipe(e):
+                _quiet_exit_on_broken_pipe()
+            if ctx.obj and ctx.obj.get("debug"):
+                traceback.print_exc()
+            # a fault of the machine (full disk, permissions, a failing medium) that no stage named: still not a bug
+            raise click.ClickException(str(io_fault(e))) from None
         except MemoryError:
             raise click.ClickException(
                 "out of memory; process fewer topics at once or split the recording"
@@ -59,6 +65,14 @@ def cli(ctx: click.Context, debug: bool) -> None:
     """
     ctx.ensure_object(dict)
     ctx.obj["debug"] = debug
+
+
+def _quiet_exit_on_broken_pipe() -> None:
+    """The reader of our stdout went away (``| head``): exit quietly, as unix tools do (128 + SIGPIPE)."""
+    # what is still buffered for stdout would fail again at exit: point stdout at /dev/null
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    raise SystemExit(128 + signal.SIGPIPE)
 
 
 def _register() -> None:

@@ -19,6 +19,7 @@ from armtrack import __version__
 from armtrack.calibration import FORMAT, UNITS, VERSION, apply_sensor, load_calibration, segment_block
 from armtrack.calibration_fit import CalibrationSettings, ModuleData, fit_module
 from armtrack.errors import ArmtrackError
+from armtrack.formats.io_faults import io_fault
 from armtrack.formats.output import atomic_output
 from armtrack.formats.provenance import PROVENANCE, provenance
 from armtrack.formats.reader import read_mcap
@@ -180,7 +181,7 @@ def apply_file(source, output, cal_file: str, arguments: dict | None = None) -> 
         with open(cal_file) as f:
             text = f.read()
     except OSError as e:
-        raise ArmtrackError(f"cannot read {cal_file}: {e.strerror}") from None
+        raise io_fault(e, cal_file, writing=False) from None
     cal = load_calibration(text, cal_file)
     rec = read_stage_input(source, _module_topics)
     segments = sorted({t.split("/")[1] for t in rec.topics if t.count("/") == 2 and t.endswith("/imu")})

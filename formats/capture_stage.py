@@ -11,7 +11,8 @@ arrived (a live port, with the drift of the device's clock against the host's es
 arrive: :mod:`armtrack.host_clock`) or ``start_ns`` (0 for a replayed file unless given). Sequence numbers are
 unwrapped per module; a jump of k means k - 1 frames were lost, a repeat is a duplicate and
 dropped. A live capture writes its file as it goes (:class:`CaptureWriter`, flushed every
-``flush_interval_s``); a replay writes it at the end, atomically.
+``flush_interval_s``); a replay writes each file under a hidden name, renamed when complete.
+A write fault (a full disk, a failing card) stops the capture with every whole chunk kept.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,13 +28,14 @@ import numpy as np
 from armtrack.errors import ArmtrackError
 from armtrack.host_clock import HostClock
 from armtrack.wire_profile import FULL_SCALE, WireProfile
+from armtrack.formats.io_faults import describe, io_fault, is_broken_pipe
 from armtrack.formats.log_records import log_record
-from armtrack.formats.output import atomic_output
 from armtrack.formats.provenance import PROVENANCE, provenance
+from armtrack.formats.salvage import Salvaged, close_after_fault
 from armtrack.formats.schemas import no_orientation_covariance
 from armtrack.formats.wire_binary import FLAG_MAG_FRESH, FrameParser, Frames
 from armtrack.formats.wire_csv import LineParser
-from armtrack.formats.writer import McapWriter
+from armtrack.formats.writer import McapWriter, Written
 
 READ_SIZE = 1 << 16
 #: gaps logged one by one; beyond, one summary line
@@ -95,22 +98,34 @@ class _Counter:
         return out
 
 
+class CaptureFaultError(ArmtrackError):
+    """A write fault stopped the capture; the message says what was kept, where, and what to do."""
+
+
 class CaptureWriter:
     """Frames to topics, batch after batch, with the state that spans batches (counters, gaps),
     into ``output`` or, with a split size or duration, into numbered parts (``raw_000.mcap``, ...).
 
     ``add(frames)`` converts a batch; ``flush()`` puts what was added on disk (chunks, synced) and
     starts a new part when the current one is full; ``finish()`` writes the log, the metadata and
-    the summary of the last part; ``abort()`` removes every part written (a capture that failed).
+    the summary of the last part. With ``atomic``, each part is written under a hidden name and
+    takes its own when it is complete (a replay); otherwise under its own name as it goes (a live
+    capture, so that ``armtrack recover`` finds it after a crash).
+
+    Nothing recorded is thrown away. When a write fails (a full disk, a failing medium), the part
+    being written keeps every whole chunk and is closed as a valid file where space allows
+    (:mod:`armtrack.formats.salvage`), earlier parts stay complete, and :class:`CaptureFaultError`
+    says what was kept; ``close_after_failure()`` does the same after any other failure. Only a
+    part that holds not one frame is removed.
     """
 
     def __init__(self, output, wire: WireProfile, report: CaptureReport, start_ns: int = 0,
-                 split_bytes: int | None = None, split_s: float | None = None, stream=None,
+                 split_bytes: int | None = None, split_s: float | None = None, atomic: bool = False,
                  host_clocks: dict | None = None):
         if (split_bytes or split_s) and str(output) == "-":
             raise ArmtrackError("--split-size and --split-duration need a file name, not stdout")
         self.output, self.wire, self.report, self.start_ns = output, wire, report, int(start_ns)
-        self.split_bytes, self.split_s = split_bytes, split_s
+        self.split_bytes, self.split_s, self.atomic = split_bytes, split_s, atomic
         self.seq = {mid: _Counter(1 << 16) for mid in wire.modules}
         self.clock = {mid: _Counter(1 << 32) for mid in wire.modules}
         self.last_seq: dict[int, int] = {}
@@ -120,11 +135,13 @@ class CaptureWriter:
         self.gap_logs = 0
         self.w: McapWriter | None = None
         self._file = None
+        self._name: str | None = None  # the current part's file: its own name, or a hidden one (atomic)
         self._part_start_t: int | None = None
-        self.parts: list[str] = []
+        self.parts: list[str] = []  # the parts begun, by their own names
+        self.closed: list[Written] = []  # what each complete part holds
         self.arguments: dict = {}
-        self._stream = stream  # an open binary stream to write to (not ours to close), or None
         self._rotate = False  # the current part is full: the next frames start a new one
+        self._described = False  # the current part has its metadata records
         # live: per module id a HostClock (device time to host time); replay: start_ns + device time
         self.host_clocks = host_clocks
 
@@ -134,27 +151,31 @@ class CaptureWriter:
         stem, ext = os.path.splitext(str(self.output))
         return f"{stem}_{len(self.parts):03d}{ext or '.mcap'}"
 
-    def _owns_file(self) -> bool:
-        return self._file is not None and self._file is not self._stream and self._file is not sys.stdout.buffer
+    def _to_stdout(self) -> bool:
+        return str(self.output) == "-"
 
     def _writer(self) -> McapWriter:
         if self._rotate and self.w is not None:
             self._close_part()
         self._rotate = False
         if self.w is None:
-            if self._stream is not None:
-                self._file = self._stream
-            elif str(self.output) == "-":
+            if self._to_stdout():
                 self._file = sys.stdout.buffer
             else:
                 path = self._part_path()
+                name = path
+                if self.atomic:
+                    folder, base = os.path.split(path)
+                    name = os.path.join(folder, f".{base}.{os.getpid()}.tmp")
                 try:
-                    self._file = open(path, "wb")
+                    self._file = open(name, "wb")
                 except OSError as e:
-                    raise ArmtrackError(f"cannot write {path}: {e.strerror}") from None
+                    raise self._stopped(e, path) from None
                 self.parts.append(path)
+                self._name = name
             self.w = McapWriter(self._file)
             self._part_start_t = None
+            self._described = False
         return self.w
 
     def _note(self, t_ns: int, msg: str) -> None:
@@ -222,31 +243,46 @@ class CaptureWriter:
         """What was added, on disk; a new part next when this one is full."""
         if self.w is None:
             return
-        self.w.flush()
-        if sync and self._owns_file():
-            os.fsync(self._file.fileno())
-        full = self.split_bytes is not None and self.w._out.pos >= self.split_bytes
+        try:
+            self.w.flush()
+            if sync and not self._to_stdout():
+                os.fsync(self._file.fileno())
+        except OSError as e:
+            raise self._stopped(e) from None
+        full = self.split_bytes is not None and self.w.position >= self.split_bytes
         if self.split_s is not None and self._part_start_t is not None and self.last_t:
             full |= (max(self.last_t.values()) - self._part_start_t) / 1e9 >= self.split_s
         self._rotate |= full
 
-    def _close_part(self) -> None:
+    def _describe_part(self) -> None:
+        """The capture's metadata and provenance records, into the current part (once)."""
         r = self.report
-        if self.logs:
-            self.logs.sort(key=lambda x: x[0])
-            self.w.write_messages("/armtrack/log", "rcl_interfaces/msg/Log", [m for _, m in self.logs],
-                                  np.array([t for t, _ in self.logs], np.int64))
-            self.logs = []
-        self.w.add_metadata("armtrack.capture", {k: str(v) for k, v in {
-            "frames": sum(m.frames for m in r.modules.values()), "crc_errors": r.crc_errors,
-            "resyncs": r.resyncs, "bytes_read": r.bytes_read, "part": len(self.parts) - 1}.items()})
+        values = {"frames": sum(m.frames for m in r.modules.values()), "crc_errors": r.crc_errors,
+                  "resyncs": r.resyncs, "bytes_read": r.bytes_read, "part": len(self.parts) - 1}
+        self.w.add_metadata("armtrack.capture", {k: str(v) for k, v in values.items()})
         self.w.add_metadata(PROVENANCE, provenance("capture", self.arguments, {}))
-        self.w.finish()
-        if self._owns_file():
-            self._file.close()
-        else:
-            self._file.flush()
-        self.w = self._file = None
+        self._described = True
+
+    def _close_part(self) -> None:
+        try:
+            if self.logs:
+                self.logs.sort(key=lambda x: x[0])
+                self.w.write_messages("/armtrack/log", "rcl_interfaces/msg/Log", [m for _, m in self.logs],
+                                      np.array([t for t, _ in self.logs], np.int64))
+                self.logs = []
+            self._describe_part()
+            self.w.finish()
+            if self._to_stdout():
+                self._file.flush()
+            else:
+                os.fsync(self._file.fileno())
+                self._file.close()
+                if self._name != self.parts[-1]:
+                    os.replace(self._name, self.parts[-1])
+        except OSError as e:
+            raise self._stopped(e) from None
+        self.closed.append(self.w.written())
+        self.w = self._file = self._name = None
 
     def finish(self, arguments: dict | None = None) -> None:
         r = self.report
@@ -271,13 +307,90 @@ class CaptureWriter:
         self._writer()
         self._close_part()
 
-    def abort(self) -> None:
-        """Close and remove every part written: nothing half-written is left."""
-        if self._owns_file():
-            self._file.close()
-        for path in self.parts:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(path)
+    # --- when it goes wrong --------------------------------------------------------------------
+
+    def close_after_failure(self) -> None:
+        """After an exception that was not a write fault: keep what the current part holds whole."""
+        self._salvage("stopped by an error")
+
+    def _salvage(self, reason: str) -> Salvaged | None:
+        """End the current part after a failure: its whole chunks kept (a valid file where space allows),
+        under its own name; removed only if it holds not one frame."""
+        if self.w is None or self._to_stdout():
+            self.w = self._file = None
+            return None
+        if not self._described:
+            self._describe_part()
+        w, f, name, path = self.w, self._file, self._name, self.parts[-1]
+        self.w = self._file = self._name = None
+        w.add_metadata("armtrack.capture.stopped", {"reason": reason})
+        s = close_after_fault(w, f, name)
+        if s.known and not _frames(s.kept):
+            with contextlib.suppress(OSError):
+                os.unlink(name)
+            self.parts.pop()
+            return None
+        if name != path:
+            try:
+                os.replace(name, path)
+                s.path = path
+            except OSError:
+                pass  # the medium is failing: the kept part stays under its hidden name, which the message gives
+        return s
+
+    def _stopped(self, e: OSError, path: str | None = None) -> BaseException:
+        """Salvage what was written, and the error that says what was kept and what to do."""
+        if is_broken_pipe(e):
+            return e
+        if self._to_stdout():
+            return io_fault(e, "-")
+        what, todo = describe(e, path or (self.parts[-1] if self.parts and self.w is not None else self.output))
+        todo = todo[0].upper() + todo[1:]
+        part = self._salvage(what)
+        kept = [k for k in self.closed + ([part.kept] if part is not None else []) if _frames(k)]
+        received = sum(m.frames for m in self.report.modules.values())
+        if not kept and (part is None or part.known):
+            return CaptureFaultError(f"capture stopped: {what}; not one frame could be written, so no file was "
+                                     f"left. {todo}")
+        frames = sum(_frames(k) for k in kept)
+        per_segment: dict[str, int] = {}
+        for k in kept:
+            for topic, n in k.topics.items():
+                if topic.endswith("/imu") and topic.count("/") == 2:
+                    per_segment[topic.split("/")[1]] = per_segment.get(topic.split("/")[1], 0) + n
+        what_kept = (f"{frames} of {received} frames received ({', '.join(f'{s} {n}' for s, n in per_segment.items())}; "
+                     f"{_time_range(min(k.start_ns for k in kept), max(k.end_ns for k in kept))})")
+        n_files = len(self.closed) + (part is not None)
+        last = part.path if part is not None else self.parts[len(self.closed) - 1]
+        where = last if n_files == 1 else f"{n_files} parts, {self.parts[0]} to {last}"
+        if part is None:  # the fault came as a new part began: the parts before it are complete
+            return CaptureFaultError(f"capture stopped: {what}. Kept {what_kept} in {where}, each complete. {todo}")
+        recover = f"armtrack recover {part.path} -o FIXED.mcap"
+        if not part.known:
+            return CaptureFaultError(f"capture stopped: {what}. What reached the medium is in {where} (at most "
+                                     f"{what_kept}): once the medium is back, '{recover}' completes the last file "
+                                     f"and says what it holds")
+        closed = "closed as a valid MCAP file" if n_files == 1 else "the last one closed as a valid MCAP file"
+        if not part.indexed:
+            closed += f" without its index, for lack of room ('{recover}' adds one)"
+        if not part.valid:
+            closed = (f"{'' if n_files == 1 else 'the last one '}cut after its last whole chunk, with no room for its "
+                      f"index: '{recover}' completes it")
+        return CaptureFaultError(f"capture stopped: {what}. Kept {what_kept} in {where}, {closed}. {todo}")
+
+
+def _frames(written: Written) -> int:
+    """Frames in a written part: one /<segment>/imu message each."""
+    return sum(n for topic, n in written.topics.items() if topic.endswith("/imu") and topic.count("/") == 2)
+
+
+def _time_range(t0: int, t1: int) -> str:
+    """Stamps as clock times when they are (a live capture's host clock), else seconds of the replay."""
+    if t0 > 10**18:  # after 2001: Unix time
+        clock = [time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(t // 10**9)) + f".{t % 10**9 // 10**8}"
+                 for t in (t0, t1)]
+        return f"{clock[0]} to {clock[1][11:]} UTC, {(t1 - t0) / 1e9:.1f} s"
+    return f"t = {t0 / 1e9:.2f} to {t1 / 1e9:.2f} s"
 
 
 PROTOCOLS = ("binary", "csv")
@@ -308,35 +421,32 @@ def capture_file(source, output, wire: WireProfile | None = None, start_ns: int 
         except FileNotFoundError:
             raise ArmtrackError(f"{source} does not exist") from None
         except OSError as e:
-            raise ArmtrackError(f"cannot read {source}: {e.strerror}") from None
-    if str(output) == "-" or split_bytes or split_s:
-        cw = CaptureWriter(output, wire, report, start_ns, split_bytes, split_s)
-        try:
-            _replay(f, parser, report, cw, arguments)
-        except BaseException:
-            cw.abort()
-            raise
-        finally:
-            if close:
-                f.close()
-        return report
-    with atomic_output(output) as out:  # one file: it appears complete or not at all
-        cw = CaptureWriter(output, wire, report, start_ns, stream=out)
-        try:
-            _replay(f, parser, report, cw, arguments)
-        finally:
-            if close:
-                f.close()
+            raise io_fault(e, source, writing=False) from None
+    # a replay's parts appear under their names when complete; after a failure, with what they hold
+    cw = CaptureWriter(output, wire, report, start_ns, split_bytes, split_s, atomic=str(output) != "-")
+    try:
+        _replay(f, str(source), parser, report, cw, arguments)
+    except CaptureFaultError:
+        raise  # what was kept is kept, and said
+    except BaseException:
+        cw.close_after_failure()
+        raise
+    finally:
+        if close:
+            f.close()
     return report
 
 
-def _replay(f, parser, report: CaptureReport, cw: CaptureWriter, arguments) -> None:
+def _replay(f, name: str, parser, report: CaptureReport, cw: CaptureWriter, arguments) -> None:
     """Read, parse and add in chunks (memory stays bounded), flushing every few megabytes."""
     since_flush = 0
     # with a split, parts are cut at flushes: flush every small read, so a part ends close to its limit
     size = 4096 if (cw.split_bytes or cw.split_s) else 16 * READ_SIZE
     while True:
-        chunk = f.read(size)
+        try:
+            chunk = f.read(size)
+        except OSError as e:
+            raise io_fault(e, name, writing=False) from None
         if not chunk:
             break
         report.bytes_read += len(chunk)
@@ -446,6 +556,12 @@ def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: in
                 break
     except KeyboardInterrupt:
         stop["why"] = "Ctrl-C"
+    except CaptureFaultError:
+        raise  # the writer kept what it had, and says so
+    except BaseException:
+        if cw is not None:
+            cw.close_after_failure()
+        raise
     finally:
         signal.signal(signal.SIGTERM, previous)
         dev.close()
@@ -456,7 +572,13 @@ def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: in
                                 f"plugged in and sending?")
         raise ArmtrackError(f"no valid frame was received from {port} ({report.bytes_read} bytes read, "
                             f"{report.crc_errors} CRC errors): check --baud, --protocol and the device profile")
-    if pending:
-        cw.add(Frames.concatenate(pending))
-    cw.finish(arguments)
+    try:
+        if pending:
+            cw.add(Frames.concatenate(pending))
+        cw.finish(arguments)
+    except CaptureFaultError:
+        raise
+    except BaseException:
+        cw.close_after_failure()
+        raise
     return report

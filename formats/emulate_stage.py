@@ -17,6 +17,7 @@ import numpy as np
 
 from armtrack.errors import ArmtrackError
 from armtrack.wire_profile import WireProfile
+from armtrack.formats.io_faults import io_fault, is_broken_pipe
 from armtrack.formats.output import atomic_output
 from armtrack.formats.reader import read_mcap
 from armtrack.formats.wire_binary import FLAG_MAG_FRESH, FRAME_SIZE, encode_frames
@@ -147,8 +148,7 @@ def emulate(source, output, wire: WireProfile | None = None, faults: Faults | No
     payload = buf.tobytes()
     report.bytes_sent = len(payload)
     if speed is None:
-        with atomic_output(output) if not _is_device(output) else open(output, "wb", buffering=0) as f:
-            f.write(payload)
+        _write(output, payload)
         return report
     _paced(output, payload, starts + FRAME_SIZE, t_dev[kept], speed)
     return report
@@ -188,8 +188,7 @@ def _emulate_csv(source, output, wire: WireProfile, faults: Faults, speed: float
     payload = b"\n".join(lines) + b"\n"
     report.bytes_sent = len(payload)
     if speed is None:
-        with atomic_output(output) if not _is_device(output) else open(output, "wb", buffering=0) as f:
-            f.write(payload)
+        _write(output, payload)
         return report
     ends = np.cumsum([len(x) + 1 for x in lines])
     _paced(output, payload, ends, t_dev[kept], speed)
@@ -200,11 +199,32 @@ def _is_device(path) -> bool:
     return isinstance(path, str) and path.startswith("/dev/")
 
 
+def _write(output, payload: bytes) -> None:
+    """All of it at once: a file atomically, a device (a pty, a serial port) as it is."""
+    if not _is_device(output):
+        with atomic_output(output) as f:
+            f.write(payload)
+        return
+    try:
+        with open(output, "wb", buffering=0) as f:
+            f.write(payload)
+    except OSError as e:
+        raise io_fault(e, output) from None
+
+
 def _paced(output, payload: bytes, frame_ends: np.ndarray, t_dev: np.ndarray, speed: float) -> None:
     """Write ``payload`` in step with the device time, in 10 ms steps (each frame by its time)."""
     if speed <= 0:
         raise ArmtrackError("--speed must be positive")
-    times = t_dev / speed
+    try:
+        _write_paced(output, payload, frame_ends, t_dev / speed)
+    except OSError as e:
+        if is_broken_pipe(e):
+            raise
+        raise io_fault(e, output) from None
+
+
+def _write_paced(output, payload: bytes, frame_ends: np.ndarray, times: np.ndarray) -> None:
     start = time.monotonic()
     with open(output, "wb", buffering=0) if output != "-" else os.fdopen(os.dup(1), "wb", buffering=0) as f:
         written = 0

@@ -23,6 +23,7 @@ from armtrack.calibration import apply_sensor, load_calibration
 from armtrack.errors import ArmtrackError
 from armtrack.fusion import FusionSettings
 from armtrack.saturation import rail_axes
+from armtrack.formats.io_faults import io_fault
 from armtrack.formats.provenance import PROVENANCE, provenance
 from armtrack.formats.stage_io import read_stage_input, stage_writer
 
@@ -187,4 +188,4 @@ def _read(path: str) -> str:
         with open(path) as f:
             return f.read()
     except OSError as e:
-        raise ArmtrackError(f"cannot read {path}: {e.strerror}") from None
+        raise io_fault(e, path, writing=False) from None

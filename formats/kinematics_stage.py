@@ -35,6 +35,7 @@ from armtrack.elbow_constraint import apply_heading_correction, forearm_heading_
 from armtrack.kinematics import ArmKinematics, arm_kinematics, rotation_z, segment_rotations
 from armtrack.quaternion import matrix_from_quaternion, quaternion_from_matrix, quaternion_interpolate
 from armtrack.static_intervals import static_intervals
+from armtrack.formats.io_faults import io_fault
 from armtrack.formats.opensim_export import write_sto, write_trc
 from armtrack.formats.output import atomic_output
 from armtrack.formats.provenance import PROVENANCE, provenance
@@ -76,7 +77,7 @@ def _geometry(rec, arm_file, upper_arm_length, forearm_length) -> ArmGeometry:
             with open(arm_file) as f:
                 g = ArmGeometry.from_json(f.read())
         except OSError as e:
-            raise ArmtrackError(f"cannot read {arm_file}: {e.strerror}") from None
+            raise io_fault(e, arm_file, writing=False) from None
     elif rec.attachment("arm.json") is not None:
         g = ArmGeometry.from_json(rec.attachment("arm.json").data.decode())
     else:

@@ -16,20 +16,21 @@ from pathlib import Path
 from typing import BinaryIO, Iterator
 
 from armtrack.formats.errors import FormatError
+from armtrack.formats.io_faults import io_fault, is_broken_pipe
 
 STDIO = "-"
 
 
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike) -> Iterator[BinaryIO]:
-    """Yield a binary stream that becomes ``path`` (or stdout for ``-``) on success."""
+    """Yield a binary stream that becomes ``path`` (or stdout for ``-``) on success.
+
+    An :class:`OSError` of the output (a full disk, no permission, a failing medium) leaves
+    nothing behind and becomes an :class:`~armtrack.formats.io_faults.IoFaultError` naming
+    ``path``; a broken pipe on stdout is passed on as it is (the command line exits quietly).
+    """
     if str(path) == STDIO:
-        with tempfile.TemporaryFile() as tmp:
-            yield tmp
-            tmp.seek(0)
-            out = sys.stdout.buffer
-            shutil.copyfileobj(tmp, out, 1 << 20)
-            out.flush()
+        yield from _spooled_stdout()
         return
     target = Path(path)
     directory = target.parent if str(target.parent) else Path(".")
@@ -39,8 +40,8 @@ def atomic_output(path: str | os.PathLike) -> Iterator[BinaryIO]:
         fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=directory)
     except FileNotFoundError:
         raise FormatError(f"cannot write {target}: folder {directory} does not exist") from None
-    except PermissionError:
-        raise FormatError(f"cannot write {target}: no permission to write in {directory}") from None
+    except OSError as e:
+        raise io_fault(e, target) from None
     try:
         with os.fdopen(fd, "wb") as f:
             yield f
@@ -48,10 +49,43 @@ def atomic_output(path: str | os.PathLike) -> Iterator[BinaryIO]:
             os.fsync(f.fileno())
             os.fchmod(f.fileno(), 0o666 & ~_umask())  # mkstemp makes 0600; be an ordinary file
         os.replace(tmp_name, target)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
+    except BaseException as e:
+        with contextlib.suppress(OSError):
             os.unlink(tmp_name)
+        if isinstance(e, OSError):
+            raise _output_fault(e, target, tmp_name) from None
         raise
+
+
+def _spooled_stdout() -> Iterator[BinaryIO]:
+    spool = f"the spool of stdout in {tempfile.gettempdir()}"
+    try:
+        tmp = tempfile.TemporaryFile()
+    except OSError as e:
+        raise io_fault(e, spool) from None
+    with tmp:
+        try:
+            yield tmp
+            tmp.seek(0)
+        except OSError as e:
+            raise _output_fault(e, spool, None) from None
+        out = sys.stdout.buffer
+        try:
+            shutil.copyfileobj(tmp, out, 1 << 20)
+            out.flush()
+        except OSError as e:
+            if is_broken_pipe(e):
+                raise
+            raise io_fault(e, STDIO) from None
+
+
+def _output_fault(e: OSError, target, tmp_name) -> BaseException:
+    """The error to raise for ``e`` while writing ``target``: ours, unless it was about another file."""
+    if is_broken_pipe(e):
+        return e
+    if e.filename is not None and e.filename != tmp_name:
+        return io_fault(e, e.filename, writing=False)  # a file the stage opened itself, e.g. an input
+    return io_fault(e, target)
 
 
 def _umask() -> int:

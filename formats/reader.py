@@ -23,6 +23,7 @@ from typing import BinaryIO, Iterable
 import numpy as np
 
 from armtrack.formats import mcap_records as R
+from armtrack.formats.io_faults import io_fault
 from armtrack.formats.blocks import MessageBlock
 from armtrack.formats.errors import (
     CorruptFileError,
@@ -139,6 +140,8 @@ def _open(source) -> tuple[BinaryIO, str, bool]:
             raise EmptyFileError(f"{path} does not exist") from None
         except IsADirectoryError:
             raise NotMcapError(f"{path} is a directory, not an MCAP file") from None
+        except OSError as e:
+            raise io_fault(e, path, writing=False) from None
     name = getattr(source, "name", "stream")
     try:
         seekable = source.seekable()
@@ -158,7 +161,10 @@ class _RecordStream:
         parts = []
         need = n
         while need:
-            b = self.f.read(need)
+            try:
+                b = self.f.read(need)
+            except OSError as e:
+                raise io_fault(e, self.name, writing=False) from None
             if not b:
                 break
             parts.append(b)

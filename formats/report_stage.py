@@ -18,6 +18,7 @@ import tempfile
 from dataclasses import dataclass
 
 from armtrack.errors import ArmtrackError
+from armtrack.formats.io_faults import io_fault
 from armtrack.formats.report_data import ReportData, read_report_data
 from armtrack.formats.report_figures import all_figures
 
@@ -144,7 +145,10 @@ def report_file(source, directory: str, pdf: bool = False) -> ReportResult:
         raise ArmtrackError(f"cannot write {directory}: folder {parent} does not exist")
     if os.path.exists(target) and (not os.path.isdir(target) or not os.path.exists(os.path.join(target, MARKER))):
         raise ArmtrackError(f"{directory} exists and is not an armtrack report folder: choose another -o")
-    tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(target)}.", dir=parent)
+    try:
+        tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(target)}.", dir=parent)
+    except OSError as e:
+        raise io_fault(e, directory) from None
     try:
         for name, png in figures.items():
             with open(os.path.join(tmp, f"{name}.png"), "wb") as f:
@@ -162,8 +166,10 @@ def report_file(source, directory: str, pdf: bool = False) -> ReportResult:
         open(os.path.join(tmp, MARKER), "w").close()
         os.chmod(tmp, 0o755)
         _replace_directory(tmp, target)
-    except BaseException:
+    except BaseException as e:
         shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(e, OSError):
+            raise io_fault(e, directory) from None
         raise
     return ReportResult(directory, list(figures), data.summary)
 

@@ -10,6 +10,8 @@ and pass the mcap library's CRC validation.
 
 from __future__ import annotations
 
+import bisect
+import io
 import re
 import struct
 import zlib
@@ -91,13 +93,20 @@ class McapWriter:
         self._metadata: list[tuple[str, dict]] = []
         self._attachments: list[tuple[int, int, str, str, bytes]] = []
         self._finished = False
-        self._chunk_count = 0
         # incremental writing (flush): what is on the stream already
         self._started = False
         self._written_schemas = 0
-        self._written_channels: set[str] = set()
+        self._written_channels: dict[str, None] = {}  # in the order written
         self._chunk_indexes: list[bytes] = []
         self._stats = (0, 0, 0, {})
+        # after each record group (a schema, a channel, a chunk with its message indexes) is
+        # written whole, what a file cut at that byte holds: close_after_fault ends a file there
+        self._marks: list[Mark] = []
+
+    @property
+    def position(self) -> int:
+        """Bytes written to the stream so far."""
+        return self._out.pos
 
     # --- declaring channels ---------------------------------------------------------------
 
@@ -263,13 +272,20 @@ class McapWriter:
             out.write(R.MAGIC)
             out.write(R.record(R.OP_HEADER, R.pack_string(self._profile) + R.pack_string(f"armtrack {__version__}")))
             self._started = True
+            self._mark()
         for sch in self._schema_records[self._written_schemas:]:
             out.write(self._schema_record(*sch))
-        self._written_schemas = len(self._schema_records)
+            self._written_schemas += 1
+            self._mark()
         for topic, c in self._channels.items():
             if topic not in self._written_channels:
                 out.write(self._channel_record(c))
-                self._written_channels.add(topic)
+                self._written_channels[topic] = None
+                self._mark()
+
+    def _mark(self) -> None:
+        self._marks.append(Mark(self._out.pos, self._out.crc, self._written_schemas, len(self._written_channels),
+                                len(self._chunk_indexes), self._stats))
 
     def flush(self) -> None:
         """Write the messages added so far as chunks, now, and flush the stream.
@@ -281,12 +297,10 @@ class McapWriter:
         if self._finished:
             raise RuntimeError("flush() after finish()")
         self._write_head()
-        verbatim_indexes, verbatim_stats = self._write_verbatim()
+        self._write_verbatim()
         self._verbatim = []
-        chunk_indexes, stats = self._write_chunks()
+        self._write_chunks()
         self._sources = []
-        self._chunk_indexes += verbatim_indexes + chunk_indexes
-        self._stats = _merge_stats(self._stats, _merge_stats(verbatim_stats, stats))
         self._out.stream.flush()
 
     def finish(self) -> None:
@@ -295,19 +309,52 @@ class McapWriter:
             raise RuntimeError("finish() called twice")
         self.flush()
         self._finished = True
-        out = self._out
-        schema_recs = [self._schema_record(*s) for s in self._schema_records]
-        channel_recs = [self._channel_record(c) for c in self._channels.values()]
-        chunk_indexes, stats = self._chunk_indexes, self._stats
+        self._write_tail(self._out, self._schema_records, list(self._channels.values()), self._chunk_indexes,
+                         self._stats, self._metadata, self._attachments)
 
+    # --- ending a file cut short -------------------------------------------------------------
+
+    def last_mark(self, size: int) -> Mark | None:
+        """The last point where whole records end at or before byte ``size`` (None: not even the header)."""
+        positions = [m.pos for m in self._marks]
+        i = bisect.bisect_right(positions, size) - 1
+        return self._marks[i] if i >= 0 else None
+
+    def tail_after(self, mark: Mark, metadata: bool = True, summary: bool = True) -> bytes:
+        """The bytes that end a file cut at ``mark`` as a valid MCAP file: its metadata (optionally),
+        the data end, and a summary of what lies before the cut. Without ``summary``, the 50 bytes
+        of the data end and the footer alone (the summary is optional: readers then scan the file)."""
+        buf = io.BytesIO()
+        out = _CountingStream(buf)
+        out.pos, out.crc = mark.pos, mark.crc
+        if not summary:
+            out.write(R.record(R.OP_DATA_END, struct.pack("<I", out.crc)))
+            footer_head = struct.pack("<BQQQ", R.OP_FOOTER, 20, 0, 0)
+            out.write(footer_head + struct.pack("<I", 0))
+            out.write(R.MAGIC)
+            return buf.getvalue()
+        channels = [self._channels[t] for t in list(self._written_channels)[:mark.channels]]
+        self._write_tail(out, self._schema_records[:mark.schemas], channels, self._chunk_indexes[:mark.chunks],
+                         mark.stats, self._metadata if metadata else [], [])
+        return buf.getvalue()
+
+    def written(self, mark: Mark | None = None) -> Written:
+        """What the chunks written so far (or before ``mark``) hold."""
+        n, start, end, counts = (mark.stats if mark is not None else self._stats)
+        by_id = {c.id: c.topic for c in self._channels.values()}
+        return Written({by_id[cid]: k for cid, k in sorted(counts.items())}, start, end)
+
+    def _write_tail(self, out: _CountingStream, schemas, channels, chunk_indexes, stats, metadata,
+                    attachments) -> None:
+        """Metadata, attachments, the data end, the summary and the footer, onto ``out``."""
         metadata_index = []
-        for name, values in self._metadata:
+        for name, values in metadata:
             start = out.pos
             rec = R.record(R.OP_METADATA, R.pack_string(name) + R.pack_string_map(values))
             out.write(rec)
             metadata_index.append(struct.pack("<QQ", start, len(rec)) + R.pack_string(name))
         attachment_index = []
-        for log_time, create_time, name, media_type, data in self._attachments:
+        for log_time, create_time, name, media_type, data in attachments:
             body = (
                 struct.pack("<QQ", log_time, create_time)
                 + R.pack_string(name)
@@ -329,10 +376,12 @@ class McapWriter:
         # The summary: groups of records, then one summary offset per group, then the footer.
         summary_start = out.pos
         out.crc = 0
+        statistics = self._statistics_record(stats, len(schemas), len(channels), len(attachments), len(metadata),
+                                             len(chunk_indexes))
         groups = [
-            (R.OP_SCHEMA, schema_recs),
-            (R.OP_CHANNEL, channel_recs),
-            (R.OP_STATISTICS, [self._statistics_record(stats)]),
+            (R.OP_SCHEMA, [self._schema_record(*sch) for sch in schemas]),
+            (R.OP_CHANNEL, [self._channel_record(c) for c in channels]),
+            (R.OP_STATISTICS, [statistics]),
             (R.OP_CHUNK_INDEX, chunk_indexes),
             (R.OP_ATTACHMENT_INDEX, [R.record(R.OP_ATTACHMENT_INDEX, a) for a in attachment_index]),
             (R.OP_METADATA_INDEX, [R.record(R.OP_METADATA_INDEX, m) for m in metadata_index]),
@@ -370,29 +419,21 @@ class McapWriter:
             + R.pack_string_map(c.metadata),
         )
 
-    def _statistics_record(self, stats) -> bytes:
+    @staticmethod
+    def _statistics_record(stats, schemas: int, channels: int, attachments: int, metadata: int, chunks: int) -> bytes:
         message_count, start, end, counts = stats
         cmap = b"".join(struct.pack("<HQ", cid, n) for cid, n in sorted(counts.items()))
-        body = struct.pack(
-            "<QHIIIIQQ",
-            message_count,
-            len(self._schema_records),
-            len(self._channels),
-            len(self._attachments),
-            len(self._metadata),
-            self._chunk_count,
-            start,
-            end,
-        ) + R.pack_bytes32(cmap)
+        body = struct.pack("<QHIIIIQQ", message_count, schemas, channels, attachments, metadata, chunks, start,
+                           end) + R.pack_bytes32(cmap)
         return R.record(R.OP_STATISTICS, body)
 
     def _write_indexed_chunk(self, chunk_record: bytes | list, start_t: int, end_t: int, size: int,
-                             compression: str, compressed_size: int, chan, log_time, rec_offs,
-                             counts: dict) -> bytes:
-        """Write a chunk record and one message index per channel in it; returns its chunk index.
+                             compression: str, compressed_size: int, chan, log_time, rec_offs) -> None:
+        """Write a chunk record and one message index per channel in it; note its chunk index,
+        its messages in the statistics, and a mark after it.
 
         ``chan``, ``log_time``, ``rec_offs``: per message record of the chunk, its channel, log
-        time and offset in the uncompressed chunk; ``counts`` gathers messages per channel.
+        time and offset in the uncompressed chunk.
         """
         out = self._out
         chunk_start = out.pos
@@ -400,6 +441,7 @@ class McapWriter:
             out.write(part)
         chunk_length = out.pos - chunk_start
         index_offsets = {}
+        counts = {}
         index_start = out.pos
         for cid in np.unique(chan):
             sel = np.flatnonzero(chan == cid)
@@ -408,57 +450,49 @@ class McapWriter:
             pairs[:, 0] = log_time[sel]
             pairs[:, 1] = rec_offs[sel]
             index_offsets[int(cid)] = out.pos
-            counts[int(cid)] = counts.get(int(cid), 0) + len(sel)
+            counts[int(cid)] = len(sel)
             body = struct.pack("<HI", int(cid), pairs.nbytes) + pairs.tobytes()
             out.write(struct.pack("<BQ", R.OP_MESSAGE_INDEX, len(body)))
             out.write(body)
         index_map = b"".join(struct.pack("<HQ", k, v) for k, v in index_offsets.items())
-        self._chunk_count += 1
-        return R.record(
+        self._chunk_indexes.append(R.record(
             R.OP_CHUNK_INDEX,
             struct.pack("<QQQQ", start_t, end_t, chunk_start, chunk_length)
             + R.pack_bytes32(index_map)
             + struct.pack("<Q", out.pos - index_start)
             + R.pack_string(compression)
             + struct.pack("<QQ", compressed_size, size),
-        )
+        ))
+        self._stats = _merge_stats(self._stats, (len(chan), start_t, end_t, counts))
+        self._mark()
 
-    def _write_verbatim(self):
+    def _write_verbatim(self) -> None:
         """Write the kept chunks as they were, each with fresh message indexes."""
-        indexes, counts = [], {}
-        n, t0, t1 = 0, None, None
         for chunk in self._verbatim:
             head = R.Cursor(chunk.content)
             start_t, end_t, size, _crc = head.u64(), head.u64(), head.u64(), head.u32()
             compression = head.string()
             compressed_size = head.u64()
-            indexes.append(self._write_indexed_chunk(
+            self._write_indexed_chunk(
                 R.record(R.OP_CHUNK, chunk.content), start_t, end_t, size, compression, compressed_size,
-                chunk.channel, chunk.log_time, chunk.offset, counts,
-            ))
-            if len(chunk.log_time):
-                n += len(chunk.log_time)
-                t0 = start_t if t0 is None else min(t0, start_t)
-                t1 = end_t if t1 is None else max(t1, end_t)
-        return indexes, (n, t0 or 0, t1 or 0, counts)
+                chunk.channel, chunk.log_time, chunk.offset,
+            )
 
-    def _write_chunk(self, a, b, size, rec_offs, sealed, log_time, chan, chunk_indexes, counts):
-        """Write one packed chunk (messages a..b of the merged order) and note its chunk index."""
+    def _write_chunk(self, a, b, size, rec_offs, sealed, log_time, chan) -> None:
+        """Write one packed chunk (messages a..b of the merged order)."""
         compressed, crc = sealed.result()
         t0, t1 = int(log_time[a]), int(log_time[b - 1])
         head = struct.pack("<QQQI", t0, t1, size, crc)
         head += R.pack_string(self.settings.compression) + struct.pack("<Q", len(compressed))
         record = [struct.pack("<BQ", R.OP_CHUNK, len(head) + len(compressed)), head, compressed]
-        chunk_indexes.append(self._write_indexed_chunk(
-            record, t0, t1, size, self.settings.compression, len(compressed),
-            chan[a:b], log_time[a:b], rec_offs, counts,
-        ))
+        self._write_indexed_chunk(record, t0, t1, size, self.settings.compression, len(compressed),
+                                  chan[a:b], log_time[a:b], rec_offs)
 
-    def _write_chunks(self):
-        """Merge every source in log-time order and write it as chunks; returns the indexes."""
+    def _write_chunks(self) -> None:
+        """Merge every source in log-time order and write it as chunks."""
         sources = self._sources
         if not sources:
-            return [], (0, 0, 0, {})
+            return
         plan = _PackPlan(sources)
         order = np.argsort(plan.log_time, kind="stable")
         msgs = {name: getattr(plan, name)[order] for name in _PackPlan.PER_MESSAGE}
@@ -472,8 +506,6 @@ class McapWriter:
             nxt = int(np.searchsorted(record_end, base + target, side="left")) + 1
             bounds.append(min(max(nxt, bounds[-1] + 1), n))
         compressor = _compressor(self.settings)
-        chunk_indexes: list[bytes] = []
-        counts: dict[int, int] = {}
         log_time, chan = msgs["log_time"], msgs["chan"]
 
         def seal(raw: np.ndarray) -> tuple[bytes, int]:
@@ -491,10 +523,32 @@ class McapWriter:
                 )
                 in_flight.append((a, b, size, rec_offs, pool.submit(seal, buf)))
                 if len(in_flight) > 1:
-                    self._write_chunk(*in_flight.popleft(), log_time, chan, chunk_indexes, counts)
+                    self._write_chunk(*in_flight.popleft(), log_time, chan)
             while in_flight:
-                self._write_chunk(*in_flight.popleft(), log_time, chan, chunk_indexes, counts)
-        return chunk_indexes, (n, int(log_time[0]), int(log_time[-1]), counts)
+                self._write_chunk(*in_flight.popleft(), log_time, chan)
+
+
+@dataclass(frozen=True)
+class Written:
+    """Messages per topic in a file's chunks, and their first and last log time (ns)."""
+
+    topics: dict[str, int]
+    start_ns: int
+    end_ns: int
+
+
+@dataclass(frozen=True)
+class Mark:
+    """What a file cut at byte ``pos`` holds: ``schemas`` and ``channels`` records (in the order
+    written), ``chunks`` chunks with their indexes, and their statistics; ``crc`` is the data
+    section's CRC up to there."""
+
+    pos: int
+    crc: int
+    schemas: int
+    channels: int
+    chunks: int
+    stats: tuple
 
 
 @dataclass

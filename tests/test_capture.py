@@ -153,13 +153,27 @@ def _write_paced(master, data, frames_per_write=40, pause=0.01):
         time.sleep(pause)
 
 
+def _drained(slave, timeout=20.0):
+    """Wait until the capture has read every byte written to the pty (a loaded machine reads late)."""
+    import fcntl
+    import struct
+    import termios
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if struct.unpack("i", fcntl.ioctl(slave, termios.FIONREAD, b"\0\0\0\0"))[0] == 0:
+            break
+        time.sleep(0.05)
+    time.sleep(0.3)  # and parsed it
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_live_capture_over_a_pty_ends_cleanly_on_a_signal(simulated, tmp_path, sig):
     data, module, _, _ = frame_stream(simulated / "sim.mcap", WireProfile.from_device("paper"))
     master, slave, proc, out = _capture_on_pty(tmp_path)
     try:
         _write_paced(master, data)
-        time.sleep(0.5)
+        _drained(slave)
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=60)
     finally:
@@ -176,7 +190,7 @@ def test_live_capture_stops_at_max_frames_and_reports_an_unplugged_device(simula
     master, slave, proc, out = _capture_on_pty(tmp_path)
     try:
         _write_paced(master, data[: FRAME_SIZE * 600])
-        time.sleep(0.5)
+        _drained(slave)
         os.close(slave)
         os.close(master)  # the device is unplugged
         _, err = proc.communicate(timeout=60)
@@ -230,7 +244,7 @@ def test_reconnect_continues_in_the_same_file(simulated, tmp_path):
     try:
         time.sleep(1.5)
         _write_paced(m1, data[: FRAME_SIZE * 400])
-        time.sleep(0.5)
+        _drained(s1)
         os.close(s1)
         os.close(m1)  # unplugged
         time.sleep(1.0)
@@ -239,7 +253,7 @@ def test_reconnect_continues_in_the_same_file(simulated, tmp_path):
         os.symlink(os.ttyname(s2), link)
         time.sleep(1.5)
         _write_paced(m2, data[FRAME_SIZE * 400: FRAME_SIZE * 800])
-        time.sleep(1.0)
+        _drained(s2)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
         os.close(m2)
