@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .quaternion import quaternion_conjugate, quaternion_multiply
+from armtrack.quaternion import quaternion_conjugate, quaternion_multiply
 
 __all__ = [
     "OrientationErrors",

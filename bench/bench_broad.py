@@ -9,7 +9,7 @@ CSV is read with pandas and these estimators run on the raw gyroscope (rad/s), a
 - ``VQF 9D``: ``vqf.VQF(Ts).updateBatch(gyr, acc, mag)["quat9D"]`` (online, causal);
 - ``offlineVQF 9D``: ``vqf.offlineVQF(gyr, acc, mag, Ts)["quat9D"]`` (acausal, whole record);
 - ``VQF 6D`` and ``offlineVQF 6D``: the same without the magnetometer, inclination only;
-- ``armtrack forward`` / ``armtrack smoother``: ``armtrack.fusion.estimate_orientation(t_s, gyro,
+- ``armtrack forward`` / ``armtrack smoother``: ``armtrack.fusion.filter.estimate_orientation(t_s, gyro,
   acc, mag_T, smoother=...)`` if that module exists (mag converted to tesla), else skipped.
 
 VQF returns q_E<-S, Hamilton, scalar first, E = ENU with y along magnetic north: the same
@@ -90,12 +90,12 @@ def armtrack_estimators():
     import inspect
 
     try:
-        fusion = importlib.import_module("armtrack.fusion")
+        fusion = importlib.import_module("armtrack.fusion.filter")
     except ImportError as exc:
-        return [], f"armtrack.fusion not available yet ({exc})"
+        return [], f"armtrack.fusion.filter not available yet ({exc})"
     fn = getattr(fusion, "estimate_orientation", None)
     if not callable(fn):
-        return [], "armtrack.fusion not available yet (no estimate_orientation)"
+        return [], "armtrack.fusion.filter not available yet (no estimate_orientation)"
     try:
         has_smoother = "smoother" in inspect.signature(fn).parameters
     except (TypeError, ValueError):
@@ -116,7 +116,7 @@ def armtrack_estimators():
     if has_smoother:
         est.append(("armtrack smoother", False, run(True)))
     else:
-        note = ("armtrack.fusion.estimate_orientation has no 'smoother' keyword yet: "
+        note = ("armtrack.fusion.filter.estimate_orientation has no 'smoother' keyword yet: "
                 "running the forward filter only")
     return est, note
 

@@ -37,12 +37,13 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", type=int, default=5)
     args = p.parse_args(argv)
 
-    from armtrack.accel_calibration import fit_accelerometer
-    from armtrack.calibration_fit import CalibrationSettings, ModuleData, fit_module
-    from armtrack.gyro_calibration import allan_deviation, fit_gyro_bias, fit_gyro_matrix
-    from armtrack.mag_calibration import fit_magnetometer
-    from armtrack.simulate import SimulationSettings, simulate
-    from armtrack.static_intervals import static_intervals
+    from armtrack.calibration.accelerometer import fit_accelerometer
+    from armtrack.calibration.fit import CalibrationSettings, ModuleData, fit_module
+    from armtrack.calibration.allan import allan_deviation
+    from armtrack.calibration.gyro import fit_gyro_bias, fit_gyro_matrix
+    from armtrack.calibration.magnetometer import fit_magnetometer
+    from armtrack.simulation.simulator import SimulationSettings, simulate
+    from armtrack.calibration.static_intervals import static_intervals
 
     print(f"command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")
     sim = simulate(SimulationSettings(motion="calibration+calibration+calibration", rate_hz=200, mag_rate_hz=200,

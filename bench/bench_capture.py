@@ -25,7 +25,7 @@ import numpy as np
 
 
 def _frames(n_per_module: int, rate_hz: float):
-    from armtrack.formats.wire_binary import encode_frames
+    from armtrack.formats.wire.binary import encode_frames
 
     rng = np.random.default_rng(0)
     n = 2 * n_per_module
@@ -41,8 +41,8 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--live-s", type=float, default=10.0)
     args = p.parse_args(argv)
-    from armtrack.formats.capture_stage import capture_file
-    from armtrack.formats.wire_binary import FrameParser
+    from armtrack.pipeline.capture import capture_file
+    from armtrack.formats.wire.binary import FrameParser
 
     print(f"command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")
     data, n = _frames(600_000, 1000.0)
@@ -97,7 +97,7 @@ def main(argv=None) -> int:
         os.close(slave)
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-        from armtrack.formats.reader import read_mcap
+        from armtrack.formats.mcap.reader import read_mcap
 
         rec = read_mcap(out, None)
         got = len(rec.topic("/upper_arm/imu")) + len(rec.topic("/forearm/imu"))

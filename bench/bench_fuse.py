@@ -39,10 +39,10 @@ def main(argv=None) -> int:
 
     from vqf import VQF, offlineVQF
 
-    from armtrack.formats.fuse_stage import fuse_file
-    from armtrack.formats.simulation_io import write_simulation
-    from armtrack.fusion import estimate_orientation
-    from armtrack.simulate import SimulationSettings, simulate
+    from armtrack.pipeline.fuse import fuse_file
+    from armtrack.pipeline.simulate import write_simulation
+    from armtrack.fusion.filter import estimate_orientation
+    from armtrack.simulation.simulator import SimulationSettings, simulate
 
     print(f"command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")
     sim = simulate(SimulationSettings(motion="fast", duration_s=args.hours * 3600, rate_hz=200, mag_rate_hz=200, seed=1))
@@ -68,7 +68,7 @@ def main(argv=None) -> int:
         path = os.path.join(tmp, "arm.mcap")
         write_simulation(sim, path)
         import json
-        from armtrack.formats.reader import read_mcap
+        from armtrack.formats.mcap.reader import read_mcap
 
         cal = os.path.join(tmp, "cal.json")
         with open(cal, "wb") as f:
@@ -79,7 +79,7 @@ def main(argv=None) -> int:
         e2e_on = _median_time(lambda: fuse_file(path, os.path.join(tmp, "fused.mcap"), compensation="on", cal_file=cal),
                               args.repeat)
         # a capture-like file: the four sensor topics and arm.json only
-        from armtrack.formats.writer import McapWriter
+        from armtrack.formats.mcap.writer import McapWriter
 
         sensors = os.path.join(tmp, "sensors.mcap")
         full = read_mcap(path, (), raw=True)

@@ -3,9 +3,9 @@
 
 One run measures, side by side:
 
-1. armtrack encode+write: :class:`armtrack.formats.writer.McapWriter` writing four topics
+1. armtrack encode+write: :class:`armtrack.formats.mcap.writer.McapWriter` writing four topics
    (two IMUs, each with an Imu and a MagneticField topic at 200 Hz) from in-memory arrays.
-2. armtrack decode: :func:`armtrack.formats.reader.read_mcap` of all four topics, each repeat
+2. armtrack decode: :func:`armtrack.formats.mcap.reader.read_mcap` of all four topics, each repeat
    in a fresh subprocess, after a warm-up read of a tiny file of the same types (reported as
    the first-call overhead). The subprocess also reports its peak RSS above the baseline
    after imports and warm-up, compared with the bytes of the decoded arrays, and hashes of
@@ -171,7 +171,7 @@ def column_digests(columns: dict[str, np.ndarray]) -> dict[str, str]:
 
 def write_armtrack(path: str, topics: list[Topic], compression: str) -> None:
     """Write ``topics`` to ``path`` with armtrack's McapWriter (default settings otherwise)."""
-    from armtrack.formats.writer import McapWriter, WriterSettings
+    from armtrack.formats.mcap.writer import McapWriter, WriterSettings
 
     with open(path, "wb") as f:
         writer = McapWriter(f, WriterSettings(compression=compression))
@@ -249,7 +249,7 @@ def decode_worker(request: dict) -> dict:
     the decoded arrays' bytes, and per topic its count, frame id and column digests.
     """
     t0 = time.perf_counter()
-    from armtrack.formats.reader import read_mcap
+    from armtrack.formats.mcap.reader import read_mcap
 
     import_s = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -399,7 +399,7 @@ def reference_encode(path: str, topics: list[Topic], compression: str, chunk_siz
     """
     from mcap_ros2.writer import Writer
 
-    from armtrack.formats.schemas import schema_text
+    from armtrack.formats.mcap.schemas import schema_text
 
     gc.collect()
     t0 = time.perf_counter()
@@ -451,7 +451,7 @@ def reference_decode(path: str, topic_names: list[str], end_ns: int) -> tuple[fl
 def check_reference(topics: list[Topic], count: int, sums: dict, ref_file: str) -> list[str]:
     """Cross-checks: the reference decode saw the prefix's values, and armtrack reads the
     reference writer's file back to the same columns."""
-    from armtrack.formats.reader import read_mcap
+    from armtrack.formats.mcap.reader import read_mcap
 
     problems = []
     expected = sum(len(t) for t in topics)
@@ -573,7 +573,7 @@ def print_report(results: dict) -> None:
         f"{'first-call overhead (warm-up)':<32} {fc['warmup_messages']:>10,} {fc['warmup_median_s']:>9.3f} "
         f"{fc['warmup_min_s']:>8.3f} {fc['warmup_max_s']:>8.3f} {'':>13} {'':>8}"
     )
-    print(f"  (plus import of armtrack.formats.reader: median {fc['import_median_s']:.3f} s; "
+    print(f"  (plus import of armtrack.formats.mcap.reader: median {fc['import_median_s']:.3f} s; "
           f"decode subprocess wall time median {fc['process_wall_median_s']:.2f} s)")
     ft = results["first_touch"]
     print(f"  (a fresh process touching {_mb(ft['bytes'])} of new memory, the decoded arrays' size, "
@@ -624,7 +624,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def run_benchmark(args: argparse.Namespace) -> dict:
     """Generate the data, run every measurement and return the results."""
-    from armtrack.formats.writer import WriterSettings
+    from armtrack.formats.mcap.writer import WriterSettings
 
     compression = COMPRESSION_CHOICES[args.compression]
     chunk_size = WriterSettings().chunk_size

@@ -26,11 +26,11 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=8)
     args = p.parse_args(argv)
 
-    from armtrack.accel_calibration import MG
-    from armtrack.calibration import apply_sensor
-    from armtrack.calibration_fit import CalibrationSettings, ModuleData, fit_module
-    from armtrack.devices import profile
-    from armtrack.simulate import SimulationSettings, simulate
+    from armtrack.calibration.accelerometer import MG
+    from armtrack.calibration.cal_json import apply_sensor
+    from armtrack.calibration.fit import CalibrationSettings, ModuleData, fit_module
+    from armtrack.device.profiles import profile
+    from armtrack.simulation.simulator import SimulationSettings, simulate
 
     sigma = profile("paper").gyro.noise_density * np.sqrt(100.0)
     z, rows = [], []

@@ -32,15 +32,15 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     from armtrack.arm import ArmGeometry
-    from armtrack.formats.calibrate_stage import apply_file, fit_file
-    from armtrack.formats.evaluate_stage import evaluate_file
-    from armtrack.formats.fuse_stage import fuse_file
-    from armtrack.formats.kinematics_stage import kinematics_file
-    from armtrack.formats.reader import read_mcap
-    from armtrack.formats.simulation_io import write_simulation
-    from armtrack.formats.writer import McapWriter
+    from armtrack.pipeline.calibrate import apply_file, fit_file
+    from armtrack.pipeline.evaluate import evaluate_file
+    from armtrack.pipeline.fuse import fuse_file
+    from armtrack.pipeline.kinematics import kinematics_file
+    from armtrack.formats.mcap.reader import read_mcap
+    from armtrack.pipeline.simulate import write_simulation
+    from armtrack.formats.mcap.writer import McapWriter
     from armtrack.quaternion import quaternion_from_rotation_vector
-    from armtrack.simulate import SimulationSettings, simulate
+    from armtrack.simulation.simulator import SimulationSettings, simulate
 
     def mount(axis, deg):
         a = np.asarray(axis, float)

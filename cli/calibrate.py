@@ -2,10 +2,10 @@
 
 import click
 
-from armtrack.calibration_fit import CalibrationSettings
-from armtrack.formats.allan_stage import allan_file
-from armtrack.formats.calibrate_stage import apply_file, fit_file
-from armtrack.mag_calibration import MODELS
+from armtrack.calibration.fit import CalibrationSettings
+from armtrack.pipeline.allan import allan_file
+from armtrack.pipeline.calibrate import apply_file, fit_file
+from armtrack.calibration.magnetometer import MODELS
 
 
 @click.group("calibrate")

@@ -3,10 +3,10 @@
 import click
 
 from armtrack.cli.progress import Progress
-from armtrack.devices import PROFILES
+from armtrack.device.profiles import PROFILES
 from armtrack.errors import ArmtrackError
-from armtrack.wire_profile import WireProfile
-from armtrack.formats.capture_stage import PROTOCOLS, capture_file, capture_port
+from armtrack.device.wire_profile import WireProfile
+from armtrack.pipeline.capture import PROTOCOLS, capture_file, capture_port
 
 
 @click.command("capture")

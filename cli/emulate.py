@@ -2,9 +2,9 @@
 
 import click
 
-from armtrack.devices import PROFILES
-from armtrack.wire_profile import WireProfile
-from armtrack.formats.emulate_stage import Faults, emulate
+from armtrack.device.profiles import PROFILES
+from armtrack.device.wire_profile import WireProfile
+from armtrack.pipeline.emulate import Faults, emulate
 
 
 @click.command("emulate")

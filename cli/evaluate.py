@@ -2,7 +2,7 @@
 
 import click
 
-from armtrack.formats.evaluate_stage import evaluate_file
+from armtrack.pipeline.evaluate import evaluate_file
 
 
 @click.command("evaluate")

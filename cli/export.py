@@ -2,7 +2,7 @@
 
 import click
 
-from armtrack.formats.export import FORMATS, export_topic
+from armtrack.formats.tables.export import FORMATS, export_topic
 
 
 @click.command("export")

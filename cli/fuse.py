@@ -3,8 +3,8 @@
 import click
 
 from armtrack.cli.progress import Progress
-from armtrack.formats.batch import expand_inputs, output_paths, raise_failures, run_batch
-from armtrack.formats.fuse_stage import COMPENSATION, FILTERS, fuse_file
+from armtrack.pipeline.batch import expand_inputs, output_paths, raise_failures, run_batch
+from armtrack.pipeline.fuse import COMPENSATION, FILTERS, fuse_file
 
 
 @click.command("fuse")

@@ -2,7 +2,7 @@
 
 import click
 
-from armtrack.formats.csv_import import PRESETS, import_csv, load_mapping
+from armtrack.formats.tables.csv_import import PRESETS, import_csv, load_mapping
 
 
 @click.command("import")

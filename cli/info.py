@@ -2,7 +2,7 @@
 
 import click
 
-from armtrack.formats.inspect import describe
+from armtrack.formats.mcap.inspect import describe
 
 
 @click.command("info")

@@ -2,7 +2,7 @@
 
 import click
 
-from armtrack.formats.kinematics_stage import ALIGN, kinematics_file
+from armtrack.pipeline.kinematics import ALIGN, kinematics_file
 
 
 @click.command("kinematics")

@@ -2,7 +2,7 @@
 
 import click
 
-from armtrack.formats.recover import recover
+from armtrack.formats.mcap.recover import recover
 
 
 @click.command("recover")

@@ -3,8 +3,8 @@
 import click
 
 from armtrack.errors import ArmtrackError
-from armtrack.formats.batch import expand_inputs, output_paths, raise_failures, run_batch
-from armtrack.formats.report_stage import report_file
+from armtrack.pipeline.batch import expand_inputs, output_paths, raise_failures, run_batch
+from armtrack.pipeline.report.write import report_file
 
 
 @click.command("report")

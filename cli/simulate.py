@@ -7,11 +7,11 @@ import click
 
 from armtrack.arm import ArmGeometry
 from armtrack.cli.progress import Progress
-from armtrack.devices import PROFILES
-from armtrack.formats.simulation_io import write_simulation
-from armtrack.motion import MOTIONS
+from armtrack.device.profiles import PROFILES
+from armtrack.pipeline.simulate import write_simulation
+from armtrack.simulation.motion import MOTIONS
 from armtrack.errors import ArmtrackError
-from armtrack.simulate import SimulationSettings, simulate
+from armtrack.simulation.simulator import SimulationSettings, simulate
 
 
 def _load_arm(path: str) -> ArmGeometry:

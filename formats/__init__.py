@@ -1,1 +1,1 @@
-"""armtrack's file and wire formats: MCAP topics, schemas and codecs, CSV import/export."""
+"""Files and wires, by medium: MCAP (mcap/), the serial framings (wire/), tables (tables/), and their errors."""

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from armtrack.formats.csv_import import BROAD, import_csv
+from armtrack.formats.tables.csv_import import BROAD, import_csv
 
 SECONDS = 75.0
 OUT = Path(__file__).with_name("broad_09_excerpt.mcap")

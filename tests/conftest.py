@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from armtrack.formats.writer import McapWriter, WriterSettings
+from armtrack.formats.mcap.writer import McapWriter, WriterSettings
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "sample_logs" / "broad_09_excerpt.mcap"

@@ -46,7 +46,7 @@ def test_truncated_file(good, tmp_path, runner, cli):
 
 def test_file_without_footer(good, tmp_path, runner, cli):
     """Cut exactly between records: what a recorder killed before closing leaves."""
-    from armtrack.formats.reader import read_mcap
+    from armtrack.formats.mcap.reader import read_mcap
 
     rec = read_mcap(good, ())
     data = good.read_bytes()
@@ -177,7 +177,7 @@ def test_csv_empty_and_not_csv(tmp_path, runner, cli):
 
 
 def test_csv_nan_sensor_values_are_kept_with_a_warning(tmp_path, runner, cli):
-    from armtrack.formats.reader import read_mcap
+    from armtrack.formats.mcap.reader import read_mcap
 
     csv = tmp_path / "trial.csv"
     csv.write_text("t,wx,wy,wz\n0,1,2,3\n0.01,,2,3\n0.02,1,2,3\n")
@@ -218,7 +218,7 @@ def test_chunk_crc_mismatch_is_caught(tmp_path, runner, cli):
     """A chunk whose bytes decompress fine but differ from what was written (CRC)."""
     import struct
 
-    from armtrack.formats.writer import WriterSettings
+    from armtrack.formats.mcap.writer import WriterSettings
 
     path = tmp_path / "plain.mcap"
     write_two_imus(path, n=500, settings=WriterSettings(compression=""))

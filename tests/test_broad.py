@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from armtrack.formats.csv_import import BROAD, import_csv
-from armtrack.formats.reader import read_mcap
+from armtrack.formats.tables.csv_import import BROAD, import_csv
+from armtrack.formats.mcap.reader import read_mcap
 from conftest import BROAD_DIR, SAMPLE
 
 TRIAL = BROAD_DIR / "02_undisturbed_slow_rotation_B.csv.gz"

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from scipy.linalg import sqrtm
 
-from armtrack.calibration import apply_sensor
-from armtrack.formats.reader import read_mcap
-from armtrack.formats.writer import McapWriter
+from armtrack.calibration.cal_json import apply_sensor
+from armtrack.formats.mcap.reader import read_mcap
+from armtrack.formats.mcap.writer import McapWriter
 
 
 @pytest.fixture(scope="module")
@@ -237,7 +237,7 @@ def test_apply_with_a_bad_calibration(session, tmp_path, runner, cli):
 
 
 def test_allan_deviation_plot_and_figures(tmp_path, runner, cli):
-    from armtrack.devices import profile
+    from armtrack.device.profiles import profile
 
     sim = tmp_path / "still.mcap"
     r = runner.invoke(cli, ["simulate", "--motion", "static", "--duration", "300", "--seed", "3", "-q", "-o", str(sim)])

@@ -14,15 +14,15 @@ import numpy as np
 import pytest
 from scipy.linalg import sqrtm
 
-from armtrack.accel_calibration import MG, distinct_directions, fit_accelerometer
-from armtrack.calibration import apply_sensor, validate_calibration
-from armtrack.calibration_fit import CalibrationSettings, ModuleData, fit_module
-from armtrack.devices import profile
+from armtrack.calibration.accelerometer import MG, distinct_directions, fit_accelerometer
+from armtrack.calibration.cal_json import apply_sensor, validate_calibration
+from armtrack.calibration.fit import CalibrationSettings, ModuleData, fit_module
+from armtrack.device.profiles import profile
 from armtrack.errors import ArmtrackError
-from armtrack.gyro_calibration import allan_deviation
-from armtrack.mag_calibration import coverage, fit_magnetometer, sphere_cells
-from armtrack.simulate import SimulationSettings, simulate
-from armtrack.static_intervals import StaticIntervals, static_intervals
+from armtrack.calibration.allan import allan_deviation
+from armtrack.calibration.magnetometer import coverage, fit_magnetometer, sphere_cells
+from armtrack.simulation.simulator import SimulationSettings, simulate
+from armtrack.calibration.static_intervals import StaticIntervals, static_intervals
 
 SEEDS = (1, 2, 3, 4)
 FIELD = 49.5e-6

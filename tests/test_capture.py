@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from armtrack.wire_profile import WireProfile
-from armtrack.formats.emulate_stage import Faults, emulate, frame_stream
-from armtrack.formats.reader import read_mcap
-from armtrack.formats.wire_binary import FRAME_SIZE, FrameParser, crc16_ccitt, encode_frames
+from armtrack.device.wire_profile import WireProfile
+from armtrack.pipeline.emulate import Faults, emulate, frame_stream
+from armtrack.formats.mcap.reader import read_mcap
+from armtrack.formats.wire.binary import FRAME_SIZE, FrameParser, crc16_ccitt, encode_frames
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +71,7 @@ def test_faults_are_rejected_counted_and_resynchronised(simulated, runner, cli):
     d = simulated
     faults = Faults(junk_rate=0.05, bit_flip_rate=0.03, drop_rate=0.02, seed=7)
     sent = emulate(d / "sim.mcap", d / "bad.bin", faults=faults)
-    from armtrack.formats.capture_stage import capture_file
+    from armtrack.pipeline.capture import capture_file
 
     got = capture_file(d / "bad.bin", d / "bad.mcap")
     assert sent.junk_bytes > 1000 and sent.corrupted > 30 and sent.dropped > 20
@@ -272,7 +272,7 @@ def test_reconnect_continues_in_the_same_file(simulated, tmp_path):
 
 
 def test_csv_protocol_round_trip_and_junk_lines(simulated, tmp_path, runner, cli):
-    from armtrack.formats.capture_stage import capture_file
+    from armtrack.pipeline.capture import capture_file
 
     d = simulated
     r = runner.invoke(cli, ["emulate", str(d / "sim.mcap"), "--protocol", "csv", "-o", str(tmp_path / "clean.txt")])
@@ -296,7 +296,7 @@ def test_csv_protocol_round_trip_and_junk_lines(simulated, tmp_path, runner, cli
 @settings(max_examples=200, deadline=None)
 @given(st.binary(max_size=2000), st.integers(1, 50))
 def test_no_byte_stream_crashes_the_line_parser(data, chunk):
-    from armtrack.formats.wire_csv import LineParser
+    from armtrack.formats.wire.csv_lines import LineParser
 
     p = LineParser()
     n = sum(len(p.feed(data[i:i + chunk])) for i in range(0, len(data), chunk))
@@ -306,7 +306,7 @@ def test_no_byte_stream_crashes_the_line_parser(data, chunk):
 @settings(max_examples=100, deadline=None)
 @given(st.lists(st.text(alphabet="abc ,-;xyz", max_size=30), min_size=1, max_size=10))
 def test_valid_lines_between_garbage_lines_are_all_found(garbage):
-    from armtrack.formats.wire_csv import LineParser, encode_lines
+    from armtrack.formats.wire.csv_lines import LineParser, encode_lines
 
     n = len(garbage)
     counts = np.random.default_rng(n).integers(-32768, 32768, (n, 9))
@@ -341,7 +341,7 @@ def test_split_by_duration_and_size_loses_nothing(simulated, tmp_path, runner, c
 
 
 def test_host_clock_follows_a_drifting_device_clock_smoothly():
-    from armtrack.host_clock import HostClock
+    from armtrack.device.host_clock import HostClock
 
     rng = np.random.default_rng(11)
     device = np.arange(0, 120, 0.01)  # 120 s at 100 Hz

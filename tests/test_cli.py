@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from armtrack import __version__
-from armtrack.formats.reader import read_mcap
+from armtrack.formats.mcap.reader import read_mcap
 from conftest import SAMPLE
 
 
@@ -53,7 +53,7 @@ def test_info_json(recording, runner, cli):
 
 
 def test_info_reports_gaps_and_backwards_stamps(tmp_path, runner, cli):
-    from armtrack.formats.writer import McapWriter
+    from armtrack.formats.mcap.writer import McapWriter
 
     t = np.arange(1000, dtype=np.int64) * 10_000_000
     t = np.delete(t, np.arange(500, 520))

@@ -34,11 +34,11 @@ from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory
 from mcap_ros2.writer import Writer as Ros2Writer
 
-from armtrack.formats.blocks import MessageBlock
-from armtrack.formats.cdr import compile_layout, decode_message, encode_message, template_of
-from armtrack.formats.reader import read_mcap
-from armtrack.formats.schemas import DEFINITIONS, message_defs, schema_text
-from armtrack.formats.writer import McapWriter, WriterSettings
+from armtrack.formats.mcap.blocks import MessageBlock
+from armtrack.formats.mcap.cdr import compile_layout, decode_message, encode_message, template_of
+from armtrack.formats.mcap.reader import read_mcap
+from armtrack.formats.mcap.schemas import DEFINITIONS, message_defs, schema_text
+from armtrack.formats.mcap.writer import McapWriter, WriterSettings
 from conftest import NonSeekable
 
 NS = 1_000_000_000

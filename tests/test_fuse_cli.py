@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from armtrack.formats.reader import read_mcap
+from armtrack.formats.mcap.reader import read_mcap
 from conftest import SAMPLE
 
 
@@ -68,7 +68,7 @@ def test_fuse_bad_inputs(tmp_path, runner, cli, recording):
     r = runner.invoke(cli, ["fuse", str(path), "--cal", str(bad_cal), "-o", str(tmp_path / "o.mcap")])
     assert r.exit_code == 1 and r.stderr.startswith(f"Error: {bad_cal} is not valid JSON")
     no_imu = tmp_path / "truth_only.mcap"
-    from armtrack.formats.writer import McapWriter
+    from armtrack.formats.mcap.writer import McapWriter
 
     with open(no_imu, "wb") as f:
         w = McapWriter(f)
@@ -83,7 +83,7 @@ def test_fuse_bad_inputs(tmp_path, runner, cli, recording):
 
 
 def test_fuse_rejects_stamps_going_back(tmp_path, runner, cli):
-    from armtrack.formats.writer import McapWriter
+    from armtrack.formats.mcap.writer import McapWriter
 
     t = np.arange(200, dtype=np.int64) * 10_000_000
     t[50], t[51] = t[51], t[50]

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from armtrack.fusion import FusionSettings, estimate_orientation
-from armtrack.lever_arm import angular_acceleration, compensate
+from armtrack.fusion.filter import estimate_orientation
+from armtrack.fusion.settings import FusionSettings
+from armtrack.fusion.lever_arm import angular_acceleration, compensate
 from armtrack.quaternion import (
     quaternion_conjugate,
     quaternion_from_rotation_vector,
@@ -14,8 +15,8 @@ from armtrack.quaternion import (
     quaternion_rotate,
     rotation_angle,
 )
-from armtrack.simulate import SimulationSettings, simulate
-from armtrack.strapdown import rotation_increments
+from armtrack.simulation.simulator import SimulationSettings, simulate
+from armtrack.fusion.strapdown import rotation_increments
 
 DEG = np.pi / 180
 
@@ -88,7 +89,7 @@ def test_compensation_with_ideal_sensors_removes_the_motion_acceleration():
     truth = sim.truth.sensors["upper_arm"]
     ok = ~rec.saturated
     raw_eps = np.abs(np.linalg.norm(rec.accel, axis=1) - 9.80665)
-    # noise-free rates allow a short derivative window (see armtrack.lever_arm)
+    # noise-free rates allow a short derivative window (see armtrack.fusion.lever_arm)
     w_dot = angular_acceleration(t, rec.gyro, window_s=0.03, polyorder=3)
     acc = compensate(rec.accel, rec.gyro, w_dot, sim.settings.geometry.upper_sensor)
     eps = np.abs(np.linalg.norm(acc, axis=1) - 9.80665)
@@ -115,7 +116,7 @@ def _skew(v):
 
 
 def _reference_filter(t, gyro, acc, mag, q_first, s: FusionSettings):
-    from armtrack.fusion import _field_reference
+    from armtrack.fusion.filter import _field_reference
     from armtrack.quaternion import matrix_from_quaternion
 
     n = len(t)
@@ -123,7 +124,7 @@ def _reference_filter(t, gyro, acc, mag, q_first, s: FusionSettings):
     field, dip = _field_reference(mag, acc)
     P = np.diag([(s.init_attitude_sigma_deg * DEG) ** 2] * 3 + [s.init_bias_sigma**2] * 3)
     # sample 0: the kernel starts from q0 and updates at sample 0 too; start from its q0
-    from armtrack.fusion import initial_attitude
+    from armtrack.fusion.filter import initial_attitude
 
     init = t < t[0] + s.init_window_s
     q = initial_attitude(acc[init], mag[init])
@@ -181,7 +182,7 @@ def test_broad_excerpt_regression():
     Measured when written: total RMSE 2.36 deg over the movement samples (VQF 2.1.2 online:
     1.32 deg on the same excerpt).
     """
-    from armtrack.formats.reader import read_mcap
+    from armtrack.formats.mcap.reader import read_mcap
     from armtrack.metrics import evaluate_orientation
     from conftest import SAMPLE
 

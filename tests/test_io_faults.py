@@ -17,10 +17,10 @@ import time
 import numpy as np
 import pytest
 
-from armtrack.formats.capture_stage import CaptureFaultError, capture_file
+from armtrack.pipeline.capture import CaptureFaultError, capture_file
 from armtrack.formats.io_faults import io_fault
-from armtrack.formats.reader import read_mcap
-from armtrack.wire_profile import WireProfile
+from armtrack.formats.mcap.reader import read_mcap
+from armtrack.device.wire_profile import WireProfile
 from faulty_disk import FaultyDisk, armtrack_command
 
 SEGMENTS = ("upper_arm", "forearm")
@@ -99,7 +99,7 @@ def test_capture_with_no_room_for_the_index_is_left_for_recover(session, tmp_pat
     disk = FaultyDisk(tmp_path, 1_200_000)
     real_tail = None
 
-    from armtrack.formats import writer as writer_module
+    from armtrack.formats.mcap import writer as writer_module
 
     real_tail = writer_module.McapWriter.tail_after
 
@@ -177,7 +177,7 @@ def test_capture_command_prints_one_error_line_with_what_was_kept(session, tmp_p
 
 
 def test_live_capture_on_a_pty_stops_reading_at_a_full_disk_and_keeps_what_it_wrote(session, tmp_path):
-    from armtrack.formats.emulate_stage import frame_stream
+    from armtrack.pipeline.emulate import frame_stream
 
     data, module, _, _ = frame_stream(session / "sim.mcap", WireProfile.from_device("paper"))
     master, slave = os.openpty()

@@ -7,13 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from armtrack.alignment import align, elbow_axes
+from armtrack.kinematics.alignment import align, elbow_axes
 from armtrack.arm import ArmGeometry, segment_motion
-from armtrack.joint_angles import JOINT_NAMES, joint_angles
-from armtrack.kinematics import arm_kinematics
+from armtrack.kinematics.joint_angles import JOINT_NAMES, joint_angles
+from armtrack.kinematics.positions import arm_kinematics
 from armtrack.quaternion import quaternion_conjugate, quaternion_from_rotation_vector, quaternion_multiply, rotation_angle
-from armtrack.simulate import SimulationSettings, simulate
-from armtrack.formats.reader import read_mcap
+from armtrack.simulation.simulator import SimulationSettings, simulate
+from armtrack.formats.mcap.reader import read_mcap
 
 DEG = np.pi / 180
 
@@ -175,7 +175,7 @@ def test_misaligned_sensors_after_alignment_are_within_half_a_degree(pipeline):
 
 
 def test_elbow_constraint_gives_a_forearm_without_magnetometer_its_heading(pipeline, tmp_path):
-    from armtrack.formats.writer import McapWriter
+    from armtrack.formats.mcap.writer import McapWriter
 
     runner, cli, d = pipeline
     rec = read_mcap(d / "aligned.mcap", (), raw=True)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from armtrack.errors import ArmtrackError
-from armtrack.formats.opensim_export import write_sto, write_trc
+from armtrack.formats.tables.opensim import write_sto, write_trc
 
 PRINT_ATOL = 5e-7  # both writers print six decimals
 

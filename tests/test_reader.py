@@ -7,8 +7,8 @@ import io
 import numpy as np
 import pytest
 
-from armtrack.formats.reader import read_mcap
-from armtrack.formats.writer import McapWriter, WriterSettings
+from armtrack.formats.mcap.reader import read_mcap
+from armtrack.formats.mcap.writer import McapWriter, WriterSettings
 from conftest import NonSeekable
 
 

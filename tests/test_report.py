@@ -14,8 +14,8 @@ from html.parser import HTMLParser
 import numpy as np
 import pytest
 
-from armtrack.formats.evaluate_stage import evaluate_file
-from armtrack.formats.reader import read_mcap
+from armtrack.pipeline.evaluate import evaluate_file
+from armtrack.formats.mcap.reader import read_mcap
 from armtrack.metrics import observation_tilt_error
 from conftest import SAMPLE
 

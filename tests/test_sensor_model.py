@@ -8,9 +8,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from armtrack.devices import GAUSS, PROFILES, STANDARD_GRAVITY, MagSpec, SensorSpec, profile
+from armtrack.device.profiles import GAUSS, PROFILES, STANDARD_GRAVITY, MagSpec, SensorSpec, profile
 from armtrack.errors import ArmtrackError
-from armtrack.sensor_model import (
+from armtrack.simulation.sensor_model import (
     SensorErrors,
     calibration_truth,
     draw_errors,

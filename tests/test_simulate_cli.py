@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from armtrack.devices import profile
-from armtrack.formats.reader import read_mcap
-from armtrack.simulate import SimulationSettings, simulate
+from armtrack.device.profiles import profile
+from armtrack.formats.mcap.reader import read_mcap
+from armtrack.simulation.simulator import SimulationSettings, simulate
 
 
 @pytest.fixture(scope="module")
@@ -121,7 +121,7 @@ def test_bad_options(tmp_path, runner, cli, args, expect):
 
 
 def test_magnetic_disturbances_are_written_as_truth():
-    from armtrack.simulate import Environment
+    from armtrack.simulation.simulator import Environment
 
     sim = simulate(SimulationSettings(motion="static", duration_s=60, seed=9, disturbance_rate_per_s=0.1,
                                       sensor_errors=False))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from armtrack.arm import ArmGeometry
-from armtrack.motion import named_motion
+from armtrack.simulation.motion import named_motion
 from armtrack.quaternion import (
     quaternion_conjugate,
     quaternion_from_rotation_vector,
@@ -14,7 +14,7 @@ from armtrack.quaternion import (
     quaternion_rotate,
     rotation_angle,
 )
-from armtrack.simulate import Environment, arm_truth, epsilon, motion_for, sample_times
+from armtrack.simulation.simulator import Environment, arm_truth, epsilon, motion_for, sample_times
 
 MOUNTED = ArmGeometry(upper_mount=(np.cos(0.15), np.sin(0.15), 0.0, 0.0),
                       forearm_mount=(np.cos(0.1), 0.0, 0.0, np.sin(0.1)))

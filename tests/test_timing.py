@@ -1,6 +1,6 @@
 import numpy as np
 
-from armtrack.timing import sample_timing
+from armtrack.device.timing import sample_timing
 
 
 def test_regular_series():

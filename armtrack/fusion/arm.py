@@ -1,0 +1,77 @@
+"""Both arm segments fused, with or without lever-arm compensation (paper section 4.2).
+
+The upper arm is fused first: its compensation needs only its own rates (eq. 11). The forearm
+then uses the upper arm's attitude, rates and angular acceleration at its own sample times for
+the elbow's acceleration (eqs. 13-15), which the filter removes with its own attitude.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from armtrack.arm import ArmGeometry
+from armtrack.fusion.filter import FusionResult, estimate_orientation
+from armtrack.fusion.settings import FusionSettings
+from armtrack.fusion.lever_arm import angular_acceleration, compensate, elbow_acceleration_world
+from armtrack.quaternion import matrix_from_quaternion, quaternion_conjugate, quaternion_interpolate, quaternion_rotate
+
+
+@dataclass
+class SegmentInput:
+    """One sensor module, SI, sensor frame: IMU samples, and the field at the same times."""
+
+    t_s: np.ndarray
+    gyro: np.ndarray
+    acc: np.ndarray
+    mag: np.ndarray | None = None
+    acc_ok: np.ndarray | None = None
+    mag_ok: np.ndarray | None = None
+    gyro_saturated: np.ndarray | None = None  # (n, 3) bool, clipped gyro axes
+
+
+@dataclass
+class SegmentOutput:
+    result: FusionResult
+    epsilon_raw: np.ndarray  # (n,) m/s^2, |a| - g of the raw specific force
+    specific_force: np.ndarray  # (n, 3) m/s^2, the accelerometer as given
+    compensated: np.ndarray  # (n, 3) m/s^2, after compensation (the input when there was none)
+
+
+def interpolate_rows(t_new, t, values):
+    """Each column of ``values`` (n, k), sampled at ``t``, linearly interpolated at ``t_new``."""
+    return np.stack([np.interp(t_new, t, values[:, i]) for i in range(values.shape[1])], axis=1)
+
+
+def fuse_segment(x: SegmentInput, settings: FusionSettings, r=None, elbow_world=None,
+                 smoother: bool = False) -> SegmentOutput:
+    """Fuse one segment; with ``r`` (sensor position, m) compensate its own lever arm."""
+    acc = x.acc
+    if r is not None:
+        acc = compensate(acc, x.gyro, angular_acceleration(x.t_s, x.gyro), r)
+    res = estimate_orientation(x.t_s, x.gyro, acc, x.mag, settings=settings, acc_world_offset=elbow_world,
+                               acc_ok=x.acc_ok, mag_ok=x.mag_ok, gyro_saturated=x.gyro_saturated, smoother=smoother)
+    if elbow_world is not None:  # the elbow's term, rotated with the fused attitude (eq. 15)
+        acc = acc - quaternion_rotate(quaternion_conjugate(res.q), elbow_world)
+    return SegmentOutput(res, np.linalg.norm(x.acc, axis=1) - settings.gravity, x.acc, acc)
+
+
+def fuse_arm(upper: SegmentInput, forearm: SegmentInput, geometry: ArmGeometry, settings: FusionSettings,
+             compensated: bool = True, smoother: bool = False) -> tuple[SegmentOutput, SegmentOutput]:
+    """Upper arm, then forearm (compensated with the upper arm's estimates)."""
+    if not compensated:
+        return fuse_segment(upper, settings, smoother=smoother), fuse_segment(forearm, settings, smoother=smoother)
+    # the lever arms in the sensors' own frames: r_S = M^T r_seg, M = R_seg<-S (the mounts)
+    m_u = matrix_from_quaternion(np.asarray(geometry.upper_mount, float))
+    m_f = matrix_from_quaternion(np.asarray(geometry.forearm_mount, float))
+    up = fuse_segment(upper, settings, r=m_u.T @ np.asarray(geometry.upper_sensor, float), smoother=smoother)
+    # the upper arm's state at the forearm's times
+    w1 = interpolate_rows(forearm.t_s, upper.t_s, upper.gyro - up.result.bias)
+    w1_dot = angular_acceleration(forearm.t_s, w1)
+    q1 = quaternion_interpolate(forearm.t_s, upper.t_s, up.result.q)
+    r_elbow = m_u.T @ np.array([0.0, geometry.upper_arm_length, 0.0])
+    elbow = elbow_acceleration_world(q1, w1, w1_dot, r_elbow)
+    fore = fuse_segment(forearm, settings, r=m_f.T @ np.asarray(geometry.forearm_sensor, float), elbow_world=elbow,
+                        smoother=smoother)
+    return up, fore

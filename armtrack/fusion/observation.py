@@ -1,0 +1,47 @@
+"""The attitude that the accelerometer (and magnetometer) imply: the filter's observation.
+
+The paper's Figs. 6b-c and 7b-c plot pitch, roll and course computed from the raw acceleration
+and from the compensated one. Here a sensor's attitude is described as its chain angles about
+the world: R_W<-S = Rz(course) Rx(pitch) Ry(roll), so course is the heading of the sensor's y
+axis (0: north), pitch its elevation above the horizontal, and roll the turn about it (the same
+decomposition as the shoulder's in :mod:`armtrack.kinematics.joint_angles`). From the specific force alone
+pitch and roll follow; the course needs the field too (a tilt-compensated compass, TRIAD).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from armtrack.kinematics.joint_angles import chain_angles
+from armtrack.quaternion import matrix_from_quaternion
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def attitude_from_vectors(acc: np.ndarray, mag: np.ndarray | None = None) -> np.ndarray:
+    """R_W<-S (n, 3, 3) per sample from the specific force (n, 3) and the field (n, 3) or None.
+
+    The rows of R_W<-S are the world's east, north and up axes in sensor coordinates: up = a/|a|,
+    east = m x up normalized, north = up x east. Without a field, east is the sensor's x axis made
+    horizontal (course unknown: 0 for x horizontal east).
+    """
+    up = _unit(np.asarray(acc, float))
+    if mag is None:
+        ref = np.broadcast_to([0.0, 1.0, 0.0], up.shape)
+        east = _unit(np.cross(ref, up))
+    else:
+        east = _unit(np.cross(np.asarray(mag, float), up))
+    north = np.cross(up, east)
+    return np.stack([east, north, up], axis=1)
+
+
+def course_pitch_roll(r_ws: np.ndarray) -> np.ndarray:
+    """(n, 3) rad: course, pitch, roll of orientations R_W<-S (n, 3, 3)."""
+    angles, _ = chain_angles(r_ws)
+    return angles  # a = course, b = pitch, c = roll
+
+
+def course_pitch_roll_of_quaternions(q: np.ndarray) -> np.ndarray:
+    return course_pitch_roll(matrix_from_quaternion(q))

@@ -1,0 +1,78 @@
+"""The filter's tuning: what a user may set, in SI units, kept apart from the filter state.
+
+The coefficients derived from these settings are computed in :mod:`.filter`, and the state lives
+only inside the kernel (:mod:`.kernel`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+DEG = np.pi / 180.0
+
+
+@dataclass(frozen=True)
+class FusionSettings:
+    """Tuning of the filter. Units are SI; every figure is per axis.
+
+    gyro_noise_density: rad/s/sqrt(Hz), white rate noise (Q of the attitude error).
+    bias_random_walk: rad/s/sqrt(s), drift of the gyro bias (Q of the bias error).
+    gyro_scale_sigma: fraction, 1-sigma scale-factor error of the gyro: each step adds
+        (sigma |w| dt)^2 to the attitude variance, so fast rotation trusts the gyro less.
+    bias_tau_s: s, correlation time of the bias (eq. 6-b); inf: a pure random walk.
+    tilt_sigma: rad, accelerometer tilt observation noise at rest.
+    tilt_sigma_per_eps: rad per m/s^2 of |epsilon|: the observation noise grows with the motion
+        acceleration left in the measurement (0: the paper's fixed R).
+    acc_lowpass_tau_s: s; > 0 observes the direction of the specific force low-passed in the
+        world frame instead of each sample's (robust to translational acceleration); 0: the
+        paper's per-sample observation.
+    heading_sigma: rad, magnetometer heading observation noise.
+    field_norm_tol: fraction of the reference field norm beyond which the magnetometer is not
+        used (disturbance gating); dip_tol_deg: the same for the dip angle, deg.
+    init_attitude_sigma_deg, init_bias_sigma: 1-sigma of the initial errors (deg, rad/s).
+    init_window_s: s of data averaged for the initial attitude.
+    gravity: m/s^2.
+    reinit_gap_s: a sampling gap longer than this reinitialises the attitude.
+    saturated_rate_sigma: rad/s, how far the true rate may lie beyond a clipped gyro sample:
+        each clipped step adds (sigma dt)^2 to that axis's attitude variance, so that the observations
+        take over until the attitude is known again.
+    """
+
+    gyro_noise_density: float = 0.035 * DEG
+    bias_random_walk: float = 0.002 * DEG
+    gyro_scale_sigma: float = 0.005
+    bias_tau_s: float = float("inf")
+    tilt_sigma: float = 0.5 * DEG
+    tilt_sigma_per_eps: float = 4.0 * DEG
+    acc_lowpass_tau_s: float = 0.0
+    heading_sigma: float = 3.0 * DEG
+    field_norm_tol: float = 0.15
+    dip_tol_deg: float = 10.0
+    init_attitude_sigma_deg: float = 10.0
+    init_bias_sigma: float = 1.0 * DEG
+    init_window_s: float = 0.2
+    gravity: float = 9.80665
+    reinit_gap_s: float = 1.0
+    saturated_rate_sigma: float = 0.5
+
+
+    @classmethod
+    def paper(cls) -> "FusionSettings":
+        """The paper's filter as published: fixed observation noise R (no adaptation to
+        |epsilon|), no gyro scale-factor term; for the comparison beside ours."""
+        return cls(tilt_sigma_per_eps=0.0, gyro_scale_sigma=0.0)
+
+    @classmethod
+    def free_imu(cls) -> "FusionSettings":
+        """For an IMU with no known lever arm (hand-held, as in BROAD): observe the tilt from
+        the world-frame low-pass of the specific force (tau 1 s), with looser fixed noise.
+
+        Measured on the six BROAD trials here (bench/bench_broad.py): mean total / heading /
+        inclination RMSE 2.29 / 2.05 / 0.94 deg, against 16.1 / 11.3 / 10.7 deg with the arm
+        settings. On the simulated arm with lever-arm compensation the arm settings are better
+        (0.19 deg against 0.69 deg RMSE, upper arm).
+        """
+        return cls(tilt_sigma=3.0 * DEG, heading_sigma=10.0 * DEG, tilt_sigma_per_eps=0.0,
+                   acc_lowpass_tau_s=1.0)

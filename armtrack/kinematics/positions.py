@@ -1,0 +1,73 @@
+"""The two-link arm from the sensors' orientations (paper section 2, eqs. 3-4).
+
+The shoulder is fixed at the world origin. With M_U = R_U<-S1 and M_F = R_F<-S2 the sensors'
+mounting rotations (``ArmGeometry.upper_mount`` / ``forearm_mount``, found by
+:mod:`armtrack.kinematics.alignment`), the segments are R_W<-U = R_W<-S1 M_U^T and R_W<-F = R_W<-S2 M_F^T,
+and::
+
+    elbow = R_W<-U [0, l1, 0]                        (eq. 3)
+    wrist = elbow + R_W<-F [0, l2, 0]                (eq. 4)
+    sensor 1 = R_W<-U r1,  sensor 2 = elbow + R_W<-F r2
+
+The body frame is the world turned by the subject's heading (x right, y forward, z up), so that
+positions read the same whichever way the subject faces.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from armtrack.arm import ArmGeometry
+from armtrack.kinematics.joint_angles import JointAngles, joint_angles
+from armtrack.quaternion import matrix_from_quaternion
+
+
+@dataclass(frozen=True)
+class ArmKinematics:
+    """Everything at the upper arm's sample times t_s (n,): segment rotations (n, 3, 3);
+    positions (n, 3) m in the world and the body frame; the joint angles."""
+
+    t_s: np.ndarray
+    r_upper: np.ndarray
+    r_forearm: np.ndarray
+    elbow: np.ndarray
+    wrist: np.ndarray
+    upper_sensor: np.ndarray
+    forearm_sensor: np.ndarray
+    elbow_body: np.ndarray
+    wrist_body: np.ndarray
+    joints: JointAngles
+    heading: float
+
+
+def rotation_z(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def segment_rotations(q_upper_sensor: np.ndarray, q_forearm_sensor: np.ndarray,
+                      geometry: ArmGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """R_W<-U and R_W<-F (n, 3, 3) from the sensors' q_W<-S (n, 4) and the mounts."""
+    m_u = matrix_from_quaternion(np.asarray(geometry.upper_mount, float))
+    m_f = matrix_from_quaternion(np.asarray(geometry.forearm_mount, float))
+    return matrix_from_quaternion(q_upper_sensor) @ m_u.T, matrix_from_quaternion(q_forearm_sensor) @ m_f.T
+
+
+def arm_kinematics(t_s: np.ndarray, q_upper_sensor: np.ndarray, q_forearm_sensor: np.ndarray,
+                   geometry: ArmGeometry, heading: float | None = None) -> ArmKinematics:
+    """Positions and joint angles; both orientations at the times t_s
+    (:func:`armtrack.quaternion.quaternion_interpolate` brings them there).
+
+    heading: the subject's heading, rad; None uses ``geometry.heading``.
+    """
+    h = geometry.heading if heading is None else float(heading)
+    r_u, r_f = segment_rotations(q_upper_sensor, q_forearm_sensor, geometry)
+    elbow = r_u @ np.array([0.0, geometry.upper_arm_length, 0.0])
+    wrist = elbow + r_f @ np.array([0.0, geometry.forearm_length, 0.0])
+    s1 = r_u @ np.asarray(geometry.upper_sensor, float)
+    s2 = elbow + r_f @ np.asarray(geometry.forearm_sensor, float)
+    to_body = rotation_z(-h)
+    return ArmKinematics(np.asarray(t_s, float), r_u, r_f, elbow, wrist, s1, s2, elbow @ to_body.T,
+                         wrist @ to_body.T, joint_angles(r_u, r_f, h), h)

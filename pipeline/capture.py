@@ -1,0 +1,584 @@
+"""``armtrack capture``: device frames to MCAP, every valid frame kept, every anomaly accounted for.
+
+Frames are parsed as they arrive (:class:`armtrack.formats.wire.binary.FrameParser`), split by
+module id into the segments of the device profile, and written as ``/<segment>/imu``,
+``/<segment>/mag`` (the frames with a new field sample), ``/<segment>/imu/saturated`` (a count on a
+rail) and ``/armtrack/log`` (each sequence gap, unknown module, and a summary of rejected bytes).
+
+Time: the device's microsecond clock is unwrapped per module (it wraps after 71.6 min) and the
+header stamps are ``start + device time``; ``start`` is the host clock when the first frame
+arrived (a live port, with the drift of the device's clock against the host's estimated as frames
+arrive: :mod:`armtrack.device.host_clock`) or ``start_ns`` (0 for a replayed file unless given). Sequence numbers are
+unwrapped per module; a jump of k means k - 1 frames were lost, a repeat is a duplicate and
+dropped. A live capture writes its file as it goes (:class:`CaptureWriter`, flushed every
+``flush_interval_s``); a replay writes each file under a hidden name, renamed when complete.
+A write fault (a full disk, a failing card) stops the capture with every whole chunk kept.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from armtrack.errors import ArmtrackError
+from armtrack.device.host_clock import HostClock
+from armtrack.device.wire_profile import FULL_SCALE, WireProfile
+from armtrack.formats.io_faults import describe, io_fault, is_broken_pipe
+from armtrack.formats.mcap.log_records import log_record
+from armtrack.formats.mcap.provenance import PROVENANCE, provenance
+from armtrack.formats.mcap.salvage import Salvaged, close_after_fault
+from armtrack.formats.mcap.schemas import no_orientation_covariance
+from armtrack.formats.wire.binary import FLAG_MAG_FRESH, FrameParser, Frames
+from armtrack.formats.wire.csv_lines import LineParser
+from armtrack.formats.mcap.writer import McapWriter, Written
+
+READ_SIZE = 1 << 16
+#: gaps logged one by one; beyond, one summary line
+MAX_GAP_LOGS = 1000
+
+
+@dataclass
+class ModuleSummary:
+    frames: int = 0
+    lost: int = 0
+    gaps: int = 0
+    duplicates: int = 0
+    saturated: int = 0
+    duration_s: float = 0.0
+
+
+@dataclass
+class CaptureReport:
+    modules: dict[str, ModuleSummary] = field(default_factory=dict)
+    crc_errors: int = 0
+    resyncs: int = 0
+    skipped_bytes: int = 0
+    unknown_modules: dict[int, int] = field(default_factory=dict)
+    bytes_read: int = 0
+    unplugged: str | None = None  # the device went away during the capture (what the port said)
+    protocol: str = "binary"
+
+    def to_text(self) -> str:
+        lines = []
+        for seg, m in self.modules.items():
+            lines.append(f"{seg}: {m.frames} frames over {m.duration_s:.2f} s, {m.lost} lost in {m.gaps} gaps, "
+                         f"{m.duplicates} duplicates, {m.saturated} saturated")
+        what = "CRC errors" if self.protocol == "binary" else "lines that did not parse"
+        lines.append(f"rejected: {self.crc_errors} {what}, {self.resyncs} resyncs ({self.skipped_bytes} bytes "
+                     f"skipped) of {self.bytes_read} bytes read")
+        for mid, n in sorted(self.unknown_modules.items()):
+            lines.append(f"unknown module id {mid}: {n} frames (not in the device profile; kept out of the file)")
+        if self.unplugged:
+            lines.append(f"the device went away ({self.unplugged}); everything received until then is in the file")
+        return "\n".join(lines)
+
+
+class _Counter:
+    """A counter that wraps at ``modulus``, unwrapped across batches (each step the forward one)."""
+
+    def __init__(self, modulus: int):
+        self.modulus = modulus
+        self.raw: int | None = None
+        self.value = 0
+
+    def unwrap(self, values: np.ndarray) -> np.ndarray:
+        v = values.astype(np.int64)
+        if not len(v):
+            return v
+        if self.raw is None:
+            self.raw, self.value = int(v[0]), int(v[0])
+        steps = np.diff(np.r_[self.raw, v]) % self.modulus
+        out = self.value + np.cumsum(steps)
+        self.raw, self.value = int(v[-1]), int(out[-1])
+        return out
+
+
+class CaptureFaultError(ArmtrackError):
+    """A write fault stopped the capture; the message says what was kept, where, and what to do."""
+
+
+class CaptureWriter:
+    """Frames to topics, batch after batch, with the state that spans batches (counters, gaps),
+    into ``output`` or, with a split size or duration, into numbered parts (``raw_000.mcap``, ...).
+
+    ``add(frames)`` converts a batch; ``flush()`` puts what was added on disk (chunks, synced) and
+    starts a new part when the current one is full; ``finish()`` writes the log, the metadata and
+    the summary of the last part. With ``atomic``, each part is written under a hidden name and
+    takes its own when it is complete (a replay); otherwise under its own name as it goes (a live
+    capture, so that ``armtrack recover`` finds it after a crash).
+
+    Nothing recorded is thrown away. When a write fails (a full disk, a failing medium), the part
+    being written keeps every whole chunk and is closed as a valid file where space allows
+    (:mod:`armtrack.formats.mcap.salvage`), earlier parts stay complete, and :class:`CaptureFaultError`
+    says what was kept; ``close_after_failure()`` does the same after any other failure. Only a
+    part that holds not one frame is removed.
+    """
+
+    def __init__(self, output, wire: WireProfile, report: CaptureReport, start_ns: int = 0,
+                 split_bytes: int | None = None, split_s: float | None = None, atomic: bool = False,
+                 host_clocks: dict | None = None):
+        if (split_bytes or split_s) and str(output) == "-":
+            raise ArmtrackError("--split-size and --split-duration need a file name, not stdout")
+        self.output, self.wire, self.report, self.start_ns = output, wire, report, int(start_ns)
+        self.split_bytes, self.split_s, self.atomic = split_bytes, split_s, atomic
+        self.seq = {mid: _Counter(1 << 16) for mid in wire.modules}
+        self.clock = {mid: _Counter(1 << 32) for mid in wire.modules}
+        self.last_seq: dict[int, int] = {}
+        self.last_t: dict[int, int] = {}
+        self.first_t: dict[int, int] = {}
+        self.logs: list[tuple[int, dict]] = []
+        self.gap_logs = 0
+        self.w: McapWriter | None = None
+        self._file = None
+        self._name: str | None = None  # the current part's file: its own name, or a hidden one (atomic)
+        self._part_start_t: int | None = None
+        self.parts: list[str] = []  # the parts begun, by their own names
+        self.closed: list[Written] = []  # what each complete part holds
+        self.arguments: dict = {}
+        self._rotate = False  # the current part is full: the next frames start a new one
+        self._described = False  # the current part has its metadata records
+        # live: per module id a HostClock (device time to host time); replay: start_ns + device time
+        self.host_clocks = host_clocks
+
+    def _part_path(self) -> str:
+        if not (self.split_bytes or self.split_s):
+            return str(self.output)
+        stem, ext = os.path.splitext(str(self.output))
+        return f"{stem}_{len(self.parts):03d}{ext or '.mcap'}"
+
+    def _to_stdout(self) -> bool:
+        return str(self.output) == "-"
+
+    def _writer(self) -> McapWriter:
+        if self._rotate and self.w is not None:
+            self._close_part()
+        self._rotate = False
+        if self.w is None:
+            if self._to_stdout():
+                self._file = sys.stdout.buffer
+            else:
+                path = self._part_path()
+                name = path
+                if self.atomic:
+                    folder, base = os.path.split(path)
+                    name = os.path.join(folder, f".{base}.{os.getpid()}.tmp")
+                try:
+                    self._file = open(name, "wb")
+                except OSError as e:
+                    raise self._stopped(e, path) from None
+                self.parts.append(path)
+                self._name = name
+            self.w = McapWriter(self._file)
+            self._part_start_t = None
+            self._described = False
+        return self.w
+
+    def _note(self, t_ns: int, msg: str) -> None:
+        self.logs.append((int(t_ns), log_record(t_ns, msg, "armtrack.capture")))
+
+    def add(self, frames: Frames) -> None:
+        for mid in np.unique(frames.module).tolist():
+            if mid not in self.wire.modules:
+                self.report.unknown_modules[mid] = self.report.unknown_modules.get(mid, 0) + int((frames.module == mid).sum())
+        for mid, seg in sorted(self.wire.modules.items()):
+            sel = frames.module == mid
+            if sel.any():
+                self._add_module(mid, seg, frames.sequence[sel], frames.t_us[sel], frames.flags[sel], frames.counts[sel])
+
+    def _add_module(self, mid, seg, seq_raw, t_raw, flags, counts) -> None:
+        seq = self.seq[mid].unwrap(seq_raw)
+        t_us = self.clock[mid].unwrap(t_raw)
+        previous = self.last_seq.get(mid)
+        keep = np.diff(np.r_[seq[0] - 1 if previous is None else previous, seq]) > 0  # repeats are duplicates
+        m = self.report.modules.setdefault(seg, ModuleSummary())
+        m.duplicates += int((~keep).sum())
+        seq, t_us, flags, counts = seq[keep], t_us[keep], flags[keep], counts[keep]
+        if not len(seq):
+            return
+        w = self._writer()  # before any log line of these frames: they belong to this part
+        if self.host_clocks is not None:
+            t_ns = self.host_clocks[mid].map(t_us / 1e6)
+        else:
+            t_ns = self.start_ns + t_us * 1000
+        last_t = self.last_t.get(mid)
+        if np.any(np.diff(np.r_[-np.inf if last_t is None else last_t, t_ns]) <= 0):
+            # a device clock that went back: keep every frame, in arrival order, stamps made increasing
+            floor = np.maximum.accumulate(np.maximum(t_ns, (last_t if last_t is not None else t_ns[0] - 1) + 1))
+            t_ns = floor + np.arange(len(t_ns))
+            self._note(t_ns[0], f"{seg}: the device clock went back; stamps were made increasing")
+        steps = np.diff(np.r_[seq[0] - 1 if previous is None else previous, seq])
+        gaps = np.flatnonzero(steps > 1)
+        m.frames += len(seq)
+        m.gaps += len(gaps)
+        m.lost += int((steps[gaps] - 1).sum())
+        for g in gaps:
+            if self.gap_logs < MAX_GAP_LOGS:
+                self._note(t_ns[g], f"{seg}: {int(steps[g] - 1)} frames lost before sequence {int(seq[g]) % 65536}")
+            self.gap_logs += 1
+        gyro, acc, mag = self.wire.to_si(counts)
+        saturated = ((counts[:, :6] >= FULL_SCALE - 1) | (counts[:, :6] <= -FULL_SCALE)).any(axis=1)
+        m.saturated += int(saturated.sum())
+        self.first_t.setdefault(mid, int(t_ns[0]))
+        self.last_seq[mid], self.last_t[mid] = int(seq[-1]), int(t_ns[-1])
+        m.duration_s = (self.last_t[mid] - self.first_t[mid]) / 1e9
+        if self._part_start_t is None:
+            self._part_start_t = int(t_ns[0])
+        w.write_topic(f"/{seg}/imu", "sensor_msgs/msg/Imu",
+                      {"t": t_ns, "angular_velocity": gyro, "linear_acceleration": acc,
+                       "orientation_covariance": no_orientation_covariance(len(t_ns))}, frame_id=seg)
+        fresh = (flags & FLAG_MAG_FRESH) != 0
+        if fresh.any():
+            w.write_topic(f"/{seg}/mag", "sensor_msgs/msg/MagneticField",
+                          {"t": t_ns[fresh], "magnetic_field": mag[fresh]}, frame_id=seg)
+        if saturated.any():
+            w.write_topic(f"/{seg}/imu/saturated", "armtrack_msgs/msg/BoolStamped",
+                          {"t": t_ns[saturated], "data": saturated[saturated]}, frame_id=seg)
+
+    def flush(self, sync: bool = True) -> None:
+        """What was added, on disk; a new part next when this one is full."""
+        if self.w is None:
+            return
+        try:
+            self.w.flush()
+            if sync and not self._to_stdout():
+                os.fsync(self._file.fileno())
+        except OSError as e:
+            raise self._stopped(e) from None
+        full = self.split_bytes is not None and self.w.position >= self.split_bytes
+        if self.split_s is not None and self._part_start_t is not None and self.last_t:
+            full |= (max(self.last_t.values()) - self._part_start_t) / 1e9 >= self.split_s
+        self._rotate |= full
+
+    def _describe_part(self) -> None:
+        """The capture's metadata and provenance records, into the current part (once)."""
+        r = self.report
+        values = {"frames": sum(m.frames for m in r.modules.values()), "crc_errors": r.crc_errors,
+                  "resyncs": r.resyncs, "bytes_read": r.bytes_read, "part": len(self.parts) - 1}
+        self.w.add_metadata("armtrack.capture", {k: str(v) for k, v in values.items()})
+        self.w.add_metadata(PROVENANCE, provenance("capture", self.arguments, {}))
+        self._described = True
+
+    def _close_part(self) -> None:
+        try:
+            if self.logs:
+                self.logs.sort(key=lambda x: x[0])
+                self.w.write_messages("/armtrack/log", "rcl_interfaces/msg/Log", [m for _, m in self.logs],
+                                      np.array([t for t, _ in self.logs], np.int64))
+                self.logs = []
+            self._describe_part()
+            self.w.finish()
+            if self._to_stdout():
+                self._file.flush()
+            else:
+                os.fsync(self._file.fileno())
+                self._file.close()
+                if self._name != self.parts[-1]:
+                    os.replace(self._name, self.parts[-1])
+        except OSError as e:
+            raise self._stopped(e) from None
+        self.closed.append(self.w.written())
+        self.w = self._file = self._name = None
+
+    def finish(self, arguments: dict | None = None) -> None:
+        r = self.report
+        self.arguments = arguments or {}
+        if not r.modules or not any(m.frames for m in r.modules.values()):
+            if r.unknown_modules:
+                raise ArmtrackError(f"frames came only from module ids {sorted(r.unknown_modules)}, which the device "
+                                    f"profile does not map to segments (it maps {self.wire.modules})")
+            raise ArmtrackError("no valid frame was received: check --protocol and the device profile, and that the "
+                                f"device is sending ({r.bytes_read} bytes read, {r.crc_errors} CRC errors)")
+        first = min(self.first_t.values())
+        last = max(self.last_t.values())
+        if self.gap_logs > MAX_GAP_LOGS:
+            self._note(last, f"{self.gap_logs - MAX_GAP_LOGS} more gaps not listed")
+        for mid, n in r.unknown_modules.items():
+            self._note(first, f"{n} frames from unknown module id {mid} were left out")
+        if r.crc_errors or r.resyncs:
+            self._note(last, f"{r.crc_errors} frames failed their check; {r.resyncs} resyncs skipped {r.skipped_bytes} bytes")
+        if r.unplugged:
+            self._note(last, f"the device went away: {r.unplugged}")
+        self._rotate = False  # a full last part takes the final log lines all the same
+        self._writer()
+        self._close_part()
+
+    # --- when it goes wrong --------------------------------------------------------------------
+
+    def close_after_failure(self) -> None:
+        """After an exception that was not a write fault: keep what the current part holds whole."""
+        self._salvage("stopped by an error")
+
+    def _salvage(self, reason: str) -> Salvaged | None:
+        """End the current part after a failure: its whole chunks kept (a valid file where space allows),
+        under its own name; removed only if it holds not one frame."""
+        if self.w is None or self._to_stdout():
+            self.w = self._file = None
+            return None
+        if not self._described:
+            self._describe_part()
+        w, f, name, path = self.w, self._file, self._name, self.parts[-1]
+        self.w = self._file = self._name = None
+        w.add_metadata("armtrack.capture.stopped", {"reason": reason})
+        s = close_after_fault(w, f, name)
+        if s.known and not _frames(s.kept):
+            with contextlib.suppress(OSError):
+                os.unlink(name)
+            self.parts.pop()
+            return None
+        if name != path:
+            try:
+                os.replace(name, path)
+                s.path = path
+            except OSError:
+                pass  # the medium is failing: the kept part stays under its hidden name, which the message gives
+        return s
+
+    def _stopped(self, e: OSError, path: str | None = None) -> BaseException:
+        """Salvage what was written, and the error that says what was kept and what to do."""
+        if is_broken_pipe(e):
+            return e
+        if self._to_stdout():
+            return io_fault(e, "-")
+        what, todo = describe(e, path or (self.parts[-1] if self.parts and self.w is not None else self.output))
+        todo = todo[0].upper() + todo[1:]
+        part = self._salvage(what)
+        kept = [k for k in self.closed + ([part.kept] if part is not None else []) if _frames(k)]
+        received = sum(m.frames for m in self.report.modules.values())
+        if not kept and (part is None or part.known):
+            return CaptureFaultError(f"capture stopped: {what}; not one frame could be written, so no file was "
+                                     f"left. {todo}")
+        frames = sum(_frames(k) for k in kept)
+        per_segment: dict[str, int] = {}
+        for k in kept:
+            for topic, n in k.topics.items():
+                if topic.endswith("/imu") and topic.count("/") == 2:
+                    per_segment[topic.split("/")[1]] = per_segment.get(topic.split("/")[1], 0) + n
+        what_kept = (f"{frames} of {received} frames received ({', '.join(f'{s} {n}' for s, n in per_segment.items())}; "
+                     f"{_time_range(min(k.start_ns for k in kept), max(k.end_ns for k in kept))})")
+        n_files = len(self.closed) + (part is not None)
+        last = part.path if part is not None else self.parts[len(self.closed) - 1]
+        where = last if n_files == 1 else f"{n_files} parts, {self.parts[0]} to {last}"
+        if part is None:  # the fault came as a new part began: the parts before it are complete
+            return CaptureFaultError(f"capture stopped: {what}. Kept {what_kept} in {where}, each complete. {todo}")
+        recover = f"armtrack recover {part.path} -o FIXED.mcap"
+        if not part.known:
+            return CaptureFaultError(f"capture stopped: {what}. What reached the medium is in {where} (at most "
+                                     f"{what_kept}): once the medium is back, '{recover}' completes the last file "
+                                     f"and says what it holds")
+        closed = "closed as a valid MCAP file" if n_files == 1 else "the last one closed as a valid MCAP file"
+        if not part.indexed:
+            closed += f" without its index, for lack of room ('{recover}' adds one)"
+        if not part.valid:
+            closed = (f"{'' if n_files == 1 else 'the last one '}cut after its last whole chunk, with no room for its "
+                      f"index: '{recover}' completes it")
+        return CaptureFaultError(f"capture stopped: {what}. Kept {what_kept} in {where}, {closed}. {todo}")
+
+
+def _frames(written: Written) -> int:
+    """Frames in a written part: one /<segment>/imu message each."""
+    return sum(n for topic, n in written.topics.items() if topic.endswith("/imu") and topic.count("/") == 2)
+
+
+def _time_range(t0: int, t1: int) -> str:
+    """Stamps as clock times when they are (a live capture's host clock), else seconds of the replay."""
+    if t0 > 10**18:  # after 2001: Unix time
+        clock = [time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(t // 10**9)) + f".{t % 10**9 // 10**8}"
+                 for t in (t0, t1)]
+        return f"{clock[0]} to {clock[1][11:]} UTC, {(t1 - t0) / 1e9:.1f} s"
+    return f"t = {t0 / 1e9:.2f} to {t1 / 1e9:.2f} s"
+
+
+PROTOCOLS = ("binary", "csv")
+
+
+def make_parser(protocol: str):
+    if protocol == "binary":
+        return FrameParser()
+    if protocol == "csv":
+        return LineParser()
+    raise ArmtrackError(f"unknown protocol {protocol!r}; protocols: {', '.join(PROTOCOLS)}")
+
+
+def capture_file(source, output, wire: WireProfile | None = None, start_ns: int = 0,
+                 arguments: dict | None = None, protocol: str = "binary", split_bytes: int | None = None,
+                 split_s: float | None = None) -> CaptureReport:
+    """Replay recorded bytes (a file, or '-' for stdin) into ``output`` (parts with a split)."""
+    wire = wire or WireProfile.from_device("paper")
+    if str(source) != "-" and os.path.isdir(str(source)):
+        raise ArmtrackError(f"{source} is a folder; --from-file takes a file of recorded bytes")
+    parser = make_parser(protocol)
+    report = CaptureReport(protocol=protocol)
+    if str(source) == "-":
+        f, close = sys.stdin.buffer, False
+    else:
+        try:
+            f, close = open(source, "rb"), True
+        except FileNotFoundError:
+            raise ArmtrackError(f"{source} does not exist") from None
+        except OSError as e:
+            raise io_fault(e, source, writing=False) from None
+    # a replay's parts appear under their names when complete; after a failure, with what they hold
+    cw = CaptureWriter(output, wire, report, start_ns, split_bytes, split_s, atomic=str(output) != "-")
+    try:
+        _replay(f, str(source), parser, report, cw, arguments)
+    except CaptureFaultError:
+        raise  # what was kept is kept, and said
+    except BaseException:
+        cw.close_after_failure()
+        raise
+    finally:
+        if close:
+            f.close()
+    return report
+
+
+def _replay(f, name: str, parser, report: CaptureReport, cw: CaptureWriter, arguments) -> None:
+    """Read, parse and add in chunks (memory stays bounded), flushing every few megabytes."""
+    since_flush = 0
+    # with a split, parts are cut at flushes: flush every small read, so a part ends close to its limit
+    size = 4096 if (cw.split_bytes or cw.split_s) else 16 * READ_SIZE
+    while True:
+        try:
+            chunk = f.read(size)
+        except OSError as e:
+            raise io_fault(e, name, writing=False) from None
+        if not chunk:
+            break
+        report.bytes_read += len(chunk)
+        frames = parser.feed(chunk)
+        if len(frames):
+            cw.add(frames)
+        since_flush += len(chunk)
+        if since_flush >= 64 * READ_SIZE or cw.split_bytes or cw.split_s:  # parts are cut at flushes
+            cw.flush(sync=False)
+            since_flush = 0
+    report.crc_errors, report.resyncs, report.skipped_bytes = parser.crc_errors, parser.resyncs, parser.skipped_bytes
+    report.skipped_bytes += parser.pending  # a frame cut off at the end of the recording
+    cw.finish(arguments)
+
+
+def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: int = 921600,
+                 duration_s: float | None = None, max_frames: int | None = None, flush_interval_s: float = 2.0,
+                 reconnect: bool = False, arguments: dict | None = None, status=None,
+                 protocol: str = "binary", split_bytes: int | None = None,
+                 split_s: float | None = None) -> CaptureReport:
+    """Read a serial port until ``duration_s``, ``max_frames``, Ctrl-C or SIGTERM, writing ``output`` as it goes.
+
+    Every ``flush_interval_s`` the frames received are written to the file as chunks and synced to
+    disk, so a crash loses at most that much (``armtrack recover`` rewrites the file's summary).
+    An unplugged device ends the capture with everything received written, or, with
+    ``reconnect``, capture waits for the device to come back and goes on in the same file.
+    ``status(text)`` is called about once a second (the command's live status line).
+    """
+    import signal
+    import time
+
+    import serial
+
+    wire = wire or WireProfile.from_device("paper")
+
+    def open_port():
+        return serial.Serial(port, baud, timeout=0.05)
+
+    try:
+        dev = open_port()
+    except (serial.SerialException, OSError) as e:
+        raise ArmtrackError(f"cannot open {port}: {e}; check the cable, the port name "
+                            f"(ls /dev/serial/by-id/) and that no other program holds it") from None
+    parser = make_parser(protocol)
+    report = CaptureReport(protocol=protocol)
+    stop = {"why": None}
+
+    def on_term(signum, frame):
+        stop["why"] = "SIGTERM"
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    cw = None
+    pending: list[Frames] = []
+    host_clocks = {mid: HostClock() for mid in wire.modules}
+    device_clock = {mid: _Counter(1 << 32) for mid in wire.modules}  # the device times the clocks see
+    t_start = time.monotonic()
+    last_flush = last_status = t_start
+    n_frames = 0
+    try:
+        while stop["why"] is None:
+            try:
+                chunk = dev.read(4096)
+            except (serial.SerialException, OSError) as e:
+                if not reconnect:
+                    report.unplugged = str(e)
+                    break
+                dev.close()
+                gone = time.monotonic()
+                while stop["why"] is None:
+                    time.sleep(0.2)
+                    try:
+                        dev = open_port()
+                        break
+                    except (serial.SerialException, OSError):
+                        continue
+                if cw is not None and stop["why"] is None:
+                    cw._note(cw.start_ns + int((time.monotonic() - t_start) * 1e9),
+                             f"the device went away ({e}) and came back after {time.monotonic() - gone:.1f} s")
+                continue
+            now = time.monotonic()
+            if chunk:
+                report.bytes_read += len(chunk)
+                frames = parser.feed(chunk)
+                if len(frames):
+                    arrived = time.time_ns()
+                    for mid in host_clocks:
+                        sel = frames.module == mid
+                        if sel.any():
+                            host_clocks[mid].observe(device_clock[mid].unwrap(frames.t_us[sel])[-1] / 1e6, arrived)
+                    if cw is None:
+                        cw = CaptureWriter(output, wire, report, arrived, split_bytes, split_s,
+                                           host_clocks=host_clocks)
+                    pending.append(frames)
+                    n_frames += len(frames)
+            if cw is not None and pending and now - last_flush >= flush_interval_s:
+                cw.add(Frames.concatenate(pending))
+                pending = []
+                cw.flush()
+                last_flush = now
+            if status is not None and now - last_status >= 1.0:
+                status(f"{n_frames} frames, {parser.crc_errors} CRC errors, {parser.resyncs} resyncs, "
+                       f"{now - t_start:.0f} s")
+                last_status = now
+            if duration_s is not None and now - t_start >= duration_s:
+                break
+            if max_frames is not None and n_frames >= max_frames:
+                break
+    except KeyboardInterrupt:
+        stop["why"] = "Ctrl-C"
+    except CaptureFaultError:
+        raise  # the writer kept what it had, and says so
+    except BaseException:
+        if cw is not None:
+            cw.close_after_failure()
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        dev.close()
+    report.crc_errors, report.resyncs, report.skipped_bytes = parser.crc_errors, parser.resyncs, parser.skipped_bytes
+    if cw is None:
+        if report.unplugged:
+            raise ArmtrackError(f"{port} went away before any frame arrived ({report.unplugged}): is the device "
+                                f"plugged in and sending?")
+        raise ArmtrackError(f"no valid frame was received from {port} ({report.bytes_read} bytes read, "
+                            f"{report.crc_errors} CRC errors): check --baud, --protocol and the device profile")
+    try:
+        if pending:
+            cw.add(Frames.concatenate(pending))
+        cw.finish(arguments)
+    except CaptureFaultError:
+        raise
+    except BaseException:
+        cw.close_after_failure()
+        raise
+    return report

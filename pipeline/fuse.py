@@ -1,0 +1,191 @@
+"""``armtrack fuse``: read the sensor topics, fuse every segment, write orientations.
+
+Inputs, per segment found (any ``/<segment>/imu``): ``/<segment>/imu/calibrated`` and
+``/<segment>/mag/calibrated`` when the file has them, else the raw topics corrected with
+``cal.json`` when given. The arm geometry comes from ``arm.json`` (attachment, or a file).
+Both arm segments with a known geometry are lever-arm compensated; any other IMU (a single
+hand-held one, as in BROAD) is fused with :meth:`FusionSettings.free_imu`.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from functools import partial
+
+import numpy as np
+
+from armtrack.arm import ArmGeometry
+from armtrack.fusion.arm import SegmentInput, SegmentOutput, fuse_arm, fuse_segment, interpolate_rows
+from armtrack.calibration.cal_json import apply_sensor, load_calibration
+from armtrack.errors import ArmtrackError
+from armtrack.fusion.settings import FusionSettings
+from armtrack.calibration.saturation import rail_axes
+from armtrack.formats.io_faults import io_fault
+from armtrack.formats.mcap.provenance import PROVENANCE, provenance
+from armtrack.pipeline.stage_io import read_stage_input, stage_writer
+
+COMPENSATION = ("on", "off", "both")
+CALIBRATION_ATTACHMENT = "calibration.json"
+#: armtrack: adaptive tilt noise and the gyro scale-factor term; paper: fixed R, as published.
+FILTERS = ("armtrack", "paper")
+
+
+@dataclass
+class FuseReport:
+    segments: dict[str, dict] = field(default_factory=dict)
+
+    def to_text(self) -> str:
+        lines = []
+        for seg, d in self.segments.items():
+            lines.append(
+                f"{seg}: {d['samples']} samples, {d['mode']}; peak |epsilon| raw {d['eps_raw_peak_g']:.3f} g"
+                + (f", compensated {d['eps_comp_peak_g']:.3f} g" if d.get("eps_comp_peak_g") is not None else "")
+            )
+        return "\n".join(lines)
+
+
+def _segment_input(rec, seg: str, cal: dict | None) -> SegmentInput:
+    calibrated = f"/{seg}/imu/calibrated" in rec.topics
+    imu = rec.topic(f"/{seg}/imu/calibrated" if calibrated else f"/{seg}/imu")
+    t_ns = imu.t
+    if len(t_ns) < 2:
+        raise ArmtrackError(f"/{seg}/imu has {len(t_ns)} samples; fusion needs at least 2")
+    steps = np.diff(t_ns)
+    if (steps <= 0).any():
+        raise ArmtrackError(
+            f"/{seg}/imu: {(steps < 0).sum()} stamps go back in time and {(steps == 0).sum()} repeat; "
+            f"fix the recording's clock (armtrack info shows where) before fusing"
+        )
+    seg_cal = None if calibrated or cal is None else cal.get("segments", {}).get(seg)
+    gyro = apply_sensor(imu["angular_velocity"], (seg_cal or {}).get("gyroscope"), "gyroscope")
+    acc = apply_sensor(imu["linear_acceleration"], (seg_cal or {}).get("accelerometer"), "accelerometer")
+    if not np.isfinite(gyro).all():
+        raise ArmtrackError(f"/{seg}/imu: {int((~np.isfinite(gyro).all(axis=1)).sum())} gyro samples are NaN; "
+                            f"the strapdown integration needs every rate sample")
+    acc_ok = np.isfinite(acc).all(axis=1)
+    acc = np.where(acc_ok[:, None], acc, 0.0)
+    sat_topic = f"/{seg}/imu/saturated"
+    if sat_topic in rec.topics:
+        sat = rec.topic(sat_topic)
+        acc_ok &= ~np.isin(t_ns, sat.t[sat["data"]])
+    mag = mag_ok = None
+    mag_name = f"/{seg}/mag/calibrated" if f"/{seg}/mag/calibrated" in rec.topics else f"/{seg}/mag"
+    if mag_name in rec.topics and len(rec.topic(mag_name)) >= 2:
+        m = rec.topic(mag_name)
+        values = apply_sensor(m["magnetic_field"], None if mag_name.endswith("calibrated") else
+                            (seg_cal or {}).get("magnetometer"), "magnetometer")
+        good = np.isfinite(values).all(axis=1)
+        tm, values = m.t[good], values[good]
+        mag = interpolate_rows(t_ns, tm, values)
+        # one heading update per magnetometer sample: at the IMU sample nearest to it
+        nearest = np.clip(np.searchsorted(t_ns, tm), 0, len(t_ns) - 1)
+        mag_ok = np.zeros(len(t_ns), bool)
+        mag_ok[nearest] = True
+    # clipped rates, found on the raw samples (calibration mixes the axes)
+    raw = rec.topic(f"/{seg}/imu") if f"/{seg}/imu" in rec.topics else imu
+    gyro_sat = rail_axes(raw["angular_velocity"]) if len(raw.t) == len(t_ns) else None
+    return SegmentInput(t_ns / 1e9, gyro, acc, mag, acc_ok, mag_ok, gyro_sat)
+
+
+def fuse_file(source, output, *, compensation: str = "both", cal_file: str | None = None,
+              arm_file: str | None = None, smoother: bool = False, filter_kind: str = "armtrack",
+              arguments: dict | None = None, progress=None) -> FuseReport:
+    """Fuse ``source`` into ``output``; ``progress(step)`` is called as the work goes on."""
+    progress = progress or (lambda step: None)
+    progress("reading")
+    if compensation not in COMPENSATION:
+        raise ArmtrackError(f"--compensation must be one of {', '.join(COMPENSATION)}")
+    rec = read_stage_input(source, _sensor_topic)
+    segments = sorted({t.split("/")[1] for t in rec.channels if t.count("/") >= 2 and t.split("/")[2] == "imu"
+                       and not t.startswith("/truth/")})
+    if not segments:
+        raise ArmtrackError(f"{rec.source} has no /<segment>/imu topic to fuse (it has: {', '.join(sorted(rec.channels))})")
+    cal_text = _read(cal_file) if cal_file else None
+    cal = load_calibration(cal_text, cal_file) if cal_file else None
+    geometry = None
+    if arm_file:
+        geometry = ArmGeometry.from_json(_read(arm_file))
+    elif rec.attachment("arm.json") is not None:
+        geometry = ArmGeometry.from_json(rec.attachment("arm.json").data.decode())
+    inputs = {seg: _segment_input(rec, seg, cal) for seg in segments}
+    progress(f"fusing {', '.join(segments)}")
+    arm = geometry is not None and {"upper_arm", "forearm"} <= set(segments)
+    results: dict[str, dict[str, SegmentOutput]] = {seg: {} for seg in segments}
+    if filter_kind not in FILTERS:
+        raise ArmtrackError(f"--filter must be one of {', '.join(FILTERS)}")
+    settings = FusionSettings.paper() if filter_kind == "paper" else FusionSettings()
+    modes = {"on": ("on",), "off": ("off",), "both": ("on", "off")}[compensation]
+    # Independent fusions run on both cores (the kernel releases the GIL): each free IMU, the
+    # compensated arm (upper arm, then forearm), and each uncompensated segment.
+    jobs: dict[tuple[str, str], Callable[[], SegmentOutput]] = {}
+    for seg in segments:
+        if not (arm and seg in ("upper_arm", "forearm")):
+            jobs[seg, "free"] = partial(fuse_segment, inputs[seg], FusionSettings.free_imu(), smoother=smoother)
+    if arm and "on" in modes:
+        jobs["arm", "compensated"] = partial(fuse_arm, inputs["upper_arm"], inputs["forearm"], geometry, settings,
+                                             compensated=True, smoother=smoother)
+    if arm and "off" in modes:
+        for seg in ("upper_arm", "forearm"):
+            jobs[seg, "uncompensated"] = partial(fuse_segment, inputs[seg], settings, smoother=smoother)
+    with ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:
+        running = {key: pool.submit(job) for key, job in jobs.items()}
+        for (seg, key), future in running.items():
+            if seg == "arm":
+                results["upper_arm"][key], results["forearm"][key] = future.result()
+            else:
+                results[seg][key] = future.result()
+    report = FuseReport()
+    names = {}
+    for seg, outs in results.items():
+        main_key = "compensated" if "compensated" in outs else next(iter(outs))
+        names[seg] = (main_key, {key: f"/{seg}/orientation" if key == main_key else f"/{seg}/orientation/{key}"
+                                 for key in outs})
+    written = {t for _, topics in names.values() for t in topics.values()} | {f"/{seg}/fusion" for seg in results}
+    progress("writing")
+    with stage_writer(output, source, rec, written,
+                      skip_attachments={CALIBRATION_ATTACHMENT} if cal_text else ()) as w:
+        for seg, outs in results.items():
+            t_ns = np.rint(inputs[seg].t_s * 1e9).astype(np.int64)
+            main_key, topics = names[seg]
+            for key, out in outs.items():
+                w.write_topic(topics[key], "geometry_msgs/msg/QuaternionStamped",
+                              {"t": t_ns, "quaternion": out.result.q}, frame_id="world")
+            main = outs[main_key]
+            comp = outs.get("compensated")
+            w.write_topic(f"/{seg}/fusion", "armtrack_msgs/msg/Fusion", {
+                "t": t_ns, "epsilon_raw": main.epsilon_raw,
+                "epsilon_compensated": comp.result.epsilon if comp else np.full(len(t_ns), np.nan),
+                "gyro_bias": main.result.bias, "innovation": main.result.innovation,
+                "nis": main.result.nis, "flags": main.result.flags.astype(np.uint32),
+                "specific_force": main.specific_force,
+                "specific_force_compensated": comp.compensated if comp else np.full((len(t_ns), 3), np.nan)},
+                frame_id=seg)
+            report.segments[seg] = {
+                "samples": len(t_ns),
+                "mode": main_key if main_key != "free" else "single IMU, no lever arm known",
+                "eps_raw_peak_g": float(np.nanmax(np.abs(main.epsilon_raw)) / settings.gravity),
+                "eps_comp_peak_g": float(np.nanmax(np.abs(comp.result.epsilon)) / settings.gravity) if comp else None,
+            }
+        if cal_text:  # the calibration the raw topics were corrected with travels with them
+            w.add_attachment(CALIBRATION_ATTACHMENT, cal_text.encode())
+        w.add_metadata(PROVENANCE, provenance("fuse", {"compensation": compensation, "cal": cal_file, "smoother": smoother, "filter": filter_kind,
+                                                       "arm": arm_file, **(arguments or {})},
+                                              {rec.source: rec.sha256}))
+    return report
+
+
+def _sensor_topic(topic: str) -> bool:
+    """The topics fuse reads: every segment's imu and mag, calibrated or not, and saturation."""
+    parts = topic.strip("/").split("/")
+    return len(parts) >= 2 and parts[0] != "truth" and parts[1] in ("imu", "mag")
+
+
+def _read(path: str) -> str:
+    try:
+        with open(path) as f:
+            return f.read()
+    except OSError as e:
+        raise io_fault(e, path, writing=False) from None
