@@ -4,7 +4,7 @@ import click
 
 from armtrack.cli.progress import Progress
 from armtrack.pipeline.batch import expand_inputs, output_paths, raise_failures, run_batch
-from armtrack.pipeline.fuse import COMPENSATION, FILTERS, fuse_file
+from armtrack.pipeline.fuse import COMPENSATION, FILTERS, GYRO_SAMPLING, fuse_file
 
 
 @click.command("fuse")
@@ -23,8 +23,12 @@ from armtrack.pipeline.fuse import COMPENSATION, FILTERS, fuse_file
 @click.option("--smoother", is_flag=True, help="Offline forward-backward smoothing (uses the future).")
 @click.option("--filter", "filter_kind", type=click.Choice(FILTERS), default="armtrack", show_default=True,
               help="armtrack: adaptive observation noise; paper: the paper's fixed R, for comparison.")
+@click.option("--gyro-sampling", type=click.Choice(GYRO_SAMPLING), default="auto", show_default=True,
+              help="average: each gyro sample is the mean rate over its period (digital IMUs); instant: an "
+                   "analog gyro read by an ADC; auto: instant for simulate's and the paper profile's recordings.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
-def command(files, output, jobs, compensation, cal_file, arm_file, smoother, filter_kind, quiet) -> None:
+def command(files, output, jobs, compensation, cal_file, arm_file, smoother, filter_kind, gyro_sampling,
+            quiet) -> None:
     """Fuse gyro, accelerometer and magnetometer of every /<segment>/imu into orientations.
 
     FILES: one recording (or - for stdin), or several files or folders of *.mcap; with several,
@@ -38,7 +42,7 @@ def command(files, output, jobs, compensation, cal_file, arm_file, smoother, fil
     inputs = expand_inputs(list(files))
     outputs = output_paths(inputs, output, ".mcap")
     options = dict(compensation=compensation, cal_file=cal_file, arm_file=arm_file, smoother=smoother,
-                   filter_kind=filter_kind)
+                   filter_kind=filter_kind, gyro_sampling=gyro_sampling)
     if len(inputs) == 1:
         report = fuse_file(inputs[0], outputs[0], progress=Progress("fuse", quiet), **options)
         if not quiet:

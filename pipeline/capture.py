@@ -494,10 +494,11 @@ def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: in
     report = CaptureReport(protocol=protocol)
     stop = {"why": None}
 
-    def on_term(signum, frame):
-        stop["why"] = "SIGTERM"
+    def on_signal(signum, frame):
+        # a flag, not an exception: a frame batch is never cut off half-added (and added twice)
+        stop["why"] = "Ctrl-C" if signum == signal.SIGINT else "SIGTERM"
 
-    previous = signal.signal(signal.SIGTERM, on_term)
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     cw = None
     pending: list[Frames] = []
     host_clocks = {mid: HostClock() for mid in wire.modules}
@@ -554,8 +555,6 @@ def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: in
                 break
             if max_frames is not None and n_frames >= max_frames:
                 break
-    except KeyboardInterrupt:
-        stop["why"] = "Ctrl-C"
     except CaptureFaultError:
         raise  # the writer kept what it had, and says so
     except BaseException:
@@ -563,7 +562,8 @@ def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: in
             cw.close_after_failure()
         raise
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         dev.close()
     report.crc_errors, report.resyncs, report.skipped_bytes = parser.crc_errors, parser.resyncs, parser.skipped_bytes
     if cw is None:

@@ -9,10 +9,11 @@ hand-held one, as in BROAD) is fused with :meth:`FusionSettings.free_imu`.
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 
 import numpy as np
@@ -31,6 +32,23 @@ COMPENSATION = ("on", "off", "both")
 CALIBRATION_ATTACHMENT = "calibration.json"
 #: armtrack: adaptive tilt noise and the gyro scale-factor term; paper: fixed R, as published.
 FILTERS = ("armtrack", "paper")
+#: how the gyro's samples were made (FusionSettings.gyro_sampling); auto: from the recording
+GYRO_SAMPLING = ("auto", "average", "instant")
+
+
+def recorded_gyro_sampling(rec) -> str:
+    """``instant`` for the paper's analog gyros (ADC samples): recordings that ``armtrack simulate``
+    made (its samples are exact, instantaneous rates) or that ``capture`` read with the paper's
+    device profile; ``average`` otherwise (a digital IMU's samples are means over their period)."""
+    for values in rec.metadata_records(PROVENANCE):
+        stage = values.get("stage")
+        try:
+            arguments = json.loads(values.get("arguments", "{}"))
+        except ValueError:
+            arguments = {}
+        if stage == "simulate" or (stage == "capture" and arguments.get("profile") == "paper"):
+            return "instant"
+    return "average"
 
 
 @dataclass
@@ -92,7 +110,7 @@ def _segment_input(rec, seg: str, cal: dict | None) -> SegmentInput:
 
 def fuse_file(source, output, *, compensation: str = "both", cal_file: str | None = None,
               arm_file: str | None = None, smoother: bool = False, filter_kind: str = "armtrack",
-              arguments: dict | None = None, progress=None) -> FuseReport:
+              gyro_sampling: str = "auto", arguments: dict | None = None, progress=None) -> FuseReport:
     """Fuse ``source`` into ``output``; ``progress(step)`` is called as the work goes on."""
     progress = progress or (lambda step: None)
     progress("reading")
@@ -116,14 +134,18 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
     results: dict[str, dict[str, SegmentOutput]] = {seg: {} for seg in segments}
     if filter_kind not in FILTERS:
         raise ArmtrackError(f"--filter must be one of {', '.join(FILTERS)}")
-    settings = FusionSettings.paper() if filter_kind == "paper" else FusionSettings()
+    if gyro_sampling not in GYRO_SAMPLING:
+        raise ArmtrackError(f"--gyro-sampling must be one of {', '.join(GYRO_SAMPLING)}")
+    sampling = recorded_gyro_sampling(rec) if gyro_sampling == "auto" else gyro_sampling
+    settings = replace(FusionSettings.paper() if filter_kind == "paper" else FusionSettings(), gyro_sampling=sampling)
+    free_settings = replace(FusionSettings.free_imu(), gyro_sampling=sampling)
     modes = {"on": ("on",), "off": ("off",), "both": ("on", "off")}[compensation]
     # Independent fusions run on both cores (the kernel releases the GIL): each free IMU, the
     # compensated arm (upper arm, then forearm), and each uncompensated segment.
     jobs: dict[tuple[str, str], Callable[[], SegmentOutput]] = {}
     for seg in segments:
         if not (arm and seg in ("upper_arm", "forearm")):
-            jobs[seg, "free"] = partial(fuse_segment, inputs[seg], FusionSettings.free_imu(), smoother=smoother)
+            jobs[seg, "free"] = partial(fuse_segment, inputs[seg], free_settings, smoother=smoother)
     if arm and "on" in modes:
         jobs["arm", "compensated"] = partial(fuse_arm, inputs["upper_arm"], inputs["forearm"], geometry, settings,
                                              compensated=True, smoother=smoother)
@@ -171,7 +193,8 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
             }
         if cal_text:  # the calibration the raw topics were corrected with travels with them
             w.add_attachment(CALIBRATION_ATTACHMENT, cal_text.encode())
-        w.add_metadata(PROVENANCE, provenance("fuse", {"compensation": compensation, "cal": cal_file, "smoother": smoother, "filter": filter_kind,
+        w.add_metadata(PROVENANCE, provenance("fuse", {"compensation": compensation, "cal": cal_file, "smoother": smoother,
+                                                       "filter": filter_kind, "gyro_sampling": sampling,
                                                        "arm": arm_file, **(arguments or {})},
                                               {rec.source: rec.sha256}))
     return report

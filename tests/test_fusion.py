@@ -19,6 +19,8 @@ from armtrack.simulation.simulator import SimulationSettings, simulate
 from armtrack.fusion.strapdown import rotation_increments
 
 DEG = np.pi / 180
+#: the simulator's gyro samples are exact, instantaneous rates
+SIM = FusionSettings(gyro_sampling="instant")
 
 
 def err_deg(q, q_true):
@@ -67,7 +69,7 @@ def test_converges_from_a_90_degree_wrong_start():
     truth = sim.truth.sensors["upper_arm"].orientation
     wrong = quaternion_multiply(truth[0], quaternion_from_rotation_vector(np.array([90 * DEG, 0, 0])))
     r = estimate_orientation(t, gyro, acc, mag, q0=wrong,
-                             settings=FusionSettings(init_attitude_sigma_deg=90.0))
+                             settings=FusionSettings(init_attitude_sigma_deg=90.0, gyro_sampling="instant"))
     assert abs(err_deg(wrong[None], truth[:1])[0] - 90) < 1e-9
     e = err_deg(r.q, truth)
     assert e[t > 10].max() < 1.0, e[t > 10].max()
@@ -77,7 +79,7 @@ def test_recovers_a_known_gyro_bias():
     sim = ideal("static+slow", 60, seed=3)
     t, gyro, acc, mag = _inputs(sim, "upper_arm")
     bias = np.array([0.5, -0.3, 0.2]) * DEG
-    r = estimate_orientation(t, gyro + bias, acc, mag)
+    r = estimate_orientation(t, gyro + bias, acc, mag, settings=SIM)
     np.testing.assert_allclose(r.bias[-1], bias, atol=0.03 * DEG)
     assert err_deg(r.q, sim.truth.sensors["upper_arm"].orientation)[t > 10].max() < 1.0
 
@@ -102,85 +104,148 @@ def test_compensation_with_ideal_sensors_removes_the_motion_acceleration():
 
 
 def test_kernel_matches_a_numpy_reference():
-    """The numba kernel against a plain, matrix-by-matrix numpy implementation of the same filter."""
-    sim = simulate(SimulationSettings(motion="slow", duration_s=4, seed=4, rate_hz=100, mag_rate_hz=100))
+    """The numba kernels against a plain, matrix-by-matrix numpy implementation of the same filter:
+    forwards with rest, the magnetometer's delay and the online disturbance detector, and the
+    Rauch-Tung-Striebel pass backwards (textbook form, with the inverse)."""
+    import armtrack.fusion.filter as F
+
+    sim = simulate(SimulationSettings(motion="static+slow", duration_s=6, seed=4, rate_hz=100, mag_rate_hz=100,
+                                      disturbance_rate_per_s=0.3, disturbance_s=1.0))
     t, gyro, acc, mag = _inputs(sim, "upper_arm", compensated=False)
-    s = FusionSettings()
-    r = estimate_orientation(t, gyro, acc, mag, settings=s)
-    q_ref = _reference_filter(t, gyro, acc, mag, r.q[0], s)
-    np.testing.assert_allclose(r.q, q_ref, atol=1e-9)
+    s = FusionSettings(gyro_sampling="instant", mag_delay_s=0.01, field_norm_tol=0.05, mag_settle_max_s=0.5)
+    x = F._Inputs.of(t, gyro, acc, mag, None, None, None, None)
+    fwd, field, p_store, c = F._forward_online(x, s.mag_delay_s, s, None, store=True)
+    ref = _reference_forward(t, gyro, acc, mag, s, c)
+    np.testing.assert_allclose(fwd.q, ref["q"], atol=1e-9)
+    np.testing.assert_allclose(fwd.bias, ref["b"], atol=1e-12)
+    np.testing.assert_array_equal(fwd.flags, ref["flags"])
+    assert (fwd.flags & 32).any() and (fwd.flags & 2).any() and (fwd.flags & 4).any()  # rest, used, gated
+    q_s, b_s = np.empty_like(fwd.q), np.empty_like(fwd.bias)
+    from armtrack.fusion.rts import rts_backward
+
+    rts_backward(x.t, x.gyro, x.gyro_sat, fwd.q, fwd.bias, p_store, c, q_s, b_s)
+    q_ref, b_ref = _reference_rts(t, gyro, ref, s)
+    np.testing.assert_allclose(q_s, q_ref, atol=1e-6)  # P kept as float32 for the pass backwards
+    np.testing.assert_allclose(b_s, b_ref, atol=1e-9)
 
 
 def _skew(v):
     return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
 
 
-def _reference_filter(t, gyro, acc, mag, q_first, s: FusionSettings):
-    from armtrack.fusion.filter import _field_reference
+def _transition(w, dt, s: FusionSettings):
+    A = np.zeros((6, 6))
+    A[:3, :3] = -_skew(w)
+    A[:3, 3:] = -np.eye(3)
+    Q = np.diag([s.gyro_noise_density**2] * 3 + [s.bias_random_walk**2] * 3) * dt
+    Q[:3, :3] += np.eye(3) * (s.gyro_scale_sigma * np.linalg.norm(w) * dt) ** 2
+    return np.eye(6) + A * dt, Q
+
+
+def _scalar(P, dx, h, z, r):
+    S = h @ P @ h + r
+    K = P @ h / S
+    dx = dx + K * (z - h @ dx)
+    I_KH = np.eye(6) - np.outer(K, h)
+    return I_KH @ P @ I_KH.T + r * np.outer(K, K), dx
+
+
+def _reference_forward(t, gyro, acc, mag, s: FusionSettings, c):
+    """The forward filter as written in the docs, one matrix at a time (no world-frame low-pass)."""
+    from armtrack.fusion.filter import initial_attitude
     from armtrack.quaternion import matrix_from_quaternion
 
+    assert s.acc_lowpass_tau_s == 0
     n = len(t)
-    phi = rotation_increments(t, gyro)
-    field, dip = _field_reference(mag, acc)
+    phi = rotation_increments(t, gyro, "three_sample")
     P = np.diag([(s.init_attitude_sigma_deg * DEG) ** 2] * 3 + [s.init_bias_sigma**2] * 3)
-    # sample 0: the kernel starts from q0 and updates at sample 0 too; start from its q0
-    from armtrack.fusion.filter import initial_attitude
-
     init = t < t[0] + s.init_window_s
-    q = initial_attitude(acc[init], mag[init])
-    b = np.zeros(3)
-    out = np.empty((n, 4))
+    q, b = initial_attitude(acc[init], mag[init]), np.zeros(3)
+    ref_norm, ref_dip = c.field_norm, c.dip
+    inside_s, disturbed_s = s.mag_settle_s, 0.0
+    w_lp, a_lp, still = gyro[0].copy(), acc[0].copy(), 0.0
+    out = {"q": np.empty((n, 4)), "b": np.empty((n, 3)), "flags": np.zeros(n, np.uint8), "P": [], "Pp": [],
+           "F": [], "qp": [], "bp": []}
     for k in range(n):
+        dt = t[k] - t[k - 1] if k else 0.0
         if k:
-            dt = t[k] - t[k - 1]
+            F, Q = _transition(gyro[k] - b, dt, s)
             q = quaternion_multiply(q, quaternion_from_rotation_vector(phi[k - 1] - b * dt))
-            w = gyro[k] - b
-            A = np.zeros((6, 6))
-            A[:3, :3] = -_skew(w)
-            A[:3, 3:] = -np.eye(3)
-            F = np.eye(6) + A * dt
-            Q = np.diag([s.gyro_noise_density**2] * 3 + [s.bias_random_walk**2] * 3) * dt
-            Q[:3, :3] += np.eye(3) * (s.gyro_scale_sigma * np.linalg.norm(w) * dt) ** 2
             P = F @ P @ F.T + Q
+            out["F"].append(F)
+            out["Pp"].append(P.copy())
+            out["qp"].append(q.copy())
+            out["bp"].append(b.copy())
+        dx = np.zeros(6)
+        alpha = dt / (s.rest_window_s / 3 + dt)
+        w_lp += alpha * (gyro[k] - w_lp)
+        a_lp += alpha * (acc[k] - a_lp)
+        calm = (np.linalg.norm(w_lp) < s.rest_rate and np.linalg.norm(gyro[k] - w_lp) < s.rest_rate_spread
+                and np.linalg.norm(acc[k] - a_lp) < s.rest_acc_spread)
+        still = still + dt if calm else 0.0
+        if still >= s.rest_window_s:
+            for i in range(3):
+                P, dx = _scalar(P, dx, np.eye(6)[3 + i], gyro[k, i] - b[i], c.rest_var)
+            out["flags"][k] |= 32
         R = matrix_from_quaternion(q)
         g = R.T @ np.array([0, 0, 1.0])
-        dx = np.zeros(6)
-        an = np.linalg.norm(acc[k])
-        eps = an - s.gravity
-        var = s.tilt_sigma**2 + s.tilt_sigma_per_eps**2 * eps**2
-        H = np.zeros((3, 6))
-        H[:, :3] = _skew(g)
-        res = acc[k] / an - g
-        for row in range(3):  # sequential scalar updates, as the kernel does
-            h = H[row]
-            S = h @ P @ h + var
-            K = P @ h / S
-            dx = dx + K * (res[row] - h @ dx)
-            I_KH = np.eye(6) - np.outer(K, h)
-            P = I_KH @ P @ I_KH.T + var * np.outer(K, K)
-        mw = R @ mag[k]
-        d = np.arctan2(-mw[2], np.hypot(mw[0], mw[1]))
-        mn = np.linalg.norm(mag[k])
-        if abs(mn - field) <= s.field_norm_tol * field and abs(d - dip) <= s.dip_tol_deg * DEG:
-            h = np.concatenate([g, np.zeros(3)])
-            psi = np.arctan2(mw[0], mw[1])
-            S = h @ P @ h + s.heading_sigma**2
-            K = P @ h / S
-            dx = dx + K * (psi - h @ dx)
-            I_KH = np.eye(6) - np.outer(K, h)
-            P = I_KH @ P @ I_KH.T + s.heading_sigma**2 * np.outer(K, K)
-        q = quaternion_multiply(q, quaternion_from_rotation_vector(dx[:3]))
-        q = q / np.linalg.norm(q)
+        r = acc[k] / np.linalg.norm(acc[k]) - g
+        t1 = np.cross(g, [1.0, 0, 0] if abs(g[0]) < 0.8 else [0, 1.0, 0])
+        t1 /= np.linalg.norm(t1)
+        for tv in (t1, np.cross(g, t1)):  # the residual's two components normal to g
+            P, dx = _scalar(P, dx, np.concatenate([tv @ _skew(g), np.zeros(3)]), tv @ r, s.tilt_sigma**2
+                            + s.tilt_sigma_per_eps**2 * (np.linalg.norm(acc[k]) - s.gravity) ** 2)
+        out["flags"][k] |= 1
+        w = gyro[k] - b
+        m = mag[k] - s.mag_delay_s * np.cross(w, mag[k]) + 0.5 * s.mag_delay_s**2 * np.cross(w, np.cross(w, mag[k]))
+        mw = R @ m
+        mn = np.linalg.norm(m)
+        d = np.arcsin(-mw[2] / mn)
+        inside = abs(mn - ref_norm) <= s.field_norm_tol * ref_norm and abs(d - ref_dip) <= s.dip_tol_deg * DEG
+        settle = min(max(disturbed_s, s.mag_settle_s), s.mag_settle_max_s)
+        if inside:
+            inside_s += dt
+            if inside_s >= settle:
+                disturbed_s = 0.0
+                alpha = dt / (s.field_ref_tau_s + dt)
+                ref_norm += alpha * (mn - ref_norm)
+                ref_dip += alpha * (d - ref_dip)
+        else:
+            inside_s, disturbed_s = 0.0, disturbed_s + dt
+        if inside and inside_s >= settle:
+            P, dx = _scalar(P, dx, np.concatenate([g, np.zeros(3)]), np.arctan2(mw[0], mw[1]), s.heading_sigma**2)
+            out["flags"][k] |= 2
+        else:
+            out["flags"][k] |= 4
+        q = quaternion_multiply(q, np.concatenate([[1.0], dx[:3] / 2]))
+        q /= np.linalg.norm(q)
         b = b + dx[3:]
-        out[k] = q
+        out["q"][k], out["b"][k] = q, b
+        out["P"].append(P.copy())
     return out
 
 
-def test_broad_excerpt_regression():
-    """The bundled BROAD excerpt (real data, optical reference): a regression threshold.
+def _reference_rts(t, gyro, fwd, s: FusionSettings):
+    """x_s(k) = x(k|k) (+) P(k|k) F^T P(k+1|k)^-1 (x_s(k+1) (-) x(k+1|k)), with matrices."""
+    from armtrack.quaternion import rotation_vector_from_quaternion
 
-    Measured when written: total RMSE 2.36 deg over the movement samples (VQF 2.1.2 online:
-    1.32 deg on the same excerpt).
+    n = len(t)
+    q_s, b_s = fwd["q"].copy(), fwd["b"].copy()
+    for k in range(n - 2, -1, -1):
+        G = fwd["P"][k] @ fwd["F"][k].T @ np.linalg.inv(fwd["Pp"][k])
+        e = np.concatenate([rotation_vector_from_quaternion(quaternion_multiply(
+            quaternion_conjugate(fwd["qp"][k]), q_s[k + 1])), b_s[k + 1] - fwd["bp"][k]])
+        d = G @ e
+        q_s[k] = quaternion_multiply(fwd["q"][k], quaternion_from_rotation_vector(d[:3]))
+        b_s[k] = fwd["b"][k] + d[3:]
+    return q_s, b_s
+
+
+def test_broad_excerpt_regression():
+    """The bundled BROAD excerpt (real data, optical reference): regression thresholds.
+
+    Measured when written (issue 13): total RMSE 1.39 deg forward, 1.14 deg smoothed, over the
+    movement samples (VQF 2.1.2 on the same excerpt: 1.32 online, 1.40 offline).
     """
     from armtrack.formats.mcap.reader import read_mcap
     from armtrack.metrics import evaluate_orientation
@@ -189,12 +254,16 @@ def test_broad_excerpt_regression():
     rec = read_mcap(SAMPLE, None)
     imu, mag = rec.topic("/forearm/imu"), rec.topic("/forearm/mag")
     gt, mv = rec.topic("/truth/forearm/orientation"), rec.topic("/truth/forearm/movement")
-    r = estimate_orientation(imu.t / 1e9, imu["angular_velocity"], imu["linear_acceleration"],
-                             mag["magnetic_field"], settings=FusionSettings.free_imu())
     moving = np.interp(gt.t, mv.t, mv["data"].astype(float)) > 0.5
-    e = evaluate_orientation(imu.t, r.q, gt.t, gt["quaternion"], mask=moving)
-    assert e.total_rmse_deg < 2.6, e
-    assert e.inclination_rmse_deg < 1.6, e
+    errors = {}
+    for smoother in (False, True):
+        r = estimate_orientation(imu.t / 1e9, imu["angular_velocity"], imu["linear_acceleration"],
+                                 mag["magnetic_field"], settings=FusionSettings.free_imu(), smoother=smoother)
+        errors[smoother] = evaluate_orientation(imu.t, r.q, gt.t, gt["quaternion"], mask=moving)
+    assert errors[False].total_rmse_deg < 1.5, errors
+    assert errors[False].inclination_rmse_deg < 1.0, errors
+    assert errors[True].total_rmse_deg < 1.25, errors
+    assert errors[True].total_rmse_deg <= errors[False].total_rmse_deg
 
 
 def test_smoother_beats_the_forward_filter_after_a_wrong_start():
@@ -203,8 +272,8 @@ def test_smoother_beats_the_forward_filter_after_a_wrong_start():
     t, gyro, acc, mag = _inputs(sim, "upper_arm")
     gyro = gyro + np.array([0.5, -0.4, 0.3]) * DEG  # a bias the forward pass must learn first
     truth = sim.truth.sensors["upper_arm"].orientation
-    fwd = estimate_orientation(t, gyro, acc, mag)
-    smooth = estimate_orientation(t, gyro, acc, mag, smoother=True)
+    fwd = estimate_orientation(t, gyro, acc, mag, settings=SIM)
+    smooth = estimate_orientation(t, gyro, acc, mag, settings=SIM, smoother=True)
     e_f, e_s = err_deg(fwd.q, truth), err_deg(smooth.q, truth)
     assert np.sqrt(np.mean(e_s**2)) < np.sqrt(np.mean(e_f**2))
     assert e_s[t < 2].max() < e_f[t < 2].max()
@@ -234,7 +303,7 @@ def test_reinitialises_after_a_long_gap():
     t, gyro, acc, mag = _inputs(sim, "upper_arm", compensated=False)
     truth = sim.truth.sensors["upper_arm"].orientation
     keep = (t < 10) | (t >= 15)  # the slow motion runs on through the gap
-    r = estimate_orientation(t[keep], gyro[keep], acc[keep], mag[keep])
+    r = estimate_orientation(t[keep], gyro[keep], acc[keep], mag[keep], settings=SIM)
     e = err_deg(r.q, truth[keep])
     after = t[keep] >= 15
     assert (r.flags[after][0] & 16) != 0  # FLAG_RESET on the first sample after the gap

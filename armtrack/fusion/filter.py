@@ -1,27 +1,39 @@
-"""Orientation of one IMU: strapdown plus the paper's error-state Kalman filter.
+"""Orientation of one IMU: strapdown plus the paper's error-state Kalman filter, forward or smoothed.
 
 Settings (:class:`~armtrack.fusion.settings.FusionSettings`) are kept apart from the
-coefficients derived from them here and from the filter state, which lives only inside the
-kernel (:mod:`.kernel`).
+coefficients derived from them here (:class:`~armtrack.fusion.ekf_steps.Coefficients`) and from
+the filter state, which lives only inside the kernels (:mod:`.kernel` forwards, :mod:`.rts`
+backwards).
+
+- Forward (:func:`estimate_orientation`): causal. Each sample is used with what came before it:
+  the magnetometer's delay estimated from the past, the reference field taken from the first
+  samples and then learned, disturbances detected as they come, rest from a trailing window.
+- Smoothed (``smoother=True``, :func:`smooth_orientation`): offline, with the whole recording
+  known. A first forward pass gives the inclination; with it the reference field is the
+  recording's mode, the disturbed intervals are found from both ends, and the delay from all
+  of it; a second forward pass uses only the undisturbed field, and the Rauch-Tung-Striebel
+  pass carries every sample's information back, so that the gyro bridges a disturbance from
+  both sides.
 """
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
 from armtrack.errors import ArmtrackError
-from armtrack.fusion.kernel import FLAG_RESET, eskf_run
+from armtrack.fusion import magnetic
+from armtrack.fusion.ekf_steps import Coefficients
+from armtrack.fusion.kernel import FLAG_MAG_USED, FLAG_RESET, eskf_forward
+from armtrack.fusion.rts import rts_backward
 from armtrack.fusion.settings import DEG, FusionSettings
-from armtrack.quaternion import (
-    quaternion_conjugate,
-    quaternion_from_matrix,
-    quaternion_from_rotation_vector,
-    quaternion_multiply,
-    rotation_vector_from_quaternion,
-)
+from armtrack.quaternion import quaternion_from_matrix
+
+#: s of the recording's start from which the forward filter takes its reference field
+REFERENCE_WINDOW_S = 2.0
+NO_FIELD = magnetic.FieldReference(1.0, 0.0)
+SAMPLING = ("average", "instant")  # FusionSettings.gyro_sampling
 
 
 @dataclass
@@ -32,7 +44,7 @@ class FusionResult:
     innovation: np.ndarray  # (n, 3): tilt (2) and heading (rad) residuals, NaN where unused
     nis: np.ndarray  # (n,)
     flags: np.ndarray  # (n,) uint8, see kernel.FLAG_*
-    attitude_var: np.ndarray  # (n, 3) rad^2, diagonal of the attitude error covariance
+    attitude_var: np.ndarray  # (n, 3) rad^2, diagonal of the forward filter's attitude error covariance
 
 
 def initial_attitude(acc: np.ndarray, mag: np.ndarray | None) -> np.ndarray:
@@ -52,39 +64,70 @@ def initial_attitude(acc: np.ndarray, mag: np.ndarray | None) -> np.ndarray:
     return quaternion_from_matrix(np.stack([east, north, up]))
 
 
-def _field_reference(mag: np.ndarray, acc: np.ndarray) -> tuple[float, float]:
-    """Median field norm and dip over the recording (the local field's reference).
-
-    Every 10th sample is enough for a median and costs a tenth."""
-    mag, acc = mag[::10], acc[::10]
-    norm = np.linalg.norm(mag, axis=1)
-    up = acc / np.linalg.norm(acc, axis=1, keepdims=True)
-    dip = np.arcsin(np.clip(-(mag * up).sum(axis=1) / np.where(norm > 0, norm, 1), -1, 1))
-    return float(np.median(norm)), float(np.median(dip))
-
-
 def estimate_orientation(t_s, gyro, acc, mag=None, *, settings: FusionSettings | None = None,
                          acc_world_offset=None, acc_ok=None, mag_ok=None, gyro_saturated=None, q0=None,
                          smoother: bool = False) -> FusionResult:
-    """Fuse one IMU: t_s (n,) s, gyro (n, 3) rad/s, acc (n, 3) m/s^2, mag (n, 3) T or None.
+    """Fuse one IMU: t_s (n,) s, gyro (n, 3) rad/s, acc (n, 3) m/s^2, mag (n, 3) any unit or None.
 
     acc_world_offset: (n, 3) m/s^2 world-frame acceleration to remove from the accelerometer
     (the elbow's, for the forearm). acc_ok / mag_ok: which samples may be observations
     (saturated ones may not). gyro_saturated: (n, 3) bool, clipped gyro axes (see
     FusionSettings.saturated_rate_sigma). q0: the initial attitude; default from the first samples.
-    smoother: combine with a backward pass (:func:`smooth_orientation`); offline only.
+    smoother: offline, the Rauch-Tung-Striebel smoother over the whole recording.
     """
     s = settings or FusionSettings()
+    if s.gyro_sampling not in SAMPLING:
+        raise ArmtrackError(f"gyro_sampling must be one of {', '.join(SAMPLING)}, not {s.gyro_sampling!r}")
     args = (t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, gyro_saturated)
-    run = _smoothed if smoother else _forward
+    run = _smoothed if smoother else _forward_causal
     pieces = [(0, len(t_s))] if q0 is not None else _pieces(np.asarray(t_s, float), s.reinit_gap_s)
     if len(pieces) == 1:
-        return run(*args, s, q0)
+        return run(_Inputs.of(*args), s, q0)
     # after a long gap the attitude is unknown: each piece starts again from its first samples
-    parts = [run(*(None if x is None else np.asarray(x)[a:b] for x in args), s, None) for a, b in pieces]
+    parts = [run(_Inputs.of(*(None if x is None else np.asarray(x)[a:b] for x in args)), s, None) for a, b in pieces]
     joined = FusionResult(*(np.concatenate([getattr(p, f) for p in parts]) for f in FusionResult.__dataclass_fields__))
     joined.flags[[a for a, _ in pieces[1:]]] |= FLAG_RESET
     return joined
+
+
+def smooth_orientation(t_s, gyro, acc, mag=None, *, settings: FusionSettings | None = None,
+                       acc_world_offset=None, acc_ok=None, mag_ok=None, gyro_saturated=None) -> FusionResult:
+    """Offline: the Rauch-Tung-Striebel smoother over the recording (gaps handled as forwards)."""
+    return estimate_orientation(t_s, gyro, acc, mag, settings=settings, acc_world_offset=acc_world_offset,
+                                acc_ok=acc_ok, mag_ok=mag_ok, gyro_saturated=gyro_saturated, smoother=True)
+
+
+@dataclass
+class _Inputs:
+    """One piece of a recording, checked and in the kernel's dtypes."""
+
+    t: np.ndarray
+    gyro: np.ndarray
+    acc: np.ndarray
+    mag: np.ndarray | None
+    acc_world_offset: np.ndarray
+    acc_ok: np.ndarray
+    mag_ok: np.ndarray
+    gyro_sat: np.ndarray
+
+    @classmethod
+    def of(cls, t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, gyro_sat) -> "_Inputs":
+        t = np.ascontiguousarray(t_s, float)
+        gyro = np.ascontiguousarray(gyro, float)
+        acc = np.ascontiguousarray(acc, float)
+        n = len(t)
+        if n < 2 or gyro.shape != (n, 3) or acc.shape != (n, 3):
+            raise ArmtrackError("fusion needs at least 2 samples of gyro and accelerometer, (n, 3) each")
+        if not (np.diff(t) > 0).all():
+            raise ArmtrackError("sample times must increase strictly (sort and de-duplicate them first)")
+        mag = None if mag is None else np.ascontiguousarray(mag, float)
+        return cls(
+            t, gyro, acc, mag,
+            np.zeros((0, 3)) if acc_world_offset is None else np.ascontiguousarray(acc_world_offset, float),
+            np.ones(n, np.bool_) if acc_ok is None else np.ascontiguousarray(acc_ok, np.bool_),
+            (np.ones(n, np.bool_) if mag_ok is None else np.ascontiguousarray(mag_ok, np.bool_)) & (mag is not None),
+            np.zeros((n, 3), np.bool_) if gyro_sat is None else np.ascontiguousarray(gyro_sat, np.bool_),
+        )
 
 
 def _pieces(t: np.ndarray, gap_s: float) -> list[tuple[int, int]]:
@@ -96,77 +139,99 @@ def _pieces(t: np.ndarray, gap_s: float) -> list[tuple[int, int]]:
     return list(zip(cuts, cuts[1:] + [len(t)]))
 
 
-def _forward(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, gyro_sat, s: FusionSettings, q0) -> FusionResult:
-    """One forward pass of the kernel over a piece without long gaps."""
-    t = np.asarray(t_s, float)
-    gyro = np.ascontiguousarray(gyro, float)
-    acc = np.ascontiguousarray(acc, float)
-    n = len(t)
-    if n < 2 or gyro.shape != (n, 3) or acc.shape != (n, 3):
-        raise ArmtrackError("fusion needs at least 2 samples of gyro and accelerometer, (n, 3) each")
-    if not (np.diff(t) > 0).all():
-        raise ArmtrackError("sample times must increase strictly (sort and de-duplicate them first)")
-    use_mag = mag is not None
-    mag_arr = np.ascontiguousarray(mag, float) if use_mag else np.zeros((n, 3))
-    init = t < t[0] + s.init_window_s
+def _coefficients(s: FusionSettings, ref: magnetic.FieldReference, online: bool, dt: float) -> Coefficients:
+    return Coefficients(
+        gyro_var=s.gyro_noise_density**2, bias_rw_var=s.bias_random_walk**2, scale_var=s.gyro_scale_sigma**2,
+        inv_bias_tau=0.0 if not np.isfinite(s.bias_tau_s) else 1.0 / s.bias_tau_s,
+        sat_rate_var=s.saturated_rate_sigma**2,
+        rest_var=s.gyro_noise_density**2 / dt,  # one sample's white noise
+        rest_window_s=s.rest_window_s, rest_tau=s.rest_window_s / 3, rest_rate=s.rest_rate,
+        rest_rate_spread=s.rest_rate_spread, rest_acc_spread=s.rest_acc_spread,
+        tilt_var=s.tilt_sigma**2, tilt_var_per_eps=s.tilt_sigma_per_eps**2, acc_lp_tau=s.acc_lowpass_tau_s,
+        gravity=s.gravity, heading_var=s.heading_sigma**2, field_norm=ref.norm, dip=ref.dip,
+        norm_tol=s.field_norm_tol, dip_tol=s.dip_tol_deg * DEG, online=online, mag_settle_s=s.mag_settle_s,
+        mag_settle_max_s=s.mag_settle_max_s,
+        ref_tau=s.field_ref_tau_s, new_field_s=s.new_field_s, new_field_turn=s.new_field_turn_deg * DEG,
+        reinit_dt=s.reinit_gap_s, average_samples=s.gyro_sampling == "average",
+    )
+
+
+def _run_kernel(x: _Inputs, mag: np.ndarray | None, mag_ok: np.ndarray | None, delay, c: Coefficients,
+                s: FusionSettings, q0, store) -> tuple[FusionResult, np.ndarray, np.ndarray]:
+    """One forward pass: its result, each field sample's norm and dip (n, 2), and P (n, 21).
+
+    ``store``: False, or True for a new (n, 21) float32 array to keep P in (the RTS pass needs
+    it: 84 bytes a sample), or such an array to reuse.
+    """
+    n = len(x.t)
     if q0 is None:
-        q0 = initial_attitude(acc[init], mag_arr[init] if use_mag else None)
-    field_norm, dip = _field_reference(mag_arr, acc) if use_mag else (1.0, 0.0)
+        init = x.t < x.t[0] + s.init_window_s
+        q0 = initial_attitude(x.acc[init], mag[init] if mag is not None else None)
+    if mag is None:
+        mag, mag_ok = np.zeros((n, 3)), np.zeros(n, np.bool_)
     P0 = np.diag([(s.init_attitude_sigma_deg * DEG) ** 2] * 3 + [s.init_bias_sigma**2] * 3)
     out = FusionResult(np.empty((n, 4)), np.empty((n, 3)), np.empty(n), np.empty((n, 3)), np.empty(n),
                        np.empty(n, np.uint8), np.empty((n, 3)))
-    eskf_run(
-        t, gyro, acc, mag_arr,
-        np.zeros((n, 3)) if acc_world_offset is None else np.ascontiguousarray(acc_world_offset, float),
-        np.ones(n, np.bool_) if acc_ok is None else np.asarray(acc_ok, np.bool_),
-        (np.ones(n, np.bool_) if mag_ok is None else np.asarray(mag_ok, np.bool_)) & use_mag,
-        np.zeros((n, 3), np.bool_) if gyro_sat is None else np.ascontiguousarray(gyro_sat, np.bool_), s.saturated_rate_sigma**2,
-        np.asarray(q0, float), np.zeros(3), P0,
-        s.gyro_noise_density**2, s.bias_random_walk**2, s.gyro_scale_sigma**2,
-        0.0 if not np.isfinite(s.bias_tau_s) else 1.0 / s.bias_tau_s,
-        s.tilt_sigma**2, s.tilt_sigma_per_eps**2, s.acc_lowpass_tau_s, s.gravity, s.heading_sigma**2,
-        field_norm, dip, s.field_norm_tol, s.dip_tol_deg * DEG, s.reinit_gap_s,
-        out.q, out.bias, out.epsilon, out.innovation, out.nis, out.flags, out.attitude_var,
-    )
-    return out
+    field = np.empty((n, 2))
+    if isinstance(store, np.ndarray):
+        p_store = store
+    else:
+        p_store = np.empty((n if store else 0, 21), np.float32)
+    eskf_forward(x.t, x.gyro, x.acc, mag, np.atleast_1d(np.asarray(delay, float)), x.acc_world_offset, x.acc_ok,
+                 mag_ok, x.gyro_sat, np.asarray(q0, float), np.zeros(3), P0, c,
+                 out.q, out.bias, out.epsilon, out.innovation, out.nis, out.flags, out.attitude_var, field, p_store)
+    return out, field, p_store
 
 
-def smooth_orientation(t_s, gyro, acc, mag=None, *, settings: FusionSettings | None = None,
-                       acc_world_offset=None, acc_ok=None, mag_ok=None, gyro_saturated=None) -> FusionResult:
-    """Offline forward-backward smoothing (see :func:`_smoothed`), gaps handled as forwards."""
-    return estimate_orientation(t_s, gyro, acc, mag, settings=settings, acc_world_offset=acc_world_offset,
-                                acc_ok=acc_ok, mag_ok=mag_ok, gyro_saturated=gyro_saturated, smoother=True)
+def _dt(t: np.ndarray) -> float:
+    return float(np.median(np.diff(t)))
 
 
-def _smoothed(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, gyro_sat, settings: FusionSettings,
-              q0) -> FusionResult:
-    """The filter run forwards and backwards in time over one piece, the two attitudes
-    combined sample by sample, weighted by their error variances (a two-filter smoother).
-    fuse runs offline, so it can use the future.
+def _forward_causal(x: _Inputs, s: FusionSettings, q0) -> FusionResult:
+    """The forward filter, causal in everything it uses."""
+    if x.mag is None:
+        return _run_kernel(x, None, None, 0.0, _coefficients(s, NO_FIELD, True, _dt(x.t)), s, q0, store=False)[0]
+    delay = s.mag_delay_s if s.mag_delay_s is not None else magnetic.estimate_delay(x.t, x.gyro, x.mag, causal=True)
+    return _forward_online(x, delay, s, q0, store=False)[0]
+
+
+def _forward_online(x: _Inputs, delay, s: FusionSettings, q0, store: bool):
+    """A forward pass that takes its reference field from the first samples and learns it."""
+    first = x.t < x.t[0] + REFERENCE_WINDOW_S
+    ref = magnetic.field_reference(*magnetic.field_of(magnetic.undelay(x.gyro[first], x.mag[first], delay if
+                                                                       np.ndim(delay) == 0 else delay[first]),
+                                                      x.acc[first]))
+    c = _coefficients(s, ref, True, _dt(x.t))
+    return _run_kernel(x, x.mag, x.mag_ok, delay, c, s, q0, store=store) + (c,)
+
+
+def _smoothed(x: _Inputs, s: FusionSettings, q0) -> FusionResult:
+    """Offline: forward with the disturbances judged over the whole recording, then RTS backward.
+
+    The field of every sample, seen from the forward pass's inclination, is judged against the
+    recording's mode; where the forward pass used a sample judged disturbed, it runs again
+    without the disturbed samples. The RTS pass then smooths the forward pass whose decisions
+    it was given.
     """
-    rev = slice(None, None, -1)
-    t = np.asarray(t_s, float)
-    # The two passes are independent (the backward one starts from the last samples' own
-    # attitude), so the backward pass runs on the other core: the kernel releases the GIL.
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        backward = pool.submit(
-            _forward,
-            -t[rev], -np.asarray(gyro, float)[rev], np.asarray(acc, float)[rev],
-            None if mag is None else np.asarray(mag, float)[rev],
-            None if acc_world_offset is None else np.asarray(acc_world_offset)[rev],
-            None if acc_ok is None else np.asarray(acc_ok)[rev],
-            None if mag_ok is None else np.asarray(mag_ok)[rev],
-            None if gyro_sat is None else np.asarray(gyro_sat)[rev],
-            settings, None,
-        )
-        fwd = _forward(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, gyro_sat, settings, q0)
-        bwd = backward.result()
-    qb = bwd.q[rev]
-    var_b = bwd.attitude_var[rev]
-    # the error of the backward estimate relative to the forward one, in the sensor frame
-    delta = rotation_vector_from_quaternion(quaternion_multiply(quaternion_conjugate(fwd.q), qb))
-    weight = fwd.attitude_var / (fwd.attitude_var + var_b)
-    q = quaternion_multiply(fwd.q, quaternion_from_rotation_vector(weight * delta))
-    bias = (fwd.bias * var_b + (-bwd.bias[rev]) * fwd.attitude_var) / (fwd.attitude_var + var_b)
-    return FusionResult(q, bias, fwd.epsilon, fwd.innovation, fwd.nis, fwd.flags,
-                        fwd.attitude_var * var_b / (fwd.attitude_var + var_b))
+    dt = _dt(x.t)
+    if x.mag is None:
+        fwd, _, p_store = _run_kernel(x, None, None, 0.0, _coefficients(s, NO_FIELD, False, dt), s, q0, store=True)
+        return _rts(x, fwd, p_store, _coefficients(s, NO_FIELD, False, dt))
+    delay = s.mag_delay_s if s.mag_delay_s is not None else magnetic.estimate_delay(x.t, x.gyro, x.mag)
+    fwd, field, p_store, c = _forward_online(x, delay, s, q0, store=True)
+    ref = magnetic.field_reference(field[:, 0], field[:, 1])
+    norm_dev = np.abs(field[:, 0] - ref.norm) / ref.norm
+    dip_dev = np.abs(field[:, 1] - ref.dip)
+    bad = magnetic.disturbed(x.t, norm_dev, dip_dev, s.field_norm_tol, s.dip_tol_deg * DEG, s.disturbance_band,
+                             s.disturbance_margin_s, s.disturbance_island_s)
+    if (bad & ((fwd.flags & FLAG_MAG_USED) > 0)).any():
+        c = _coefficients(s, ref, False, dt)
+        fwd, _, p_store = _run_kernel(x, x.mag, x.mag_ok & ~bad, delay, c, s, q0, store=p_store)
+    return _rts(x, fwd, p_store, c)
+
+
+def _rts(x: _Inputs, fwd: FusionResult, p_store: np.ndarray, c: Coefficients) -> FusionResult:
+    """The Rauch-Tung-Striebel pass over a forward pass that kept its covariances."""
+    q_s, b_s = np.empty_like(fwd.q), np.empty_like(fwd.bias)
+    rts_backward(x.t, x.gyro, x.gyro_sat, fwd.q, fwd.bias, p_store, c, q_s, b_s)
+    return FusionResult(q_s, b_s, fwd.epsilon, fwd.innovation, fwd.nis, fwd.flags, fwd.attitude_var)

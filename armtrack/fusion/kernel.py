@@ -1,19 +1,24 @@
-"""The numba kernel of the error-state Kalman filter (paper section 4.1, eqs. 5-8).
+"""The numba kernel of the error-state Kalman filter (paper section 4.1, eqs. 5-8), forwards.
 
 Nominal state: attitude q = q_W<-S and gyro bias b. Error state dx = [dtheta, db] (6), with
 dtheta the attitude error in the sensor frame (q_true = q (x) exp(dtheta)). Per sample:
 
-- predict: q <- q (x) exp(phi - b dt), phi the three-sample rotation vector of
-  :mod:`.strapdown` (computed here, sample by sample); P <- F P F^T + Q, with
-  F = I + A dt, A = [[-[w x], -I], [0, -I/tau]] (eq. 7) and Q from the noise densities;
+- predict: q <- q (x) exp(phi - b dt), phi the rotation increment of :mod:`.strapdown`;
+  P <- F P F^T + Q, with F = I + A dt, A = [[-[w x], -I], [0, -I/tau]] (eq. 7) and Q from the
+  noise densities (:func:`~armtrack.fusion.ekf_steps.propagate`);
+- update, at rest: the gyro reads its bias, z = w - b = db (the zero-rate observation);
 - update, accelerometer (tilt): the measured gravity direction a/|a| against the predicted one
-  g = R^T e_z, residual a/|a| - g = [g x] dtheta, R = sigma_tilt^2 I (eq. 8, H = [[g x], 0]);
+  g = R^T e_z, residual a/|a| - g = [g x] dtheta, R = sigma_tilt^2 (eq. 8);
 - update, magnetometer (heading only): the heading psi of the horizontal field R m, residual psi
-  = g . dtheta, so a disturbed field can never tilt the inclination;
+  = g . dtheta, so a disturbed field can never tilt the inclination. Whether a field sample is
+  used: the caller's mask, the gates on its norm and dip against the reference field, and (online)
+  a disturbance detector with hysteresis that learns the reference and accepts a new
+  homogeneous field (:func:`_field_check`);
 - feed the error back into q and b, then reset it (closed loop).
 
-Each measurement row is a scalar update in Joseph form. Everything per sample lives here;
-settings and derived coefficients are computed by :mod:`.filter` and passed in.
+Each measurement row is a scalar update in Joseph form. Everything per sample lives here (the
+smoother's pass backwards in :mod:`.rts`); the coefficients are derived from the settings by
+:mod:`.filter` and passed in as one :class:`~armtrack.fusion.ekf_steps.Coefficients` tuple.
 """
 
 from __future__ import annotations
@@ -21,265 +26,236 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from armtrack.fusion.ekf_steps import (Coefficients, attitude_update, exp_right, increment, propagate,
+                                       rotation_matrix, small_right, state_update)
+
 # flags per sample (armtrack_msgs/Fusion.flags)
 FLAG_ACC_USED = 1
 FLAG_MAG_USED = 2
 FLAG_MAG_GATED = 4
 FLAG_SATURATED = 8
 FLAG_RESET = 16
+FLAG_REST = 32
+FLAG_MAG_NEW_FIELD = 64
 
 
-@njit(cache=True, inline="always")
-def _exp_right(q, v, tmp):
-    """q <- normalize(q (x) exp(v)), v a rotation vector (rad)."""
-    angle = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    half = 0.5 * angle
-    k = np.sin(half) / angle if angle > 1e-12 else 0.5
-    c = np.cos(half)
-    vx, vy, vz = v[0] * k, v[1] * k, v[2] * k
-    tmp[0] = q[0] * c - q[1] * vx - q[2] * vy - q[3] * vz
-    tmp[1] = q[0] * vx + q[1] * c + q[2] * vz - q[3] * vy
-    tmp[2] = q[0] * vy - q[1] * vz + q[2] * c + q[3] * vx
-    tmp[3] = q[0] * vz + q[1] * vy - q[2] * vx + q[3] * c
-    norm = np.sqrt(tmp[0] ** 2 + tmp[1] ** 2 + tmp[2] ** 2 + tmp[3] ** 2)
-    for i in range(4):
-        q[i] = tmp[i] / norm
+@njit(cache=True, inline="always", error_model="numpy")
+def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s, cand_norm, cand_dip, cand_s,
+                 cand_turn, disturbed_s):
+    """Is this field sample (norm ``mn``, dip ``d`` rad) undisturbed enough to steer the heading?
 
+    The state, passed in and returned: the reference field (``ref_norm``, ``ref_dip``, learned
+    online); how long the field has been inside the gates; a candidate new field (its norm,
+    dip, how long it held and how far the sensor turned meanwhile); how long the current
+    disturbance has lasted. Returns (use, new_field, *state). Offline (``c.online`` False) the
+    reference is fixed and only the gates count.
 
-@njit(cache=True, inline="always")
-def _world_z_in_body(q, g):
-    """g = R^T e_z: the world's up direction in the sensor frame."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    g[0] = 2 * (x * z - w * y)
-    g[1] = 2 * (y * z + w * x)
-    g[2] = 1 - 2 * (x * x + y * y)
-
-
-@njit(cache=True, inline="always")
-def _rotate(q, v, out):
-    """out = R v (sensor to world)."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    out[0] = (1 - 2 * (y * y + z * z)) * v[0] + 2 * (x * y - w * z) * v[1] + 2 * (x * z + w * y) * v[2]
-    out[1] = 2 * (x * y + w * z) * v[0] + (1 - 2 * (x * x + z * z)) * v[1] + 2 * (y * z - w * x) * v[2]
-    out[2] = 2 * (x * z - w * y) * v[0] + 2 * (y * z + w * x) * v[1] + (1 - 2 * (x * x + y * y)) * v[2]
-
-
-@njit(cache=True, inline="always")
-def _scalar_update(P, dx, h, z, r, ph, k):
-    """One scalar measurement z = h . dx + v, var(v) = r, in Joseph form; returns its NIS.
-
-    ``ph`` and ``k`` are (6,) work arrays. Joseph form: P <- (I - k h) P (I - k h)^T + r k k^T,
-    expanded so that no 6x6 temporary is needed: with ph = P h and s = h.ph + r, it equals
-    P - k ph^T - ph k^T + s k k^T.
+    Hysteresis: after a disturbance, the field must stay inside the gates for as long as the
+    disturbance lasted (at least ``mag_settle_s``, at most ``mag_settle_max_s``) before it steers
+    again: a magnet near the sensor passes through the gates now and then as the sensor turns.
     """
-    for i in range(6):
-        acc = 0.0
-        for j in range(6):
-            acc += P[i, j] * h[j]
-        ph[i] = acc
-    s = r
-    hdx = 0.0
-    for i in range(6):
-        s += h[i] * ph[i]
-        hdx += h[i] * dx[i]
-    innov = z - hdx
-    for i in range(6):
-        k[i] = ph[i] / s
-        dx[i] += k[i] * innov
-    for i in range(6):  # P stays symmetric: update one triangle, mirror it
-        for j in range(i, 6):
-            value = P[i, j] - k[i] * ph[j] - ph[i] * k[j] + s * k[i] * k[j]
-            P[i, j] = value
-            P[j, i] = value
-    return innov * innov / s
+    inside = mn > 0 and abs(mn - ref_norm) <= c.norm_tol * ref_norm and abs(d - ref_dip) <= c.dip_tol
+    if not c.online:
+        return (inside, False, ref_norm, ref_dip, inside_s, cand_norm, cand_dip, cand_s, cand_turn,
+                disturbed_s)
+    settle = min(max(disturbed_s, c.mag_settle_s), c.mag_settle_max_s)
+    if inside:
+        inside_s += step
+        cand_s = 0.0
+        if inside_s >= settle:
+            disturbed_s = 0.0  # the disturbance is over
+            if c.ref_tau > 0:  # follow slow changes of the local field
+                alpha = step / (c.ref_tau + step)
+                ref_norm += alpha * (mn - ref_norm)
+                ref_dip += alpha * (d - ref_dip)
+        return (inside_s >= settle, False, ref_norm, ref_dip, inside_s, cand_norm, cand_dip, cand_s, cand_turn,
+                disturbed_s)
+    inside_s = 0.0
+    disturbed_s += step
+    # a candidate for a new homogeneous field: it keeps its norm and dip while the sensor turns
+    # (a magnet carried on the sensor changes both as it turns, and is never accepted)
+    if cand_s > 0 and abs(mn - cand_norm) <= 0.5 * c.norm_tol * cand_norm and abs(d - cand_dip) <= 0.5 * c.dip_tol:
+        cand_s += step
+        cand_turn += turn
+        alpha = step / (1.0 + step)
+        cand_norm += alpha * (mn - cand_norm)
+        cand_dip += alpha * (d - cand_dip)
+    else:
+        cand_norm, cand_dip, cand_s, cand_turn = mn, d, step, 0.0
+    if c.new_field_s > 0 and cand_s >= c.new_field_s and cand_turn >= c.new_field_turn:
+        return True, True, cand_norm, cand_dip, c.mag_settle_s, cand_norm, cand_dip, 0.0, 0.0, 0.0
+    return False, False, ref_norm, ref_dip, inside_s, cand_norm, cand_dip, cand_s, cand_turn, disturbed_s
 
 
-@njit(cache=True, inline="always")
-def _propagate(P, w0, w1, w2, step, inv_tau, q_att, q_bias, scale_var, T):
-    """P <- F P F^T + Q for F = I + A dt, A = [[-[w x], -I], [0, -I/tau]], using its blocks:
-    F = [[E, -dt I], [0, c I]] with E = I - [w x] dt and c = 1 - dt / tau."""
-    c = 1.0 - inv_tau * step
-    # E as a 3x3
-    e00, e01, e02 = 1.0, w2 * step, -w1 * step
-    e10, e11, e12 = -w2 * step, 1.0, w0 * step
-    e20, e21, e22 = w1 * step, -w0 * step, 1.0
-    # T = F P (row blocks): top = E P_top - dt P_bottom, bottom = c P_bottom
-    for j in range(6):
-        p0, p1, p2 = P[0, j], P[1, j], P[2, j]
-        b0, b1, b2 = P[3, j], P[4, j], P[5, j]
-        T[0, j] = e00 * p0 + e01 * p1 + e02 * p2 - step * b0
-        T[1, j] = e10 * p0 + e11 * p1 + e12 * p2 - step * b1
-        T[2, j] = e20 * p0 + e21 * p1 + e22 * p2 - step * b2
-        T[3, j] = c * b0
-        T[4, j] = c * b1
-        T[5, j] = c * b2
-    # P = T F^T (column blocks likewise)
-    for i in range(6):
-        p0, p1, p2 = T[i, 0], T[i, 1], T[i, 2]
-        b0, b1, b2 = T[i, 3], T[i, 4], T[i, 5]
-        P[i, 0] = e00 * p0 + e01 * p1 + e02 * p2 - step * b0
-        P[i, 1] = e10 * p0 + e11 * p1 + e12 * p2 - step * b1
-        P[i, 2] = e20 * p0 + e21 * p1 + e22 * p2 - step * b2
-        P[i, 3] = c * b0
-        P[i, 4] = c * b1
-        P[i, 5] = c * b2
-    # white rate noise, plus the angle a scale-factor error of the gyro could add this step
-    q_scale = scale_var * (w0 * w0 + w1 * w1 + w2 * w2) * step * step
-    for i in range(3):
-        P[i, i] += q_att * step + q_scale
-        P[i + 3, i + 3] += q_bias * step
+@njit(cache=True, nogil=True, error_model="numpy")  # nogil: fuse runs segments, and batches their files, on both cores
+def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok, gyro_sat, q0, b0, P0,
+                 c: Coefficients, q_out, b_out, eps_out, innov_out, nis_out, flags_out, var_out, field_out, p_store):
+    """Run the filter over n samples at times t (n,) s.
 
+    gyro (n, 3) rad/s; acc (n, 3) m/s^2 specific force (already lever-arm compensated in the
+    sensor frame where that is possible); acc_world_offset (n, 3) or (0, 3) m/s^2, a world-frame
+    acceleration to remove as R^T offset (the elbow's, for the forearm); mag (n, 3), any unit
+    (the reference norm's); mag_delay (n,) or (1,) s: how late each field sample is, so the
+    reading is turned forward by the rotation over it, exp(-w tau) m (to second order);
+    acc_ok / mag_ok (n,) bool: samples usable as observations; gyro_sat (n, 3) bool: the gyro
+    axis was clipped, so the rotation about it over the step is unknown by about
+    sqrt(sat_rate_var) * dt. Outputs are written in place; var_out (n, 3) gets the attitude
+    error variances (rad^2); field_out (n, 2): each field sample's norm and dip (rad, against the
+    attitude before its update; NaN without one), for judging the field afterwards; p_store
+    (n, 21) or (0, 21): the upper triangle of P after each update, for
+    :func:`armtrack.fusion.rts.rts_backward`.
 
-@njit(cache=True, inline="always")
-def _increment(t, w, k, out):
-    """Rotation vector over [t[k-1], t[k]]: the three-sample method of :mod:`.strapdown`
-    (quadratic through samples k-2, k-1, k, plus the coning term), two-sample at k = 1."""
-    h1 = t[k] - t[k - 1]
-    for i in range(3):
-        out[i] = 0.5 * h1 * (w[k - 1, i] + w[k, i])
-    if k >= 2:
-        h0 = t[k - 1] - t[k - 2]
-        for i in range(3):
-            d1 = w[k, i] - w[k - 1, i]
-            d0 = w[k - 2, i] - w[k - 1, i]
-            c = (d1 * h0 + d0 * h1) / (h0 * h1 * (h0 + h1))
-            b = (d1 - c * h1 * h1) / h1
-            out[i] = w[k - 1, i] * h1 + b * h1 * h1 / 2 + c * h1 * h1 * h1 / 3
-    a0, a1, a2 = w[k - 1, 0], w[k - 1, 1], w[k - 1, 2]
-    b0, b1, b2 = w[k, 0], w[k, 1], w[k, 2]
-    f = h1 * h1 / 12.0
-    out[0] += f * (a1 * b2 - a2 * b1)
-    out[1] += f * (a2 * b0 - a0 * b2)
-    out[2] += f * (a0 * b1 - a1 * b0)
-
-
-@njit(cache=True, nogil=True)  # nogil: fuse runs segments, and the smoother its two passes, on both cores
-def eskf_run(t, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, gyro_sat, sat_rate_var, q0, b0, P0,
-             gyro_noise_var, bias_rw_var, gyro_scale_var, inv_tau, tilt_var0, tilt_var_per_eps,
-             acc_lp_tau, gravity,
-             heading_var, field_norm, dip, norm_tol, dip_tol, reinit_dt,
-             q_out, b_out, eps_out, innov_out, nis_out, flags_out, var_out):
-    """Run the filter over n samples at times t (n,) s; gyro (n, 3) rad/s; acc (n, 3) m/s^2 specific force (already lever-arm
-    compensated in the sensor frame where that is possible); acc_world_offset (n, 3) m/s^2, a
-    world-frame acceleration to remove as R^T offset (the elbow's, for the forearm; zeros
-    otherwise); mag (n, 3) T; acc_ok / mag_ok (n,) bool: samples usable as observations;
-    gyro_sat (n, 3) bool: the gyro axis was clipped, so the rotation about it over the step is
-    unknown by about sqrt(sat_rate_var) * dt (sat_rate_var in rad^2/s^2), added to its variance.
-    Variances are in SI (rad^2/s etc., see :mod:`.settings`). Outputs are written in place;
-    var_out (n, 3) gets the attitude error variances (rad^2), for the smoother.
+    Rest, as VQF detects it: the gyro and the specific force low-passed with ``rest_tau``; a
+    sample is still when the low-passed rate, and both sensors' deviations from their low-pass,
+    stay under the thresholds; at rest when it has been still for ``rest_window_s``.
     """
     n = gyro.shape[0]
-    q = q0.copy()
-    b = b0.copy()
+    store = p_store.shape[0] == n
+    offset = acc_world_offset.shape[0] == n
+    qw, qx, qy, qz = q0[0], q0[1], q0[2], q0[3]
+    bx, by, bz = b0[0], b0[1], b0[2]
     P = P0.copy()
-    tmp = np.empty(4)
-    g = np.empty(3)
-    a = np.empty(3)
-    mw = np.empty(3)
-    h = np.zeros(6)
     dx = np.zeros(6)
     ph = np.empty(6)
     kg = np.empty(6)
     T = np.empty((6, 6))
-    v = np.empty(3)
-    off_s = np.empty(3)
-    qc = np.empty(4)
-    a_lp = np.zeros(3)  # low-passed specific force in the world frame (acc_lp_tau > 0)
-    aw = np.empty(3)
+    lx = ly = lz = 0.0  # the low-passed specific force in the world frame (acc_lp_tau > 0)
     lp_ready = False
+    wr = gyro[0].copy()  # the rest detector's low-passes
+    ar = acc[0].copy()
+    still_s = 0.0
+    ref_norm, ref_dip = c.field_norm, c.dip  # the field checker's state (_field_check)
+    inside_s, cand_norm, cand_dip, cand_s, cand_turn, disturbed_s = c.mag_settle_s, 0.0, 0.0, 0.0, 0.0, 0.0
     for k in range(n):
         flags = 0
+        step = 0.0
         if k > 0:
             step = t[k] - t[k - 1]
-            if step > reinit_dt:
+            if step > c.reinit_dt:
                 flags |= FLAG_RESET  # a long gap: the caller reinitialises; keep propagating
-            _increment(t, gyro, k, v)
-            for i in range(3):
-                v[i] -= b[i] * step
-            _exp_right(q, v, tmp)
-            _propagate(P, gyro[k, 0] - b[0], gyro[k, 1] - b[1], gyro[k, 2] - b[2], step, inv_tau,
-                       gyro_noise_var, bias_rw_var, gyro_scale_var, T)
-            for i in range(3):
-                if gyro_sat[k, i] or gyro_sat[k - 1, i]:
-                    P[i, i] += sat_rate_var * step * step
+            # predict: the nominal state (the bias decays towards zero with tau), then P
+            px, py, pz = increment(t, gyro, k, c.average_samples)
+            qw, qx, qy, qz = exp_right(qw, qx, qy, qz, px - bx * step, py - by * step, pz - bz * step)
+            propagate(P, gyro[k, 0] - bx, gyro[k, 1] - by, gyro[k, 2] - bz, step, gyro_sat[k - 1, 0] or gyro_sat[k, 0],
+                      gyro_sat[k - 1, 1] or gyro_sat[k, 1], gyro_sat[k - 1, 2] or gyro_sat[k, 2], c, T)
+            decay = 1.0 - c.inv_bias_tau * step
+            bx, by, bz = bx * decay, by * decay, bz * decay
         for i in range(6):
             dx[i] = 0.0
         nis = 0.0
-        _world_z_in_body(q, g)
-        # accelerometer: remove the world-frame offset (the elbow's), as R^T offset (eq. 15)
-        qc[0] = q[0]
-        qc[1] = -q[1]
-        qc[2] = -q[2]
-        qc[3] = -q[3]
-        _rotate(qc, acc_world_offset[k], off_s)
-        for i in range(3):
-            a[i] = acc[k, i] - off_s[i]
-        an = np.sqrt(a[0] ** 2 + a[1] ** 2 + a[2] ** 2)
-        eps = an - gravity
+        if c.rest_window_s > 0:
+            alpha = step / (c.rest_tau + step)
+            dw = da = wl = 0.0
+            for i in range(3):
+                wr[i] += alpha * (gyro[k, i] - wr[i])
+                ar[i] += alpha * (acc[k, i] - ar[i])
+                dw += (gyro[k, i] - wr[i]) ** 2
+                da += (acc[k, i] - ar[i]) ** 2
+                wl += wr[i] ** 2
+            if wl < c.rest_rate**2 and dw < c.rest_rate_spread**2 and da < c.rest_acc_spread**2:
+                still_s += step
+            else:
+                still_s = 0.0
+            if still_s >= c.rest_window_s:  # at rest the gyro reads its bias: z = w - b = db
+                nis += state_update(P, dx, 3, gyro[k, 0] - bx, c.rest_var, ph, kg)
+                nis += state_update(P, dx, 4, gyro[k, 1] - by, c.rest_var, ph, kg)
+                nis += state_update(P, dx, 5, gyro[k, 2] - bz, c.rest_var, ph, kg)
+                flags |= FLAG_REST
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_matrix(qw, qx, qy, qz)
+        gx, gy, gz = r20, r21, r22  # g = R^T e_z: the world's up in the sensor frame
+        ax, ay, az = acc[k, 0], acc[k, 1], acc[k, 2]
+        if offset:  # remove the world-frame offset (the elbow's), as R^T offset (eq. 15)
+            ox, oy, oz = acc_world_offset[k, 0], acc_world_offset[k, 1], acc_world_offset[k, 2]
+            ax -= r00 * ox + r10 * oy + r20 * oz
+            ay -= r01 * ox + r11 * oy + r21 * oz
+            az -= r02 * ox + r12 * oy + r22 * oz
+        an = np.sqrt(ax * ax + ay * ay + az * az)
+        eps = an - c.gravity
         eps_out[k] = eps
-        if acc_lp_tau > 0 and acc_ok[k]:
+        if c.acc_lp_tau > 0 and acc_ok[k]:
             # Motion accelerations average out over seconds (the sensor stays near the body),
             # gravity does not: observe the direction of the world-frame low-pass (as VQF does).
-            _rotate(q, a, aw)
-            if not lp_ready:
-                for i in range(3):
-                    a_lp[i] = aw[i]
-                lp_ready = True
+            wx_ = r00 * ax + r01 * ay + r02 * az
+            wy_ = r10 * ax + r11 * ay + r12 * az
+            wz_ = r20 * ax + r21 * ay + r22 * az
+            if lp_ready:
+                alpha = step / (c.acc_lp_tau + step)
+                lx += alpha * (wx_ - lx)
+                ly += alpha * (wy_ - ly)
+                lz += alpha * (wz_ - lz)
             else:
-                step = t[k] - t[k - 1]
-                alpha = step / (acc_lp_tau + step)
-                for i in range(3):
-                    a_lp[i] += alpha * (aw[i] - a_lp[i])
-            _rotate(qc, a_lp, a)  # back into the sensor frame with the current attitude
-            an = np.sqrt(a[0] ** 2 + a[1] ** 2 + a[2] ** 2)
-            eps = an - gravity
-        if acc_ok[k] and an > 0.1 * gravity:
-            var = tilt_var0 + tilt_var_per_eps * eps * eps
-            # residual a/|a| - g = [g x] dtheta : rows of the skew matrix of g
-            res0 = a[0] / an - g[0]
-            res1 = a[1] / an - g[1]
-            res2 = a[2] / an - g[2]
-            for i in range(6):
-                h[i] = 0.0
-            h[1], h[2] = -g[2], g[1]
-            nis += _scalar_update(P, dx, h, res0, var, ph, kg)
-            h[0], h[1], h[2] = g[2], 0.0, -g[0]
-            nis += _scalar_update(P, dx, h, res1, var, ph, kg)
-            h[0], h[1], h[2] = -g[1], g[0], 0.0
-            nis += _scalar_update(P, dx, h, res2, var, ph, kg)
-            innov_out[k, 0] = res0
-            innov_out[k, 1] = res1
+                lx, ly, lz = wx_, wy_, wz_
+                lp_ready = True
+            # back into the sensor frame with the current attitude
+            ax = r00 * lx + r10 * ly + r20 * lz
+            ay = r01 * lx + r11 * ly + r21 * lz
+            az = r02 * lx + r12 * ly + r22 * lz
+            an = np.sqrt(ax * ax + ay * ay + az * az)
+            eps = an - c.gravity
+        innov_out[k, 0] = innov_out[k, 1] = innov_out[k, 2] = np.nan
+        field_out[k, 0] = field_out[k, 1] = np.nan
+        if acc_ok[k] and an > 0.1 * c.gravity:
+            var = c.tilt_var + c.tilt_var_per_eps * eps * eps
+            # residual r = a/|a| - g = [g x] dtheta lies in the plane normal to g: its two
+            # components along t1, t2 (orthonormal, normal to g) carry all of it, with rows
+            # h = t x g (the same information as the three rows of [g x], in two updates)
+            rx, ry, rz = ax / an - gx, ay / an - gy, az / an - gz
+            if abs(gx) < 0.8:  # t1 = g x e_x, normalised
+                t1x, t1y, t1z = 0.0, gz, -gy
+            else:  # t1 = g x e_y
+                t1x, t1y, t1z = -gz, 0.0, gx
+            tn = np.sqrt(t1x * t1x + t1y * t1y + t1z * t1z)
+            t1x, t1y, t1z = t1x / tn, t1y / tn, t1z / tn
+            t2x, t2y, t2z = gy * t1z - gz * t1y, gz * t1x - gx * t1z, gx * t1y - gy * t1x
+            z1 = t1x * rx + t1y * ry + t1z * rz
+            z2 = t2x * rx + t2y * ry + t2z * rz
+            nis += attitude_update(P, dx, t1y * gz - t1z * gy, t1z * gx - t1x * gz, t1x * gy - t1y * gx,
+                                   z1, var, ph, kg)
+            nis += attitude_update(P, dx, t1x, t1y, t1z, z2, var, ph, kg)  # t2 x g = t1
+            innov_out[k, 0] = z1
+            innov_out[k, 1] = z2
             flags |= FLAG_ACC_USED
-        else:
-            innov_out[k, 0] = np.nan
-            innov_out[k, 1] = np.nan
-        innov_out[k, 2] = np.nan
         if mag_ok[k]:
-            m = mag[k]
-            mn = np.sqrt(m[0] ** 2 + m[1] ** 2 + m[2] ** 2)
-            _rotate(q, m, mw)
-            horiz = np.sqrt(mw[0] ** 2 + mw[1] ** 2)
-            d = np.arctan2(-mw[2], horiz)
-            if mn > 0 and abs(mn - field_norm) <= norm_tol * field_norm and abs(d - dip) <= dip_tol:
-                psi = np.arctan2(mw[0], mw[1])  # east over north: 0 when the field points north
-                for i in range(6):
-                    h[i] = 0.0
-                h[0], h[1], h[2] = g[0], g[1], g[2]
-                nis += _scalar_update(P, dx, h, psi, heading_var, ph, kg)
+            mx, my, mz = mag[k, 0], mag[k, 1], mag[k, 2]
+            tau = mag_delay[k] if mag_delay.shape[0] == n else mag_delay[0]
+            if tau != 0.0:  # m - tau w x m + tau^2/2 w x (w x m), w = the rate now
+                w0, w1, w2 = gyro[k, 0] - bx, gyro[k, 1] - by, gyro[k, 2] - bz
+                cx, cy, cz = w1 * mz - w2 * my, w2 * mx - w0 * mz, w0 * my - w1 * mx
+                ex, ey, ez = w1 * cz - w2 * cy, w2 * cx - w0 * cz, w0 * cy - w1 * cx
+                half = 0.5 * tau * tau
+                mx, my, mz = mx - tau * cx + half * ex, my - tau * cy + half * ey, mz - tau * cz + half * ez
+            mn = np.sqrt(mx * mx + my * my + mz * mz)
+            mwx = r00 * mx + r01 * my + r02 * mz
+            mwy = r10 * mx + r11 * my + r12 * mz
+            mwz = r20 * mx + r21 * my + r22 * mz
+            d = np.arcsin(min(1.0, max(-1.0, -mwz / mn))) if mn > 0 else 0.0
+            field_out[k, 0], field_out[k, 1] = mn, d
+            turn = step * np.sqrt((gyro[k, 0] - bx) ** 2 + (gyro[k, 1] - by) ** 2 + (gyro[k, 2] - bz) ** 2)
+            (use, new_field, ref_norm, ref_dip, inside_s, cand_norm, cand_dip, cand_s, cand_turn,
+             disturbed_s) = _field_check(c, mn, d, turn, step, ref_norm, ref_dip, inside_s, cand_norm, cand_dip,
+                                         cand_s, cand_turn, disturbed_s)
+            if new_field:
+                flags |= FLAG_MAG_NEW_FIELD
+            if use:  # heading only: h = [g, 0], so the field never tilts the inclination
+                psi = np.arctan2(mwx, mwy)  # east over north: 0 when the field points north
+                nis += attitude_update(P, dx, gx, gy, gz, psi, c.heading_var, ph, kg)
                 innov_out[k, 2] = psi
                 flags |= FLAG_MAG_USED
             else:
                 flags |= FLAG_MAG_GATED
         # closed loop: feed back and reset
-        for i in range(3):
-            v[i] = dx[i]
-            b[i] += dx[i + 3]
-        _exp_right(q, v, tmp)
-        for i in range(4):
-            q_out[k, i] = q[i]
-        for i in range(3):
-            b_out[k, i] = b[i]
+        qw, qx, qy, qz = small_right(qw, qx, qy, qz, dx[0], dx[1], dx[2])
+        bx += dx[3]
+        by += dx[4]
+        bz += dx[5]
+        q_out[k, 0], q_out[k, 1], q_out[k, 2], q_out[k, 3] = qw, qx, qy, qz
+        b_out[k, 0], b_out[k, 1], b_out[k, 2] = bx, by, bz
+        var_out[k, 0], var_out[k, 1], var_out[k, 2] = P[0, 0], P[1, 1], P[2, 2]
         nis_out[k] = nis
         flags_out[k] = flags
-        for i in range(3):
-            var_out[k, i] = P[i, i]
+        if store:
+            m_ = 0
+            for i in range(6):
+                for j in range(i, 6):
+                    p_store[k, m_] = P[i, j]
+                    m_ += 1

@@ -38,6 +38,29 @@ class FusionSettings:
     saturated_rate_sigma: rad/s, how far the true rate may lie beyond a clipped gyro sample:
         each clipped step adds (sigma dt)^2 to that axis's attitude variance, so that the observations
         take over until the attitude is known again.
+
+    gyro_sampling: ``average`` (a digital gyro: each sample is the mean rate over the period
+        before it) or ``instant`` (an analog gyro read by an ADC, as the paper's): how the
+        strapdown integrates (:mod:`.strapdown`).
+
+    Rest (the gyro reads its bias; :mod:`.rest`):
+    rest_window_s: s, how long the sensor must lie still (0: no rest detection);
+    rest_rate: rad/s, the most the mean rate may be then; rest_rate_spread: rad/s, and its spread;
+    rest_acc_spread: m/s^2, the most the specific force may spread.
+
+    The magnetometer (:mod:`.magnetic`):
+    mag_delay_s: s, how late the magnetometer reads against the gyro; None: estimated from the
+        recording (the forward filter from the samples before each, the smoother from all).
+    mag_settle_s: s, online: a field back inside the gates steers the heading only after this long,
+        or after as long as the disturbance lasted, up to mag_settle_max_s (s).
+    field_ref_tau_s: s, online: time constant with which the reference field follows slow changes.
+    new_field_s: s, online: a field outside the gates that keeps its own norm and dip this long ...
+    new_field_turn_deg: deg, ... while the sensor turns at least this much, is the new reference
+        (a homogeneous field elsewhere in a room; a magnet carried on the sensor never qualifies).
+    disturbance_band: offline, a disturbance extends in both directions while the field stays
+        beyond this fraction of the gates; disturbance_margin_s: s, and then this much further;
+        disturbance_island_s: s, undisturbed stretches shorter than this between two
+        disturbances count as disturbed.
     """
 
     gyro_noise_density: float = 0.035 * DEG
@@ -56,7 +79,20 @@ class FusionSettings:
     gravity: float = 9.80665
     reinit_gap_s: float = 1.0
     saturated_rate_sigma: float = 0.5
-
+    gyro_sampling: str = "average"
+    rest_window_s: float = 1.5
+    rest_rate: float = 2.0 * DEG
+    rest_rate_spread: float = 2.0 * DEG
+    rest_acc_spread: float = 0.5
+    mag_delay_s: float | None = None
+    mag_settle_s: float = 0.5
+    mag_settle_max_s: float = 10.0
+    field_ref_tau_s: float = 20.0
+    new_field_s: float = 20.0
+    new_field_turn_deg: float = 360.0
+    disturbance_band: float = 0.5
+    disturbance_margin_s: float = 0.5
+    disturbance_island_s: float = 2.0
 
     @classmethod
     def paper(cls) -> "FusionSettings":

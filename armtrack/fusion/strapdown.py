@@ -7,18 +7,27 @@ interval, plus the coning term (dt^2 / 12) w_k x w_{k+1} that compensates the
 non-commutativity of finite rotations (Bortz's equation to third order). At the first and
 last interval only two samples exist: the trapezoid with the same coning term.
 Uneven sample spacing is handled exactly (the quadratic uses the actual times).
+
+That method suits instantaneous samples, such as the paper's analog gyros read by an ADC. A
+digital MEMS gyro outputs the mean rate over each output period (its decimation filter
+averages), so sample k stands for the interval (t_{k-1}, t_k]: ``average`` integrates the
+angle increments w_k (t_k - t_{k-1}) with the two-sample coning term
+(1/12) dtheta_{k-1} x dtheta_k (Savage's strapdown algorithm for incremental angles). On
+BROAD's digital IMU the instantaneous reading lags by half a sample (measured: 1.63 against
+1.00 deg inclination RMSE on trial 07, fast rotation).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-METHODS = ("three_sample", "single_sample")
+METHODS = ("three_sample", "average", "single_sample")
 
 
 def rotation_increments(t_s: np.ndarray, gyro: np.ndarray, method: str = "three_sample") -> np.ndarray:
     """Rotation vectors (n-1, 3), rad, between consecutive samples of rates ``gyro`` (n, 3), rad/s.
 
+    ``average``: sample k+1 is the mean rate over [t_k, t_k+1], with the two-sample coning term.
     ``single_sample``: phi_k = w_k dt_k (rectangle rule, no coning term), for comparison.
     """
     t = np.asarray(t_s, float)
@@ -26,6 +35,11 @@ def rotation_increments(t_s: np.ndarray, gyro: np.ndarray, method: str = "three_
     h = np.diff(t)[:, None]  # (n-1, 1)
     if method == "single_sample":
         return w[:-1] * h
+    if method == "average":
+        dtheta = w[1:] * h
+        phi = dtheta.copy()
+        phi[1:] += np.cross(dtheta[:-1], dtheta[1:]) / 12.0
+        return phi
     if method != "three_sample":
         raise ValueError(f"method must be one of {METHODS}")
     w0, w1 = w[:-1], w[1:]

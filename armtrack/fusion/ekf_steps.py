@@ -1,0 +1,223 @@
+"""The steps the error-state filter and its smoother share, as inlined numba functions.
+
+Quaternions travel as four scalars (w, x, y, z) and rotation matrices as nine, so that the
+compiler keeps them in registers; the 6x6 covariance P is an array updated in place. (A helper
+that passes arrays on to another helper costs a reference count per array per call, more than
+the arithmetic: the kernels call these directly.) The error
+state is dx = [dtheta, db], dtheta in the sensor frame (q_true = q (x) exp(dtheta)).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+
+class Coefficients(NamedTuple):
+    """What the kernels need, derived from :class:`~armtrack.fusion.settings.FusionSettings` (SI)."""
+
+    gyro_var: float  # rad^2/s: white rate noise density squared
+    bias_rw_var: float  # rad^2/s^3: bias random walk density squared
+    scale_var: float  # (fraction)^2: gyro scale-factor error
+    inv_bias_tau: float  # 1/s
+    sat_rate_var: float  # rad^2/s^2: clipped-axis rate uncertainty
+    rest_var: float  # rad^2/s^2: variance of one gyro sample at rest (its white noise)
+    rest_window_s: float  # s still before at rest (0: no rest detection)
+    rest_tau: float  # s: the rest detector's low-pass
+    rest_rate: float  # rad/s
+    rest_rate_spread: float  # rad/s
+    rest_acc_spread: float  # m/s^2
+    tilt_var: float  # rad^2
+    tilt_var_per_eps: float  # rad^2 / (m/s^2)^2
+    acc_lp_tau: float  # s; 0: no world-frame low-pass
+    gravity: float  # m/s^2
+    heading_var: float  # rad^2
+    field_norm: float  # reference field norm (the field's unit)
+    dip: float  # rad, reference dip
+    norm_tol: float  # fraction of the reference norm
+    dip_tol: float  # rad
+    online: bool  # learn the reference and detect disturbances as the samples come
+    mag_settle_s: float  # s: a field inside the gates this long before it is used again ...
+    mag_settle_max_s: float  # s: ... or as long as the disturbance lasted, up to this
+    ref_tau: float  # s: time constant of the learned reference
+    new_field_s: float  # s: a new homogeneous field is accepted after it held this long ...
+    new_field_turn: float  # rad: ... while the sensor turned at least this much
+    reinit_dt: float  # s: a sampling gap this long flags a reset
+    average_samples: bool  # gyro samples are means over their period (else instantaneous)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def increment(t, w, k, average: bool):
+    """The rotation vector over [t[k-1], t[k]] (rad) from the rates w (n, 3) rad/s, k >= 1.
+
+    ``average``: each sample is the mean rate over the period before it: the angle increment
+    w_k dt_k with the two-sample coning term (1/12) dtheta_{k-1} x dtheta_k. Else the paper's
+    three-sample method for instantaneous samples: the quadratic through k-2, k-1, k
+    integrated over the interval, plus the coning term (dt^2 / 12) w_{k-1} x w_k (two samples
+    at k = 1). As :func:`armtrack.fusion.strapdown.rotation_increments`, sample by sample.
+    """
+    h1 = t[k] - t[k - 1]
+    if average:
+        dx, dy, dz = w[k, 0] * h1, w[k, 1] * h1, w[k, 2] * h1
+        if k >= 2:
+            h0 = t[k - 1] - t[k - 2]
+            px, py, pz = w[k - 1, 0] * h0, w[k - 1, 1] * h0, w[k - 1, 2] * h0
+            return (dx + (py * dz - pz * dy) / 12.0, dy + (pz * dx - px * dz) / 12.0,
+                    dz + (px * dy - py * dx) / 12.0)
+        return dx, dy, dz
+    a0, a1, a2 = w[k - 1, 0], w[k - 1, 1], w[k - 1, 2]
+    b0, b1, b2 = w[k, 0], w[k, 1], w[k, 2]
+    if k >= 2:
+        h0 = t[k - 1] - t[k - 2]
+        x = _quadratic_integral(w[k - 2, 0], a0, b0, h0, h1)
+        y = _quadratic_integral(w[k - 2, 1], a1, b1, h0, h1)
+        z = _quadratic_integral(w[k - 2, 2], a2, b2, h0, h1)
+    else:
+        x, y, z = 0.5 * h1 * (a0 + b0), 0.5 * h1 * (a1 + b1), 0.5 * h1 * (a2 + b2)
+    f = h1 * h1 / 12.0
+    return x + f * (a1 * b2 - a2 * b1), y + f * (a2 * b0 - a0 * b2), z + f * (a0 * b1 - a1 * b0)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _quadratic_integral(wm, w0, w1, h0, h1):
+    """The integral over [0, h1] of the quadratic through (-h0, wm), (0, w0), (h1, w1)."""
+    d1, d0 = w1 - w0, wm - w0
+    cq = (d1 * h0 + d0 * h1) / (h0 * h1 * (h0 + h1))
+    bq = (d1 - cq * h1 * h1) / h1
+    return w0 * h1 + bq * h1 * h1 / 2 + cq * h1 * h1 * h1 / 3
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def exp_right(qw, qx, qy, qz, vx, vy, vz):
+    """normalize(q (x) exp(v)), v a rotation vector (rad)."""
+    a2 = vx * vx + vy * vy + vz * vz
+    if a2 < 1e-2:  # a step's increment, as a rule: the series is exact to 1e-13, and cheaper
+        k = 0.5 - a2 / 48.0 + a2 * a2 / 3840.0  # sin(a/2) / a
+        c = 1.0 - a2 / 8.0 + a2 * a2 / 384.0  # cos(a/2)
+    else:
+        angle = np.sqrt(a2)
+        k = np.sin(0.5 * angle) / angle
+        c = np.cos(0.5 * angle)
+    return _normalized(qw * c - (qx * vx + qy * vy + qz * vz) * k,
+                       qw * vx * k + qx * c + (qy * vz - qz * vy) * k,
+                       qw * vy * k + qy * c + (qz * vx - qx * vz) * k,
+                       qw * vz * k + qz * c + (qx * vy - qy * vx) * k)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def small_right(qw, qx, qy, qz, vx, vy, vz):
+    """normalize(q (x) [1, v/2]): the feedback of a small error (|v| << 1 rad; exact to v^2)."""
+    vx, vy, vz = 0.5 * vx, 0.5 * vy, 0.5 * vz
+    return _normalized(qw - qx * vx - qy * vy - qz * vz, qw * vx + qx + qy * vz - qz * vy,
+                       qw * vy - qx * vz + qy + qz * vx, qw * vz + qx * vy - qy * vx + qz)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _normalized(w, x, y, z):
+    norm = np.sqrt(w * w + x * x + y * y + z * z)
+    return w / norm, x / norm, y / norm, z / norm
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def log_between(pw, px, py, pz, qw, qx, qy, qz):
+    """Log(p^-1 (x) q): the rotation vector from p to q, in p's frame."""
+    w = pw * qw + px * qx + py * qy + pz * qz
+    x = pw * qx - px * qw - py * qz + pz * qy
+    y = pw * qy + px * qz - py * qw - pz * qx
+    z = pw * qz - px * qy + py * qx - pz * qw
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    s = np.sqrt(x * x + y * y + z * z)
+    k = 2.0 * np.arctan2(s, w) / s if s > 1e-12 else 2.0
+    return k * x, k * y, k * z
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def rotation_matrix(w, x, y, z):
+    """R = R_W<-S of q, row by row: v_W = R v_S, v_S = R^T v_W."""
+    return (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def attitude_update(P, dx, h0, h1, h2, z, r, ph, k):
+    """A scalar observation z = h . dx + v, var(v) = r, with h = [h0, h1, h2, 0, 0, 0]; its NIS."""
+    for i in range(6):
+        ph[i] = P[i, 0] * h0 + P[i, 1] * h1 + P[i, 2] * h2
+    s = r + h0 * ph[0] + h1 * ph[1] + h2 * ph[2]
+    return gain_and_covariance(P, dx, s, z - (h0 * dx[0] + h1 * dx[1] + h2 * dx[2]), ph, k)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def state_update(P, dx, j, z, r, ph, k):
+    """A scalar observation of one state, h = e_j; its NIS."""
+    for i in range(6):
+        ph[i] = P[i, j]
+    return gain_and_covariance(P, dx, P[j, j] + r, z - dx[j], ph, k)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def gain_and_covariance(P, dx, s, innov, ph, k):
+    """With ph = P h and s = h ph + r: dx += k innov, and Joseph's form expanded without a 6x6
+    temporary, P <- (I - k h) P (I - k h)^T + r k k^T = P - k ph^T - ph k^T + s k k^T."""
+    for i in range(6):
+        k[i] = ph[i] / s
+        dx[i] += k[i] * innov
+    for i in range(6):
+        ki, phi_ = k[i], ph[i]
+        for j in range(i, 6):
+            value = P[i, j] - ki * ph[j] - phi_ * k[j] + s * ki * k[j]
+            P[i, j] = value
+            P[j, i] = value
+    return innov * innov / s
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def propagate(P, w0, w1, w2, step, sat_x, sat_y, sat_z, c: Coefficients, T):
+    """P <- F P F^T + Q for F = I + A dt, A = [[-[w x], -I], [0, -I/tau]] (eq. 7), using its
+    blocks F = [[E, -dt I], [0, d I]] with E = I - [w x] dt and d = 1 - dt / tau.
+
+    Q: white rate noise, the angle a scale-factor error of the gyro could add this step, the
+    bias random walk, and for a clipped gyro axis (sat_x, sat_y, sat_z, at either end of the step)
+    its unknown rate (sat_rate_var dt^2).
+    """
+    d = 1.0 - c.inv_bias_tau * step
+    e01, e02, e12 = w2 * step, -w1 * step, w0 * step  # E = [[1, e01, e02], [-e01, 1, e12], [-e02, -e12, 1]]
+    # T = F P (row blocks): top = E P_top - dt P_bottom, bottom = d P_bottom
+    for j in range(6):
+        p0, p1, p2 = P[0, j], P[1, j], P[2, j]
+        b0, b1, b2 = P[3, j], P[4, j], P[5, j]
+        T[0, j] = p0 + e01 * p1 + e02 * p2 - step * b0
+        T[1, j] = -e01 * p0 + p1 + e12 * p2 - step * b1
+        T[2, j] = -e02 * p0 - e12 * p1 + p2 - step * b2
+        T[3, j] = d * b0
+        T[4, j] = d * b1
+        T[5, j] = d * b2
+    # P = T F^T: its upper triangle, mirrored
+    for i in range(6):
+        p0, p1, p2 = T[i, 0], T[i, 1], T[i, 2]
+        b0, b1, b2 = T[i, 3], T[i, 4], T[i, 5]
+        if i < 1:
+            P[0, 0] = p0 + e01 * p1 + e02 * p2 - step * b0
+        if i < 2:
+            P[i, 1] = -e01 * p0 + p1 + e12 * p2 - step * b1
+        if i < 3:
+            P[i, 2] = -e02 * p0 - e12 * p1 + p2 - step * b2
+        if i < 4:
+            P[i, 3] = d * b0
+        if i < 5:
+            P[i, 4] = d * b1
+        P[i, 5] = d * b2
+    angle_var = c.gyro_var * step + c.scale_var * (w0 * w0 + w1 * w1 + w2 * w2) * step * step
+    clipped_var = c.sat_rate_var * step * step
+    P[0, 0] += angle_var + (clipped_var if sat_x else 0.0)
+    P[1, 1] += angle_var + (clipped_var if sat_y else 0.0)
+    P[2, 2] += angle_var + (clipped_var if sat_z else 0.0)
+    for i in range(3, 6):
+        P[i, i] += c.bias_rw_var * step
+    for i in range(1, 6):
+        for j in range(i):
+            P[i, j] = P[j, i]

@@ -1,0 +1,165 @@
+"""The magnetometer before it steers the heading: its delay, the reference field, and disturbances.
+
+All vectorized over the recording (offline) or over its past (the causal variants):
+
+- :func:`estimate_delay`: how late the magnetometer reads against the gyroscope. A constant
+  field seen from a turning sensor obeys dm/dt = -w x m; the lag that fits that best is the
+  sensor's delay (MEMS magnetometers filter and resample: BROAD's reads about 11 ms late).
+  :func:`undelay` then turns each reading forward by the rotation over the delay,
+  m(t) = exp(-w tau) m_read(t), which needs no future sample.
+- :func:`field_reference`: the local field's norm and dip, as the mode of the recording (most
+  of a recording is undisturbed); :func:`field_of` gives a sample's norm and dip.
+- :func:`disturbed`: the samples a disturbance touched, found from both ends of the recording:
+  a sample far outside the reference starts a disturbance, which then extends in both
+  directions as long as the field stays outside a tighter band, plus a margin; short
+  undisturbed islands inside a disturbance count as disturbed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: the delays tried, in samples, the least turn rate (rad/s) of a sample that informs them, and
+#: the most samples used (evenly spread over those that turn)
+DELAY_RANGE = (-2, 12)
+DELAY_MIN_RATE = 0.5
+DELAY_POINTS = 5000
+
+
+@dataclass(frozen=True)
+class FieldReference:
+    """norm: the undisturbed field's norm, in the magnetometer's unit; dip: rad (positive down)."""
+
+    norm: float
+    dip: float
+
+
+def estimate_delay(t_s: np.ndarray, gyro: np.ndarray, mag: np.ndarray, causal: bool = False) -> np.ndarray | float:
+    """The magnetometer's delay against the gyroscope, s (0 when the motion cannot tell).
+
+    The residual of dm/dt + w(t - lag) x m is summed per trial lag over the samples that turn
+    faster than :data:`DELAY_MIN_RATE` (a robust, clipped square; at most
+    :data:`DELAY_POINTS` of them, evenly spread); the best lag, refined by a parabola, is the
+    delay. ``causal``: an estimate per sample, from the samples before it (n,).
+    """
+    t = np.asarray(t_s, float)
+    n = len(t)
+    zero = np.zeros(n) if causal else 0.0
+    lo, hi = -DELAY_RANGE[0] + 2, n - DELAY_RANGE[1] - 2  # the samples every lag can use
+    if hi - lo < 200:
+        return zero
+    dt = float(np.median(np.diff(t)))
+    w = np.asarray(gyro, float)
+    m = np.asarray(mag, float)
+    rows = lo + np.flatnonzero(np.linalg.norm(w[lo:hi], axis=1) > DELAY_MIN_RATE)
+    if len(rows) < 200:
+        return zero
+    rows = rows[np.linspace(0, len(rows) - 1, min(len(rows), DELAY_POINTS)).astype(np.int64)]
+    window = np.arange(-2, 3)
+    # centred 5-sample means and slopes at the points only: no whole-recording temporaries
+    ms = m[rows[:, None] + window].mean(axis=1)
+    dm = (m[rows + 2] + m[rows + 1] - m[rows - 1] - m[rows - 2]) / (6.0 * dt)  # slope of the 5 samples
+    lags = np.arange(DELAY_RANGE[0], DELAY_RANGE[1] + 1)
+    residual = np.empty((len(lags), len(rows)))
+    for i, lag in enumerate(lags.tolist()):  # one vectorized pass per trial lag
+        ws = w[(rows - lag)[:, None] + window].mean(axis=1)  # w(t - lag)
+        residual[i] = np.linalg.norm(dm + np.cross(ws, ms), axis=1)
+    # robust: squares clipped at 3 typical residuals (a disturbance or a glitch weighs no more)
+    r = residual / np.median(residual)
+    cost = np.minimum(r * r, 9.0)
+    if not causal:
+        return float(_refine(cost.sum(axis=1)[:, None], lags)[0]) * dt
+    total = np.cumsum(cost, axis=1)  # the estimate from the points up to each
+    best = np.where(np.arange(1, len(rows) + 1) >= 200, _refine(total, lags) * dt, 0.0)
+    upto = np.searchsorted(rows, np.arange(n), side="right") - 1  # the last point before each sample
+    return np.where(upto >= 0, best[np.maximum(upto, 0)], 0.0)
+
+
+def _refine(cost: np.ndarray, lags: np.ndarray) -> np.ndarray:
+    """The lag of least cost per column of ``cost`` (lags, k), refined by a parabola; >= 0."""
+    i = np.argmin(cost, axis=0)
+    cols = np.arange(cost.shape[1])
+    inner = (i > 0) & (i < len(lags) - 1)
+    ic = np.clip(i, 1, len(lags) - 2)
+    a, b, c = cost[ic - 1, cols], cost[ic, cols], cost[ic + 1, cols]
+    den = a - 2 * b + c
+    off = np.where(inner & (den > 0), 0.5 * (a - c) / np.where(den > 0, den, 1.0), 0.0)
+    return np.maximum(0.0, lags[i] + off)
+
+
+def undelay(gyro: np.ndarray, mag: np.ndarray, delay_s) -> np.ndarray:
+    """Each reading turned forward by the rotation over the delay, m + tau dm/dt to second order:
+    exp(-w tau) m = m - tau w x m + tau^2 / 2 w x (w x m) (causal: it needs no later sample)."""
+    delay = np.asarray(delay_s, float)
+    if not np.any(delay):
+        return mag
+    tau = delay[:, None] if delay.ndim else delay
+    w = np.asarray(gyro, float)
+    m = np.asarray(mag, float)
+    wxm = np.cross(w, m)
+    return m - tau * wxm + (0.5 * tau * tau) * np.cross(w, wxm)
+
+
+def field_reference(norm: np.ndarray, dip: np.ndarray) -> FieldReference:
+    """The mode of the field's norm (in 0.5 % bins), and the median dip of the samples near it.
+
+    ``norm`` (n,) and ``dip`` (n,) rad: each field sample's, NaN where there is none.
+    """
+    ok = np.isfinite(norm) & (norm > 0) & np.isfinite(dip)
+    norm_ok = norm[ok]
+    if not len(norm_ok):
+        return FieldReference(1.0, 0.0)
+    median = float(np.median(norm_ok))
+    edges = median * np.exp(np.arange(-0.6, 0.6, 0.005))
+    counts, _ = np.histogram(norm_ok, edges)
+    counts = np.convolve(counts, np.ones(5), "same")  # a 2.5 % wide window
+    peak = 0.5 * (edges[np.argmax(counts)] + edges[np.argmax(counts) + 1])
+    near = np.abs(norm_ok - peak) <= 0.03 * peak
+    return FieldReference(float(np.median(norm_ok[near])), float(np.median(dip[ok][near])))
+
+
+def field_of(mag: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each sample's field norm and dip (rad), with ``up`` the world's up in the sensor frame."""
+    norm = np.linalg.norm(mag, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = -(mag * up).sum(axis=1) / (norm * np.linalg.norm(up, axis=1))
+    return norm, np.arcsin(np.clip(s, -1.0, 1.0))
+
+
+def disturbed(t_s: np.ndarray, norm_dev: np.ndarray, dip_dev: np.ndarray, norm_tol: float, dip_tol: float,
+              band: float, margin_s: float, island_s: float) -> np.ndarray:
+    """Samples a disturbance touched (n,) bool, found from both ends (hysteresis on both sides).
+
+    A sample beyond the gates (norm_tol, dip_tol) starts a disturbance; it extends backwards and
+    forwards while the sample stays beyond ``band`` times the gates, then by ``margin_s`` s; an
+    undisturbed stretch shorter than ``island_s`` s between two disturbances joins them.
+    """
+    t = np.asarray(t_s, float)
+    n = len(t)
+    ratio = np.maximum(norm_dev / norm_tol, dip_dev / dip_tol)
+    ratio = np.where(np.isfinite(ratio), ratio, np.inf)
+    outside = ratio > 1.0
+    if not outside.any():
+        return outside
+    loose = ratio > band
+    # grow each seed through the connected samples beyond the band: label the runs of `loose`
+    edges = np.diff(np.r_[0, loose.astype(np.int8), 0])
+    run_start, run_end = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    seeded = np.add.reduceat(outside, run_start) > 0 if len(run_start) else np.zeros(0, bool)
+    out = np.zeros(n, bool)
+    starts, ends = run_start[seeded], run_end[seeded]
+    # margin in time on both sides, then close short islands
+    starts = np.searchsorted(t, t[starts] - margin_s, side="left")
+    ends = np.searchsorted(t, t[np.maximum(ends - 1, 0)] + margin_s, side="right")
+    keep_s, keep_e = [int(starts[0])], [int(ends[0])]
+    for s, e in zip(starts[1:].tolist(), ends[1:].tolist()):
+        if t[min(s, n - 1)] - t[keep_e[-1] - 1] <= island_s:
+            keep_e[-1] = max(keep_e[-1], e)
+        else:
+            keep_s.append(s)
+            keep_e.append(e)
+    for s, e in zip(keep_s, keep_e):
+        out[s:e] = True
+    return out

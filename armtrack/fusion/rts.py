@@ -1,0 +1,97 @@
+"""The Rauch-Tung-Striebel smoother on the error state: the numba pass backwards.
+
+From the smoothed state at k+1 and the prediction the forward pass made from k,
+dx_s(k) = G dx_s(k+1) with G = P(k|k) F^T P(k+1|k)^-1: the same model as forwards, and the same
+samples trusted (the forward pass's covariances carry its decisions), so where the model holds
+the smoother is never worse than the filter. It needs the forward pass's P(k|k) (21 numbers a
+sample, :func:`armtrack.fusion.kernel.eskf_forward` with ``p_store``); the prediction is made
+again, as the forward pass made it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from armtrack.fusion.ekf_steps import Coefficients, exp_right, increment, log_between, propagate
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _cholesky_solve(A, y, L):
+    """y <- A^-1 y for a symmetric positive definite 6x6 A (L: work array)."""
+    for i in range(6):
+        for j in range(i + 1):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                L[i, i] = np.sqrt(s) if s > 0 else 1e-30
+            else:
+                L[i, j] = s / L[j, j]
+    for i in range(6):  # L z = y
+        s = y[i]
+        for k in range(i):
+            s -= L[i, k] * y[k]
+        y[i] = s / L[i, i]
+    for i in range(5, -1, -1):  # L^T x = z
+        s = y[i]
+        for k in range(i + 1, 6):
+            s -= L[k, i] * y[k]
+        y[i] = s / L[i, i]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def rts_backward(t, gyro, gyro_sat, q_f, b_f, p_store, c: Coefficients, q_s, b_s):
+    """The pass backwards over a forward run of n samples; writes q_s (n, 4) and b_s (n, 3).
+
+    For k = n-2 .. 0: predict again from the filtered state at k (q_p, b_p, P_p), take the
+    smoothed state's error against that prediction, dx = [Log(q_p^-1 (x) q_s(k+1)),
+    b_s(k+1) - b_p], and carry it back: dx_s(k) = P(k|k) F^T P_p^-1 dx; then
+    q_s(k) = q_f(k) (x) exp(dx_s(k)[:3]), b_s(k) = b_f(k) + dx_s(k)[3:].
+    """
+    n = gyro.shape[0]
+    P = np.empty((6, 6))
+    Pp = np.empty((6, 6))
+    T = np.empty((6, 6))
+    L = np.empty((6, 6))
+    y = np.empty(6)
+    v = np.empty(6)
+    for i in range(4):
+        q_s[n - 1, i] = q_f[n - 1, i]
+    for i in range(3):
+        b_s[n - 1, i] = b_f[n - 1, i]
+    for k in range(n - 2, -1, -1):
+        m_ = 0
+        for i in range(6):
+            for j in range(i, 6):
+                P[i, j] = P[j, i] = Pp[i, j] = Pp[j, i] = p_store[k, m_]
+                m_ += 1
+        step = t[k + 1] - t[k]
+        bx, by, bz = b_f[k, 0], b_f[k, 1], b_f[k, 2]
+        # predict from k to k + 1, as the forward pass did
+        ix, iy, iz = increment(t, gyro, k + 1, c.average_samples)
+        pw, px, py, pz = exp_right(q_f[k, 0], q_f[k, 1], q_f[k, 2], q_f[k, 3], ix - bx * step, iy - by * step,
+                                   iz - bz * step)
+        propagate(Pp, gyro[k + 1, 0] - bx, gyro[k + 1, 1] - by, gyro[k + 1, 2] - bz, step,
+                  gyro_sat[k, 0] or gyro_sat[k + 1, 0], gyro_sat[k, 1] or gyro_sat[k + 1, 1],
+                  gyro_sat[k, 2] or gyro_sat[k + 1, 2], c, T)
+        decay = 1.0 - c.inv_bias_tau * step
+        pbx, pby, pbz = bx * decay, by * decay, bz * decay
+        y[0], y[1], y[2] = log_between(pw, px, py, pz, q_s[k + 1, 0], q_s[k + 1, 1], q_s[k + 1, 2], q_s[k + 1, 3])
+        y[3], y[4], y[5] = b_s[k + 1, 0] - pbx, b_s[k + 1, 1] - pby, b_s[k + 1, 2] - pbz
+        _cholesky_solve(Pp, y, L)
+        # dx_s(k) = P F^T y, F = [[E, -dt I], [0, d I]], E = I - [w x] dt, as the forward pass had it
+        w0, w1, w2 = gyro[k + 1, 0] - bx, gyro[k + 1, 1] - by, gyro[k + 1, 2] - bz
+        d = decay
+        # z = F^T y: top = E^T y_top, bottom = -dt y_top + d y_bottom
+        z0 = y[0] - w2 * step * y[1] + w1 * step * y[2]
+        z1 = w2 * step * y[0] + y[1] - w0 * step * y[2]
+        z2 = -w1 * step * y[0] + w0 * step * y[1] + y[2]
+        z3 = -step * y[0] + d * y[3]
+        z4 = -step * y[1] + d * y[4]
+        z5 = -step * y[2] + d * y[5]
+        for i in range(6):
+            v[i] = P[i, 0] * z0 + P[i, 1] * z1 + P[i, 2] * z2 + P[i, 3] * z3 + P[i, 4] * z4 + P[i, 5] * z5
+        q_s[k, 0], q_s[k, 1], q_s[k, 2], q_s[k, 3] = exp_right(q_f[k, 0], q_f[k, 1], q_f[k, 2], q_f[k, 3],
+                                                               v[0], v[1], v[2])
+        b_s[k, 0], b_s[k, 1], b_s[k, 2] = bx + v[3], by + v[4], bz + v[5]
