@@ -1,54 +1,60 @@
-"""BROAD benchmark: VQF (and armtrack, once its fusion exists) on the six development trials.
+"""BROAD benchmark: armtrack's forward filter and smoother beside VQF and offlineVQF, with cross-validation.
 
     cd /tmp && python3 /path/to/armtrack/bench/bench_broad.py [--data DIR] [--repeat 3] [--json OUT]
 
-For each trial of ``../shared/data/broad`` (relative to the repository; ``--data`` overrides) the
-CSV is read with pandas and these estimators run on the raw gyroscope (rad/s), accelerometer
-(m/s^2) and magnetometer (uT, as in the file; VQF takes the field in arbitrary units) data:
+Every ``*.csv.gz`` trial of ``../shared/data/broad`` (relative to the repository; ``--data``
+overrides) is read with pandas, and these estimators run on its raw gyroscope (rad/s),
+accelerometer (m/s^2) and magnetometer (uT; armtrack takes tesla) data, in the same run:
 
-- ``VQF 9D``: ``vqf.VQF(Ts).updateBatch(gyr, acc, mag)["quat9D"]`` (online, causal);
-- ``offlineVQF 9D``: ``vqf.offlineVQF(gyr, acc, mag, Ts)["quat9D"]`` (acausal, whole record);
-- ``VQF 6D`` and ``offlineVQF 6D``: the same without the magnetometer, inclination only;
-- ``armtrack forward`` / ``armtrack smoother``: ``armtrack.fusion.filter.estimate_orientation(t_s, gyro,
-  acc, mag_T, smoother=...)`` if that module exists (mag converted to tesla), else skipped.
-
-VQF returns q_E<-S, Hamilton, scalar first, E = ENU with y along magnetic north: the same
-convention as armtrack and the BROAD reference (checked per trial below: the estimate must rotate
-the quasi-static specific force onto +z and the field onto +y/-z).
+- ``VQF``: ``vqf.VQF(Ts).updateBatch(gyr, acc, mag)["quat9D"]`` (online, causal);
+- ``offlineVQF``: ``vqf.offlineVQF(gyr, acc, mag, Ts)["quat9D"]`` (acausal, whole record);
+- ``armtrack forward``: ``armtrack.fusion.estimate_orientation(t, gyr, acc, mag,
+  settings=FusionSettings.free_imu())``, causal in everything it uses;
+- ``armtrack smoother``: the same with ``smoother=True`` (offline, RTS).
 
 Errors follow the benchmark (``armtrack.metrics``): e = q_est (x) q_gt^-1, total / heading /
-inclination RMSE in degrees over the ``movement`` samples with a reference (NaN rows skipped), and
-the mean over the trials. Speeds are samples per second of the estimator call alone (median wall
-time of ``--repeat`` runs, after one untimed warm-up on a short slice).
+inclination RMSE in degrees over the ``movement`` samples with a reference; a class's figure is
+the mean of its trials' (undisturbed 01-23, tapping and vibration 24-27, magnet 28-39).
+
+Cross-validation: a small grid of the settings one would tune (GRID) is run on every trial; the
+setting best on the odd-numbered trials is reported on the even ones, and the reverse. The mean
+of those held-out figures is set beside the grid's best over all trials (tuned) and beside the
+defaults. Speeds: samples per second of the estimator call alone, median of ``--repeat`` runs.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
+import itertools
 import json
 import os
 import platform
 import statistics
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 DEFAULT_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "broad"
-TRIALS = [
-    "02_undisturbed_slow_rotation_B",
-    "07_undisturbed_fast_rotation_B",
-    "09_undisturbed_fast_rotation_with_breaks_B",
-    "15_undisturbed_fast_translation_A",
-    "24_disturbed_tapping_A",
-    "32_disturbed_attached_magnet_1cm",
-]
+CLASSES = (("undisturbed", 1, 23), ("tapping/vibration", 24, 27), ("magnet", 28, 39))
+DEG = np.pi / 180
+#: the settings tuned in the cross-validation (FusionSettings fields), per estimator
+GRID = {
+    "forward": {"heading_sigma": [7.5 * DEG, 10 * DEG, 15 * DEG], "acc_lowpass_tau_s": [1.0, 2.0, 3.0]},
+    "smoother": {"heading_sigma": [7.5 * DEG, 10 * DEG, 15 * DEG], "acc_lowpass_tau_s": [1.0, 2.0, 3.0],
+                 "smoother_heading_factor": [1.0, 1.25, 1.5, 2.0]},
+}
 PUBLISHED = {  # BROAD paper, all 39 trials, parameters tuned over all trials: total/heading/incl deg
     "Madgwick": (4.96, 3.92, 2.71),
     "Mahony": (7.49, 6.30, 3.70),
 }
+
+
+def trial_class(name: str) -> str:
+    number = int(name[:2])
+    return next(c for c, lo, hi in CLASSES if lo <= number <= hi)
 
 
 def load_trial(path: Path) -> dict:
@@ -69,67 +75,32 @@ def load_trial(path: Path) -> dict:
     }
 
 
-def vqf_estimators():
+def estimators(settings) -> dict:
     from vqf import VQF, offlineVQF
 
-    return [
-        ("VQF 9D", False, lambda tr: VQF(tr["Ts"]).updateBatch(tr["gyr"], tr["acc"], tr["mag"])["quat9D"]),
-        ("offlineVQF 9D", False, lambda tr: offlineVQF(tr["gyr"], tr["acc"], tr["mag"], tr["Ts"])["quat9D"]),
-        ("VQF 6D", True, lambda tr: VQF(tr["Ts"]).updateBatch(tr["gyr"], tr["acc"])["quat6D"]),
-        ("offlineVQF 6D", True, lambda tr: offlineVQF(tr["gyr"], tr["acc"], None, tr["Ts"])["quat6D"]),
-    ]
+    from armtrack.fusion import estimate_orientation
+
+    def ours(smoother):
+        return lambda tr: estimate_orientation(tr["t_s"], tr["gyr"], tr["acc"], tr["mag"] * 1e-6, settings=settings,
+                                               smoother=smoother).q
+    return {
+        "VQF": lambda tr: VQF(tr["Ts"]).updateBatch(tr["gyr"], tr["acc"], tr["mag"])["quat9D"],
+        "offlineVQF": lambda tr: offlineVQF(tr["gyr"], tr["acc"], tr["mag"], tr["Ts"])["quat9D"],
+        "armtrack forward": ours(False),
+        "armtrack smoother": ours(True),
+    }
 
 
-def armtrack_estimators():
-    """The armtrack fusion, if it is there yet: (estimators, message).
+def score(q: np.ndarray, tr: dict) -> dict:
+    from armtrack.metrics import evaluate_orientation
 
-    The intended interface is ``estimate_orientation(t_s, gyro, acc, mag=None, *, smoother=False)``
-    returning q (n, 4); while the module is being written the bench also accepts a result object
-    with a ``.q`` attribute, and runs the forward filter only if there is no ``smoother`` keyword.
-    """
-    import inspect
-
-    try:
-        fusion = importlib.import_module("armtrack.fusion.filter")
-    except ImportError as exc:
-        return [], f"armtrack.fusion.filter not available yet ({exc})"
-    fn = getattr(fusion, "estimate_orientation", None)
-    if not callable(fn):
-        return [], "armtrack.fusion.filter not available yet (no estimate_orientation)"
-    try:
-        has_smoother = "smoother" in inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        has_smoother = True
-
-    def run(smoother):
-        def call(tr):
-            kw = {"smoother": smoother} if has_smoother else {}
-            settings = getattr(fusion, "FusionSettings", None)
-            if settings is not None and hasattr(settings, "free_imu"):
-                kw["settings"] = settings.free_imu()  # a hand-held IMU: no lever arm known
-            res = fn(tr["t_s"], tr["gyr"], tr["acc"], tr["mag"] * 1e-6, **kw)
-            return np.asarray(getattr(res, "q", res))
-        return call
-
-    est = [("armtrack forward", False, run(False))]
-    note = None
-    if has_smoother:
-        est.append(("armtrack smoother", False, run(True)))
-    else:
-        note = ("armtrack.fusion.filter.estimate_orientation has no 'smoother' keyword yet: "
-                "running the forward filter only")
-    return est, note
-
-
-def head(tr: dict, n: int) -> dict:
-    out = dict(tr)
-    for k in ("t_s", "t_ns", "gyr", "acc", "mag", "q_gt", "movement"):
-        out[k] = np.ascontiguousarray(tr[k][:n])
-    return out
+    e = evaluate_orientation(tr["t_ns"], q, tr["t_ns"], tr["q_gt"], mask=tr["movement"])
+    return {"total": e.total_rmse_deg, "heading": e.heading_rmse_deg, "inclination": e.inclination_rmse_deg}
 
 
 def timed(fn, tr: dict, repeat: int):
-    fn(head(tr, 2000))  # warm-up: imports, JIT
+    head = {k: (v[:2000] if isinstance(v, np.ndarray) else v) for k, v in tr.items()}
+    fn(head)  # warm-up: imports, JIT
     times, q = [], None
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -138,51 +109,42 @@ def timed(fn, tr: dict, repeat: int):
     return np.asarray(q, float), statistics.median(times)
 
 
-def convention_check(q: np.ndarray, tr: dict) -> dict:
-    """Does q (and, for contrast, its conjugate) map the data into the reference's ENU frame?
-
-    Quasi-static samples (|a| within 0.3 m/s^2 of g, |gyro| < 0.3 rad/s, after the first 20 s):
-    median angle between q (x) a (x) q* and +z, median world field (uT), and the median total error
-    against the optical reference (all samples with a reference).
-    """
-    from armtrack.metrics import orientation_error
-    from armtrack.quaternion import quaternion_conjugate, quaternion_rotate
-
-    acc, gyr, mag = tr["acc"], tr["gyr"], tr["mag"]
-    qs = (np.abs(np.linalg.norm(acc, axis=1) - 9.81) < 0.3) & (np.linalg.norm(gyr, axis=1) < 0.3)
-    qs &= tr["t_s"] > 20.0
-    res = {"samples": int(qs.sum())}
-    for name, qq in (("q", q), ("conj", quaternion_conjugate(q))):
-        a = quaternion_rotate(qq[qs], acc[qs])
-        tilt = np.degrees(np.arccos(np.clip(a[:, 2] / np.linalg.norm(a, axis=1), -1, 1)))
-        m = np.median(quaternion_rotate(qq[qs], mag[qs]), axis=0)
-        err = np.degrees(np.nanmedian(orientation_error(qq, tr["q_gt"])[0]))
-        res[name] = {"tilt_deg": float(np.median(tilt)), "acc_z": float(np.median(a[:, 2])),
-                     "mag_uT": [float(x) for x in m], "median_total_error_deg": float(err)}
-    return res
+def means(rows: dict, trials: list[str]) -> dict:
+    return {k: float(np.mean([rows[t][k] for t in trials])) for k in ("total", "heading", "inclination")}
 
 
-def fmt(x, nd=2):
-    return "-" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{nd}f}"
+def fmt(r: dict) -> str:
+    return f"{r['total']:.2f} / {r['heading']:.2f} / {r['inclination']:.2f}"
 
 
-def print_table(name: str, rows: list[dict], six_axis: bool) -> None:
-    print(f"\n### {name}" + (" (6-axis: inclination only)" if six_axis else "") + "\n")
-    print("| trial | total RMSE (deg) | heading RMSE (deg) | inclination RMSE (deg) | samples/s |")
-    print("| --- | ---: | ---: | ---: | ---: |")
-    for r in rows:
-        print(f"| {r['trial']} | {fmt(r['total_rmse_deg'])} | {fmt(r['heading_rmse_deg'])} | "
-              f"{fmt(r['inclination_rmse_deg'])} | {r['samples_per_s'] / 1e6:.2f} M |")
-    m = mean_of(rows)
-    print(f"| **mean of {len(rows)}** | {fmt(m['total_rmse_deg'])} | {fmt(m['heading_rmse_deg'])} | "
-          f"{fmt(m['inclination_rmse_deg'])} | {m['samples_per_s'] / 1e6:.2f} M |")
+def cross_validate(trials: dict, base) -> dict:
+    """Every grid point on every trial (both armtrack estimators); held-out figures of odd/even."""
+    from armtrack.fusion import estimate_orientation
 
-
-def mean_of(rows: list[dict]) -> dict:
+    names = sorted(trials)
+    odd = [t for t in names if int(t[:2]) % 2]
+    even = [t for t in names if not int(t[:2]) % 2]
     out = {}
-    for k in ("total_rmse_deg", "heading_rmse_deg", "inclination_rmse_deg", "samples_per_s"):
-        vals = [r[k] for r in rows if r[k] is not None]
-        out[k] = float(np.mean(vals)) if vals else None
+    for smoother in (False, True):
+        grid = []
+        axes = GRID["smoother" if smoother else "forward"]
+        for values in itertools.product(*axes.values()):
+            s = replace(base, **dict(zip(axes, values)))
+            totals = {t: score(estimate_orientation(tr["t_s"], tr["gyr"], tr["acc"], tr["mag"] * 1e-6, settings=s,
+                                                    smoother=smoother).q, tr)["total"] for t, tr in trials.items()}
+            grid.append((dict(zip(axes, values)), totals))
+        mean = lambda totals, ts: float(np.mean([totals[t] for t in ts]))  # noqa: E731
+        tuned = min(grid, key=lambda g: mean(g[1], names))
+        on_odd = min(grid, key=lambda g: mean(g[1], odd))
+        on_even = min(grid, key=lambda g: mean(g[1], even))
+        held_out = {**{t: on_odd[1][t] for t in even}, **{t: on_even[1][t] for t in odd}}
+        out["smoother" if smoother else "forward"] = {
+            "tuned_on_all": {"settings": tuned[0], "mean_total": mean(tuned[1], names)},
+            "chosen_on_odd": on_odd[0], "chosen_on_even": on_even[0],
+            "cross_validated_mean_total": float(np.mean(list(held_out.values()))),
+            "cross_validated": held_out,
+            "grid": [{"settings": g, "mean_total": mean(tot, names)} for g, tot in grid],
+        }
     return out
 
 
@@ -191,102 +153,91 @@ def main(argv=None) -> int:
     p.add_argument("--data", type=Path, default=DEFAULT_DATA, help="directory of the BROAD *.csv.gz trials")
     p.add_argument("--repeat", type=int, default=3, help="timed runs per estimator and trial (median)")
     p.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the results as JSON")
-    p.add_argument("--no-armtrack", action="store_true", help="skip the armtrack estimator")
+    p.add_argument("--no-cv", action="store_true", help="skip the cross-validation")
     args = p.parse_args(argv)
 
-    from armtrack.metrics import evaluate_orientation
+    from importlib.metadata import version
 
-    paths = [args.data / f"{name}.csv.gz" for name in TRIALS]
-    missing = [str(x) for x in paths if not x.exists()]
-    if missing:
-        print(f"Error: BROAD trials not found: {', '.join(missing)} (use --data DIR)", file=sys.stderr)
+    from armtrack.fusion import FusionSettings
+
+    paths = sorted(args.data.glob("*.csv.gz"))
+    if not paths:
+        print(f"Error: no BROAD trials (*.csv.gz) in {args.data} (use --data DIR)", file=sys.stderr)
         return 1
+    print(f"command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")
+    print(f"BROAD, {len(paths)} trials from {args.data}; vqf {version('vqf')}, armtrack {version('armtrack')}, "
+          f"numpy {np.__version__}, Python {platform.python_version()}, {platform.machine()}, {os.cpu_count()} CPUs; "
+          f"median of {args.repeat} runs")
+    settings = FusionSettings.free_imu()
+    est = estimators(settings)
+    trials, rows, speed = {}, {name: {} for name in est}, {name: [] for name in est}
+    for path in paths:
+        name = path.name[: -len(".csv.gz")]
+        tr = trials[name] = load_trial(path)
+        for e_name, fn in est.items():
+            q, dt = timed(fn, tr, args.repeat)
+            rows[e_name][name] = score(q, tr)
+            speed[e_name].append(len(tr["t_s"]) / dt)
+        print(f"  {name}: " + "; ".join(f"{e} {fmt(rows[e][name])}" for e in est), flush=True)
 
-    estimators = vqf_estimators()
-    note = "skipped (--no-armtrack)"
-    if not args.no_armtrack:
-        extra, note = armtrack_estimators()
-        estimators += extra
-    if note:
-        print(note)
+    names = sorted(trials)
+    print("\n## Total / heading / inclination RMSE (deg), per trial\n")
+    print("| trial | " + " | ".join(est) + " |")
+    print("| --- |" + " ---: |" * len(est))
+    for t in names:
+        print(f"| {t} | " + " | ".join(fmt(rows[e][t]) for e in est) + " |")
+    groups = [(c, [t for t in names if trial_class(t) == c]) for c, _, _ in CLASSES] + [("all", names)]
+    for c, ts in groups:
+        if ts:
+            print(f"| **mean, {c} ({len(ts)})** | " + " | ".join(fmt(means(rows[e], ts)) for e in est) + " |")
+    print("\n| estimator | samples/s (median over trials) |\n| --- | ---: |")
+    for e in est:
+        print(f"| {e} | {statistics.median(speed[e]) / 1e6:.2f} M |")
 
-    from importlib.metadata import PackageNotFoundError, version
+    fwd, smo, vqf, off = (rows[e] for e in ("armtrack forward", "armtrack smoother", "VQF", "offlineVQF"))
+    checks = {
+        "forward <= VQF (all, and per class)": all(means(fwd, ts)["total"] <= means(vqf, ts)["total"]
+                                                   for _, ts in groups if ts),
+        "smoother <= offlineVQF (all, and per class)": all(means(smo, ts)["total"] <= means(off, ts)["total"]
+                                                           for _, ts in groups if ts),
+        "smoother <= forward + 0.05 deg on every trial": all(smo[t]["total"] <= fwd[t]["total"] + 0.05 for t in names),
+        "forward <= 1.25 x VQF on every trial (stretch)": all(fwd[t]["total"] <= 1.25 * vqf[t]["total"] for t in names),
+        "smoother mean below offlineVQF's (stretch)": means(smo, names)["total"] < means(off, names)["total"],
+    }
+    worst = max(names, key=lambda t: fwd[t]["total"] / vqf[t]["total"])
+    print(f"\nworst forward / VQF: {worst} {fwd[worst]['total'] / vqf[worst]['total']:.2f}x")
+    for text, ok in checks.items():
+        print(f"- {text}: {'yes' if ok else 'NO'}")
 
-    try:
-        vqf_version = version("vqf")
-    except PackageNotFoundError:
-        vqf_version = "?"
-    print(f"BROAD, {len(paths)} trials from {args.data}; vqf {vqf_version}, "
-          f"numpy {np.__version__}, Python {platform.python_version()}, {platform.machine()}, "
-          f"{os.cpu_count()} CPUs; median of {args.repeat} runs")
+    cv = None
+    if not args.no_cv:
+        cv = cross_validate(trials, settings)
+        print("\n## Cross-validation: mean total RMSE (deg); grids: "
+              + "; ".join(f"{k} {len(list(itertools.product(*g.values())))} settings of {', '.join(g)}"
+                          for k, g in GRID.items()) + "\n")
+        print("| estimator | defaults | tuned on all 12 | chosen on odd / even, measured on the other half | ratio |")
+        print("| --- | ---: | ---: | ---: | ---: |")
+        for e_name, key in (("armtrack forward", "forward"), ("armtrack smoother", "smoother")):
+            r = cv[key]
+            tuned, held = r["tuned_on_all"]["mean_total"], r["cross_validated_mean_total"]
+            print(f"| {e_name} | {means(rows[e_name], names)['total']:.3f} | {tuned:.3f} | {held:.3f} | "
+                  f"{held / tuned:.3f} |")
+        for key in ("forward", "smoother"):
+            print(f"{key}: chosen on odd {cv[key]['chosen_on_odd']}, on even {cv[key]['chosen_on_even']}, "
+                  f"on all {cv[key]['tuned_on_all']['settings']}")
 
-    results = {name: [] for name, _, _ in estimators}
-    checks, failures = {}, {}
-    for path, trial in zip(paths, TRIALS):
-        tr = load_trial(path)
-        n = len(tr["t_s"])
-        ok_ref = np.all(np.isfinite(tr["q_gt"]), axis=1)
-        print(f"\n{trial}: {n} samples, {tr['movement'].sum()} movement, "
-              f"{(tr['movement'] & ok_ref).sum()} movement with reference, Ts {tr['Ts'] * 1e3:.3f} ms",
-              flush=True)
-        for name, six_axis, fn in estimators:
-            try:
-                q, dt = timed(fn, tr, args.repeat)
-                if q.shape != (n, 4):
-                    raise ValueError(f"returned shape {q.shape}, expected {(n, 4)}")
-            except Exception as exc:  # an estimator under development must not stop the benchmark
-                failures.setdefault(name, []).append(f"{trial}: {type(exc).__name__}: {exc}")
-                print(f"  {name}: failed: {type(exc).__name__}: {exc}")
-                continue
-            err = evaluate_orientation(tr["t_ns"], q, tr["t_ns"], tr["q_gt"], mask=tr["movement"],
-                                       six_axis=six_axis)
-            results[name].append({"trial": trial, **err.as_dict(), "seconds": dt, "samples_per_s": n / dt})
-            if name == "VQF 9D":
-                c = convention_check(q, tr)
-                checks[trial] = c
-                print(f"  convention check (VQF 9D, {c['samples']} quasi-static samples): "
-                      f"q(x)acc(x)q* tilt from +z {c['q']['tilt_deg']:.2f} deg, z {c['q']['acc_z']:.2f} m/s^2, "
-                      f"field ({', '.join(f'{x:.1f}' for x in c['q']['mag_uT'])}) uT, median total error vs "
-                      f"reference {c['q']['median_total_error_deg']:.2f} deg; with the conjugate: tilt "
-                      f"{c['conj']['tilt_deg']:.2f} deg, error {c['conj']['median_total_error_deg']:.1f} deg")
-
-    print("\n## Results (RMSE over the movement samples, degrees; speed of the estimator call)")
-    for name, six_axis, _ in estimators:
-        if results[name]:
-            print_table(name, results[name], six_axis)
-
-    print("\n### Published, for context (BROAD paper, all 39 trials, tuned over all; ours: 6 trials)\n")
-    print("| filter | total (deg) | heading (deg) | inclination (deg) |")
-    print("| --- | ---: | ---: | ---: |")
-    for name, (tot, hd, inc) in PUBLISHED.items():
-        print(f"| {name} | {tot:.2f} | {hd:.2f} | {inc:.2f} |")
-
-    if failures:
-        print("\nFailures:")
-        for name, msgs in failures.items():
-            for msg in msgs:
-                print(f"  {name}: {msg}")
-
+    print("\nPublished (BROAD paper, all 39 trials, tuned over all): "
+          + "; ".join(f"{k} {a:.2f} / {b:.2f} / {c:.2f}" for k, (a, b, c) in PUBLISHED.items()))
     if args.json:
-        doc = {
-            "data": str(args.data),
-            "repeat": args.repeat,
-            "environment": {"python": platform.python_version(), "numpy": np.__version__,
-                            "vqf": vqf_version, "machine": platform.machine(),
-                            "cpus": os.cpu_count()},
-            "estimators": {name: {"six_axis": six, "trials": results[name], "mean": mean_of(results[name])}
-                           for name, six, _ in estimators if results[name]},
-            "armtrack": note or "run",
-            "convention_check": checks,
-            "failures": failures,
-            "published_39_trials": {k: dict(zip(("total_deg", "heading_deg", "inclination_deg"), v))
-                                    for k, v in PUBLISHED.items()},
-        }
+        doc = {"data": str(args.data), "repeat": args.repeat, "trials": rows,
+               "means": {e: {c: means(rows[e], ts) for c, ts in groups if ts} for e in est},
+               "samples_per_s": {e: statistics.median(v) for e, v in speed.items()},
+               "checks": checks, "cross_validation": cv}
         args.json.parent.mkdir(parents=True, exist_ok=True)
         tmp = args.json.with_name(args.json.name + ".tmp")
         tmp.write_text(json.dumps(doc, indent=2))
         tmp.replace(args.json)
-        print(f"\nwrote {args.json}")
+        print(f"wrote {args.json}")
     return 0
 
 

@@ -161,9 +161,9 @@ def _reference_forward(t, gyro, acc, mag, s: FusionSettings, c):
     P = np.diag([(s.init_attitude_sigma_deg * DEG) ** 2] * 3 + [s.init_bias_sigma**2] * 3)
     init = t < t[0] + s.init_window_s
     q, b = initial_attitude(acc[init], mag[init]), np.zeros(3)
-    ref_norm, ref_dip = c.field_norm, c.dip
+    ref_norm, ref_dip = c.field_norm, c.sin_dip  # the dip as its sine, its gate dip_tol cos(dip)
     inside_s, disturbed_s = s.mag_settle_s, 0.0
-    w_lp, a_lp, still = gyro[0].copy(), acc[0].copy(), 0.0
+    w_lp, a_lp, still, var_w, var_a = gyro[0].copy(), acc[0].copy(), 0.0, 0.0, 0.0
     out = {"q": np.empty((n, 4)), "b": np.empty((n, 3)), "flags": np.zeros(n, np.uint8), "P": [], "Pp": [],
            "F": [], "qp": [], "bp": []}
     for k in range(n):
@@ -180,8 +180,9 @@ def _reference_forward(t, gyro, acc, mag, s: FusionSettings, c):
         alpha = dt / (s.rest_window_s / 3 + dt)
         w_lp += alpha * (gyro[k] - w_lp)
         a_lp += alpha * (acc[k] - a_lp)
-        calm = (np.linalg.norm(w_lp) < s.rest_rate and np.linalg.norm(gyro[k] - w_lp) < s.rest_rate_spread
-                and np.linalg.norm(acc[k] - a_lp) < s.rest_acc_spread)
+        var_w += alpha * (np.sum((gyro[k] - w_lp) ** 2) - var_w)
+        var_a += alpha * (np.sum((acc[k] - a_lp) ** 2) - var_a)
+        calm = np.linalg.norm(w_lp) < s.rest_rate and var_w < s.rest_rate_spread**2 and var_a < s.rest_acc_spread**2
         still = still + dt if calm else 0.0
         if still >= s.rest_window_s:
             for i in range(3):
@@ -200,8 +201,8 @@ def _reference_forward(t, gyro, acc, mag, s: FusionSettings, c):
         m = mag[k] - s.mag_delay_s * np.cross(w, mag[k]) + 0.5 * s.mag_delay_s**2 * np.cross(w, np.cross(w, mag[k]))
         mw = R @ m
         mn = np.linalg.norm(m)
-        d = np.arcsin(-mw[2] / mn)
-        inside = abs(mn - ref_norm) <= s.field_norm_tol * ref_norm and abs(d - ref_dip) <= s.dip_tol_deg * DEG
+        d = -mw[2] / mn
+        inside = abs(mn - ref_norm) <= s.field_norm_tol * ref_norm and abs(d - ref_dip) <= c.sin_dip_tol
         settle = min(max(disturbed_s, s.mag_settle_s), s.mag_settle_max_s)
         if inside:
             inside_s += dt

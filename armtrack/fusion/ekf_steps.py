@@ -34,10 +34,12 @@ class Coefficients(NamedTuple):
     acc_lp_tau: float  # s; 0: no world-frame low-pass
     gravity: float  # m/s^2
     heading_var: float  # rad^2
+    heading_gate: float  # innovations beyond this many sigma are held out (0: no gate) ...
+    heading_gate_s: float  # ... for at most this long at a time (s)
     field_norm: float  # reference field norm (the field's unit)
-    dip: float  # rad, reference dip
+    sin_dip: float  # the sine of the reference dip
     norm_tol: float  # fraction of the reference norm
-    dip_tol: float  # rad
+    sin_dip_tol: float  # the dip's gate, in sines: dip_tol cos(dip)
     online: bool  # learn the reference and detect disturbances as the samples come
     mag_settle_s: float  # s: a field inside the gates this long before it is used again ...
     mag_settle_max_s: float  # s: ... or as long as the disturbance lasted, up to this

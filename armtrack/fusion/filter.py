@@ -139,7 +139,8 @@ def _pieces(t: np.ndarray, gap_s: float) -> list[tuple[int, int]]:
     return list(zip(cuts, cuts[1:] + [len(t)]))
 
 
-def _coefficients(s: FusionSettings, ref: magnetic.FieldReference, online: bool, dt: float) -> Coefficients:
+def _coefficients(s: FusionSettings, ref: magnetic.FieldReference, online: bool, dt: float,
+                  smoother: bool = False) -> Coefficients:
     return Coefficients(
         gyro_var=s.gyro_noise_density**2, bias_rw_var=s.bias_random_walk**2, scale_var=s.gyro_scale_sigma**2,
         inv_bias_tau=0.0 if not np.isfinite(s.bias_tau_s) else 1.0 / s.bias_tau_s,
@@ -148,8 +149,9 @@ def _coefficients(s: FusionSettings, ref: magnetic.FieldReference, online: bool,
         rest_window_s=s.rest_window_s, rest_tau=s.rest_window_s / 3, rest_rate=s.rest_rate,
         rest_rate_spread=s.rest_rate_spread, rest_acc_spread=s.rest_acc_spread,
         tilt_var=s.tilt_sigma**2, tilt_var_per_eps=s.tilt_sigma_per_eps**2, acc_lp_tau=s.acc_lowpass_tau_s,
-        gravity=s.gravity, heading_var=s.heading_sigma**2, field_norm=ref.norm, dip=ref.dip,
-        norm_tol=s.field_norm_tol, dip_tol=s.dip_tol_deg * DEG, online=online, mag_settle_s=s.mag_settle_s,
+        gravity=s.gravity, heading_var=(s.heading_sigma * (s.smoother_heading_factor if smoother else 1.0)) ** 2,
+        heading_gate=s.heading_gate, heading_gate_s=s.heading_gate_s, field_norm=ref.norm, sin_dip=np.sin(ref.dip), norm_tol=s.field_norm_tol,
+        sin_dip_tol=s.dip_tol_deg * DEG * np.cos(ref.dip), online=online, mag_settle_s=s.mag_settle_s,
         mag_settle_max_s=s.mag_settle_max_s,
         ref_tau=s.field_ref_tau_s, new_field_s=s.new_field_s, new_field_turn=s.new_field_turn_deg * DEG,
         reinit_dt=s.reinit_gap_s, average_samples=s.gyro_sampling == "average",
@@ -195,13 +197,14 @@ def _forward_causal(x: _Inputs, s: FusionSettings, q0) -> FusionResult:
     return _forward_online(x, delay, s, q0, store=False)[0]
 
 
-def _forward_online(x: _Inputs, delay, s: FusionSettings, q0, store: bool):
-    """A forward pass that takes its reference field from the first samples and learns it."""
+def _forward_online(x: _Inputs, delay, s: FusionSettings, q0, store: bool, smoother: bool = False):
+    """A forward pass that takes its reference field from the first samples and learns it
+    (``smoother``: with the smoother's heading noise)."""
     first = x.t < x.t[0] + REFERENCE_WINDOW_S
     ref = magnetic.field_reference(*magnetic.field_of(magnetic.undelay(x.gyro[first], x.mag[first], delay if
                                                                        np.ndim(delay) == 0 else delay[first]),
                                                       x.acc[first]))
-    c = _coefficients(s, ref, True, _dt(x.t))
+    c = _coefficients(s, ref, True, _dt(x.t), smoother)
     return _run_kernel(x, x.mag, x.mag_ok, delay, c, s, q0, store=store) + (c,)
 
 
@@ -215,17 +218,20 @@ def _smoothed(x: _Inputs, s: FusionSettings, q0) -> FusionResult:
     """
     dt = _dt(x.t)
     if x.mag is None:
-        fwd, _, p_store = _run_kernel(x, None, None, 0.0, _coefficients(s, NO_FIELD, False, dt), s, q0, store=True)
-        return _rts(x, fwd, p_store, _coefficients(s, NO_FIELD, False, dt))
+        c = _coefficients(s, NO_FIELD, False, dt, smoother=True)
+        fwd, _, p_store = _run_kernel(x, None, None, 0.0, c, s, q0, store=True)
+        return _rts(x, fwd, p_store, c)
     delay = s.mag_delay_s if s.mag_delay_s is not None else magnetic.estimate_delay(x.t, x.gyro, x.mag)
-    fwd, field, p_store, c = _forward_online(x, delay, s, q0, store=True)
-    ref = magnetic.field_reference(field[:, 0], field[:, 1])
-    norm_dev = np.abs(field[:, 0] - ref.norm) / ref.norm
-    dip_dev = np.abs(field[:, 1] - ref.dip)
-    bad = magnetic.disturbed(x.t, norm_dev, dip_dev, s.field_norm_tol, s.dip_tol_deg * DEG, s.disturbance_band,
-                             s.disturbance_margin_s, s.disturbance_island_s)
+    fwd, field, p_store, c = _forward_online(x, delay, s, q0, store=True, smoother=True)
+    seen = np.isfinite(field[:, 0])  # the samples with a field reading (the field may be slower)
+    norm, dip = field[seen, 0], np.arcsin(np.clip(field[seen, 1], -1.0, 1.0))
+    ref = magnetic.field_reference(norm, dip)
+    bad = np.zeros(len(x.t), bool)
+    bad[seen] = magnetic.disturbed(x.t[seen], np.abs(norm - ref.norm) / ref.norm, np.abs(dip - ref.dip),
+                                   s.field_norm_tol, s.dip_tol_deg * DEG, s.disturbance_band, s.disturbance_margin_s,
+                                   s.disturbance_island_s)
     if (bad & ((fwd.flags & FLAG_MAG_USED) > 0)).any():
-        c = _coefficients(s, ref, False, dt)
+        c = _coefficients(s, ref, False, dt, smoother=True)
         fwd, _, p_store = _run_kernel(x, x.mag, x.mag_ok & ~bad, delay, c, s, q0, store=p_store)
     return _rts(x, fwd, p_store, c)
 

@@ -42,10 +42,10 @@ FLAG_MAG_NEW_FIELD = 64
 @njit(cache=True, inline="always", error_model="numpy")
 def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s, cand_norm, cand_dip, cand_s,
                  cand_turn, disturbed_s):
-    """Is this field sample (norm ``mn``, dip ``d`` rad) undisturbed enough to steer the heading?
+    """Is this field sample (norm ``mn``, the sine of its dip ``d``) undisturbed enough to steer the heading?
 
-    The state, passed in and returned: the reference field (``ref_norm``, ``ref_dip``, learned
-    online); how long the field has been inside the gates; a candidate new field (its norm,
+    The state, passed in and returned: the reference field (``ref_norm``, ``ref_dip`` its dip's
+    sine, learned online; the gate on the dip, in sines, is ``sin_dip_tol``); how long the field has been inside the gates; a candidate new field (its norm,
     dip, how long it held and how far the sensor turned meanwhile); how long the current
     disturbance has lasted. Returns (use, new_field, *state). Offline (``c.online`` False) the
     reference is fixed and only the gates count.
@@ -54,7 +54,7 @@ def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s
     disturbance lasted (at least ``mag_settle_s``, at most ``mag_settle_max_s``) before it steers
     again: a magnet near the sensor passes through the gates now and then as the sensor turns.
     """
-    inside = mn > 0 and abs(mn - ref_norm) <= c.norm_tol * ref_norm and abs(d - ref_dip) <= c.dip_tol
+    inside = mn > 0 and abs(mn - ref_norm) <= c.norm_tol * ref_norm and abs(d - ref_dip) <= c.sin_dip_tol
     if not c.online:
         return (inside, False, ref_norm, ref_dip, inside_s, cand_norm, cand_dip, cand_s, cand_turn,
                 disturbed_s)
@@ -74,7 +74,7 @@ def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s
     disturbed_s += step
     # a candidate for a new homogeneous field: it keeps its norm and dip while the sensor turns
     # (a magnet carried on the sensor changes both as it turns, and is never accepted)
-    if cand_s > 0 and abs(mn - cand_norm) <= 0.5 * c.norm_tol * cand_norm and abs(d - cand_dip) <= 0.5 * c.dip_tol:
+    if cand_s > 0 and abs(mn - cand_norm) <= 0.5 * c.norm_tol * cand_norm and abs(d - cand_dip) <= 0.5 * c.sin_dip_tol:
         cand_s += step
         cand_turn += turn
         alpha = step / (1.0 + step)
@@ -105,9 +105,11 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
     (n, 21) or (0, 21): the upper triangle of P after each update, for
     :func:`armtrack.fusion.rts.rts_backward`.
 
-    Rest, as VQF detects it: the gyro and the specific force low-passed with ``rest_tau``; a
-    sample is still when the low-passed rate, and both sensors' deviations from their low-pass,
-    stay under the thresholds; at rest when it has been still for ``rest_window_s``.
+    Rest, after VQF's detector: the gyro and the specific force low-passed with ``rest_tau``; a
+    sample is still when the low-passed rate, and the mean squares (over the same time) of both
+    sensors' deviations from their low-pass, stay under the thresholds (a mean square rather
+    than each sample's, so that a noisy gyro's tails do not break the rest); at rest when it has
+    been still for ``rest_window_s``.
     """
     n = gyro.shape[0]
     store = p_store.shape[0] == n
@@ -124,7 +126,10 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
     wr = gyro[0].copy()  # the rest detector's low-passes
     ar = acc[0].copy()
     still_s = 0.0
-    ref_norm, ref_dip = c.field_norm, c.dip  # the field checker's state (_field_check)
+    var_w = var_a = 0.0
+    gated_s = 0.0  # how long the heading gate has held the field out
+    catching_up = False  # the gate gave up holding out: the heading follows the field
+    ref_norm, ref_dip = c.field_norm, c.sin_dip  # the field checker's state (_field_check)
     inside_s, cand_norm, cand_dip, cand_s, cand_turn, disturbed_s = c.mag_settle_s, 0.0, 0.0, 0.0, 0.0, 0.0
     for k in range(n):
         flags = 0
@@ -152,7 +157,9 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
                 dw += (gyro[k, i] - wr[i]) ** 2
                 da += (acc[k, i] - ar[i]) ** 2
                 wl += wr[i] ** 2
-            if wl < c.rest_rate**2 and dw < c.rest_rate_spread**2 and da < c.rest_acc_spread**2:
+            var_w += alpha * (dw - var_w)  # the deviations' mean square over the same time
+            var_a += alpha * (da - var_a)
+            if wl < c.rest_rate**2 and var_w < c.rest_rate_spread**2 and var_a < c.rest_acc_spread**2:
                 still_s += step
             else:
                 still_s = 0.0
@@ -228,7 +235,7 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
             mwx = r00 * mx + r01 * my + r02 * mz
             mwy = r10 * mx + r11 * my + r12 * mz
             mwz = r20 * mx + r21 * my + r22 * mz
-            d = np.arcsin(min(1.0, max(-1.0, -mwz / mn))) if mn > 0 else 0.0
+            d = -mwz / mn if mn > 0 else 0.0  # the sine of the dip
             field_out[k, 0], field_out[k, 1] = mn, d
             turn = step * np.sqrt((gyro[k, 0] - bx) ** 2 + (gyro[k, 1] - by) ** 2 + (gyro[k, 2] - bz) ** 2)
             (use, new_field, ref_norm, ref_dip, inside_s, cand_norm, cand_dip, cand_s, cand_turn,
@@ -236,6 +243,23 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
                                          cand_s, cand_turn, disturbed_s)
             if new_field:
                 flags |= FLAG_MAG_NEW_FIELD
+            if use and c.heading_gate > 0:
+                # the innovation against its own spread: a field turned by a disturbance that kept
+                # its norm and dip; for at most heading_gate_s at a time, then the heading follows the
+                # field until they agree again (a true drift, a new field)
+                psi = np.arctan2(mwx, mwy)
+                pg = 0.0
+                for i in range(3):
+                    pg += (P[i, 0] * gx + P[i, 1] * gy + P[i, 2] * gz) * (gx if i == 0 else (gy if i == 1 else gz))
+                innov = psi - (gx * dx[0] + gy * dx[1] + gz * dx[2])
+                if innov * innov <= c.heading_gate**2 * (pg + c.heading_var):
+                    gated_s = 0.0
+                    catching_up = False
+                elif gated_s >= c.heading_gate_s or new_field:
+                    catching_up = True  # held out long enough (or a new field): follow it until consistent
+                elif not catching_up:
+                    use = False
+                    gated_s += step
             if use:  # heading only: h = [g, 0], so the field never tilts the inclination
                 psi = np.arctan2(mwx, mwy)  # east over north: 0 when the field points north
                 nis += attitude_update(P, dx, gx, gy, gz, psi, c.heading_var, ph, kg)

@@ -57,15 +57,17 @@ def estimate_delay(t_s: np.ndarray, gyro: np.ndarray, mag: np.ndarray, causal: b
     if len(rows) < 200:
         return zero
     rows = rows[np.linspace(0, len(rows) - 1, min(len(rows), DELAY_POINTS)).astype(np.int64)]
-    window = np.arange(-2, 3)
-    # centred 5-sample means and slopes at the points only: no whole-recording temporaries
-    ms = m[rows[:, None] + window].mean(axis=1)
-    dm = (m[rows + 2] + m[rows + 1] - m[rows - 1] - m[rows - 2]) / (6.0 * dt)  # slope of the 5 samples
     lags = np.arange(DELAY_RANGE[0], DELAY_RANGE[1] + 1)
-    residual = np.empty((len(lags), len(rows)))
-    for i, lag in enumerate(lags.tolist()):  # one vectorized pass per trial lag
-        ws = w[(rows - lag)[:, None] + window].mean(axis=1)  # w(t - lag)
-        residual[i] = np.linalg.norm(dm + np.cross(ws, ms), axis=1)
+    # centred 5-sample means and slopes, at the points (and the lags' rows) only
+    near = (rows[:, None] - lags[None, :]).ravel()
+    w5 = (w[near - 2] + w[near - 1] + w[near] + w[near + 1] + w[near + 2]).reshape(len(rows), len(lags), 3) / 5
+    ms = (m[rows - 2] + m[rows - 1] + m[rows] + m[rows + 1] + m[rows + 2]) / 5
+    dm = (m[rows + 2] + m[rows + 1] - m[rows - 1] - m[rows - 2]) / (6.0 * dt)  # slope of the 5 samples
+    # dm + w(t - lag) x m, for every point and lag at once
+    cx = dm[:, None, 0] + w5[..., 1] * ms[:, None, 2] - w5[..., 2] * ms[:, None, 1]
+    cy = dm[:, None, 1] + w5[..., 2] * ms[:, None, 0] - w5[..., 0] * ms[:, None, 2]
+    cz = dm[:, None, 2] + w5[..., 0] * ms[:, None, 1] - w5[..., 1] * ms[:, None, 0]
+    residual = np.sqrt(cx * cx + cy * cy + cz * cz).T  # (lags, points)
     # robust: squares clipped at 3 typical residuals (a disturbance or a glitch weighs no more)
     r = residual / np.median(residual)
     cost = np.minimum(r * r, 9.0)

@@ -29,6 +29,15 @@ class FusionSettings:
         world frame instead of each sample's (robust to translational acceleration); 0: the
         paper's per-sample observation.
     heading_sigma: rad, magnetometer heading observation noise.
+    heading_gate: innovations of the heading beyond this many of their sigmas are held out (a
+        disturbance that turned the field but kept its norm and dip), for at most heading_gate_s
+        (s) at a time, so that a true drift is caught up; 0: no gate.
+    smoother_heading_factor: the smoother takes each field sample's heading noise as this many
+        times heading_sigma. It weighs every sample with the information from both sides of it,
+        so an error of the field that lasts seconds (its direction changes as the sensor moves
+        about) would count twice. On BROAD both halves of the cross-validation chose 2 (mean total
+        1.733 deg against 1.754 at 1.25), but at 2 a field that varies across the room (trial 30)
+        smooths worse than it filters (+0.14 deg); 1.25 keeps every trial within 0.02 deg.
     field_norm_tol: fraction of the reference field norm beyond which the magnetometer is not
         used (disturbance gating); dip_tol_deg: the same for the dip angle, deg.
     init_attitude_sigma_deg, init_bias_sigma: 1-sigma of the initial errors (deg, rad/s).
@@ -45,8 +54,8 @@ class FusionSettings:
 
     Rest (the gyro reads its bias; :mod:`.rest`):
     rest_window_s: s, how long the sensor must lie still (0: no rest detection);
-    rest_rate: rad/s, the most the mean rate may be then; rest_rate_spread: rad/s, and its spread;
-    rest_acc_spread: m/s^2, the most the specific force may spread.
+    rest_rate: rad/s, the most the mean rate may be then; rest_rate_spread: rad/s, and the RMS of
+    its deviation from that mean; rest_acc_spread: m/s^2, the RMS of the specific force's.
 
     The magnetometer (:mod:`.magnetic`):
     mag_delay_s: s, how late the magnetometer reads against the gyro; None: estimated from the
@@ -71,6 +80,9 @@ class FusionSettings:
     tilt_sigma_per_eps: float = 4.0 * DEG
     acc_lowpass_tau_s: float = 0.0
     heading_sigma: float = 3.0 * DEG
+    smoother_heading_factor: float = 1.25
+    heading_gate: float = 3.0
+    heading_gate_s: float = 5.0
     field_norm_tol: float = 0.15
     dip_tol_deg: float = 10.0
     init_attitude_sigma_deg: float = 10.0
@@ -111,4 +123,4 @@ class FusionSettings:
         (0.19 deg against 0.69 deg RMSE, upper arm).
         """
         return cls(tilt_sigma=3.0 * DEG, heading_sigma=10.0 * DEG, tilt_sigma_per_eps=0.0,
-                   acc_lowpass_tau_s=1.0)
+                   acc_lowpass_tau_s=2.0, heading_gate=0.0)

@@ -1,0 +1,167 @@
+"""The magnetometer before it steers the heading: delay, reference field, disturbances, rest, sampling."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from armtrack.fusion import FusionSettings, estimate_orientation, magnetic
+from armtrack.fusion.kernel import FLAG_MAG_GATED, FLAG_MAG_NEW_FIELD, FLAG_MAG_USED, FLAG_REST
+from armtrack.quaternion import (quaternion_conjugate, quaternion_from_rotation_vector, quaternion_interpolate,
+                                 quaternion_multiply, quaternion_rotate, rotation_angle)
+from armtrack.simulation.simulator import SimulationSettings, simulate
+
+DEG = np.pi / 180
+
+
+def _ideal(motion, seconds, seed, rate=200.0, **kw):
+    return simulate(SimulationSettings(motion=motion, duration_s=seconds, seed=seed, rate_hz=rate, mag_rate_hz=rate,
+                                       sensor_errors=False, **kw))
+
+
+def _delayed(t, values, delay):
+    return np.stack([np.interp(t - delay, t, values[:, i]) for i in range(3)], axis=1)
+
+
+def _err(q, q_true):
+    return np.degrees(rotation_angle(quaternion_multiply(q, quaternion_conjugate(q_true))))
+
+
+@pytest.mark.parametrize("delay_ms", [0.0, 6.0, 15.0])
+def test_a_known_magnetometer_delay_is_recovered(delay_ms):
+    sim = _ideal("fast", 30, seed=2)
+    rec = sim.recordings["forearm"]
+    t = rec.t_ns / 1e9
+    mag = _delayed(t, rec.mag, delay_ms / 1e3)
+    est = magnetic.estimate_delay(t, rec.gyro, mag)
+    assert abs(est * 1e3 - delay_ms) < 1.0, est
+    causal = magnetic.estimate_delay(t, rec.gyro, mag, causal=True)
+    assert causal.shape == t.shape and causal[0] == 0.0  # nothing is known before the first turns
+    assert abs(causal[-1] - est) < 1e-12  # at the end it has seen what the whole-recording estimate saw
+
+
+def test_undoing_the_delay_restores_the_field():
+    sim = _ideal("fast", 20, seed=3, rate=1000.0)
+    truth = sim.truth.sensors["upper_arm"]  # exact, unquantized rates and field
+    t = sim.truth.t_ns / 1e9
+    late = _delayed(t, truth.magnetic_field, 0.012)
+    fixed = magnetic.undelay(truth.angular_velocity, late, 0.012)
+    inner = (t > 0.1) & (t < t[-1] - 0.1)
+    before = np.linalg.norm(late - truth.magnetic_field, axis=1)[inner]
+    after = np.linalg.norm(fixed - truth.magnetic_field, axis=1)[inner]
+    assert np.sqrt(np.mean(after**2)) < 0.1 * np.sqrt(np.mean(before**2))
+
+
+def test_the_reference_field_is_the_mode_not_the_mean():
+    rng = np.random.default_rng(0)
+    norm = np.r_[rng.normal(44.4, 0.4, 6000), rng.uniform(20, 70, 4000)]  # 40 % of it disturbed
+    dip = np.r_[rng.normal(68.7, 0.5, 6000), rng.uniform(0, 90, 4000)] * DEG
+    ref = magnetic.field_reference(norm, dip)
+    assert abs(ref.norm - 44.4) < 0.2 and abs(ref.dip / DEG - 68.7) < 0.2
+
+
+def test_disturbances_grow_from_both_ends_and_close_short_islands():
+    t = np.arange(0, 60, 0.01)
+    dev = np.zeros_like(t)
+    dev += np.where((t > 10) & (t < 20), 0.02 + 0.3 * np.sin(np.pi * (t - 10) / 10), 0.0)  # a slow bump
+    dev += np.where((t > 21) & (t < 22), 0.4, 0.0)  # a second disturbance 1 s after it
+    dev += np.where((t > 40) & (t < 40.5), 0.1, 0.0)  # inside the band, never outside the gate: no disturbance
+    bad = magnetic.disturbed(t, dev, np.zeros_like(t), norm_tol=0.15, dip_tol=0.17, band=0.5, margin_s=0.5,
+                             island_s=2.0)
+    edges = np.flatnonzero(np.diff(bad.astype(int)))
+    assert len(edges) == 2  # one interval: the bump and the second disturbance, joined
+    start, end = t[edges[0] + 1], t[edges[1]]
+    # the bump is beyond half the gate from 10 + 10 asin(0.055 / 0.3) / pi = 10.59 s: grown to there, less the margin
+    assert abs(start - (10 + 10 * np.arcsin(0.055 / 0.3) / np.pi - 0.5)) < 0.02
+    assert abs(end - 22.5) < 0.02
+    assert not bad[(t > 39) & (t < 42)].any()
+
+
+def test_rest_is_detected_and_the_bias_read_there():
+    sim = simulate(SimulationSettings(motion="static+slow+static", duration_s=10, seed=4, rate_hz=200, mag_rate_hz=200))
+    rec = sim.recordings["upper_arm"]
+    t = rec.t_ns / 1e9
+    r = estimate_orientation(t, rec.gyro, rec.accel, rec.mag, settings=FusionSettings(gyro_sampling="instant"))
+    rest = (r.flags & FLAG_REST) > 0
+    still = (t > 1.5) & (t < 10)  # the first static piece, after the detector's 1.5 s
+    assert rest[still].mean() > 0.95 and not rest[(t > 12) & (t < 18)].any()
+    # at the end of the first rest the bias is the mean rate of the still samples, to within their noise
+    k = np.flatnonzero(still)[-1]
+    mean = rec.gyro[t < 10].mean(axis=0)
+    noise = rec.gyro[t < 10].std(axis=0) / np.sqrt((t < 10).sum())
+    assert np.all(np.abs(r.bias[k] - mean) < 6 * noise + 0.01 * DEG)
+
+
+def test_a_magnet_carried_on_the_sensor_is_held_out_and_a_new_room_is_accepted():
+    """A hard-iron offset that turns with the sensor never settles into a new field (its norm
+    changes as the sensor turns); a new homogeneous field does, after new_field_s of turning."""
+    sim = _ideal("slow", 90, seed=5, rate=100.0)
+    rec = sim.recordings["upper_arm"]
+    t = rec.t_ns / 1e9
+    truth = sim.truth.sensors["upper_arm"].orientation
+    mag = rec.mag.copy()
+    carried = (t > 20) & (t < 40)
+    mag[carried] += np.array([15e-6, -10e-6, 5e-6])  # sensor frame: it turns with the sensor
+    room = t > 55
+    b = np.linalg.norm(rec.mag[0])
+    turn = quaternion_from_rotation_vector(np.array([0, 0, 40 * DEG]))  # the field turned by 40 deg in the world
+    field_w = quaternion_rotate(truth, rec.mag)
+    mag[room] = quaternion_rotate(quaternion_conjugate(truth[room]), quaternion_rotate(turn, field_w[room]) * 1.3)
+    s = FusionSettings(gyro_sampling="instant", heading_sigma=5 * DEG, new_field_s=10.0, new_field_turn_deg=90.0)
+    r = estimate_orientation(t, rec.gyro, rec.accel, mag, settings=s)
+    used, gated = (r.flags & FLAG_MAG_USED) > 0, (r.flags & FLAG_MAG_GATED) > 0
+    assert gated[carried].mean() > 0.95
+    assert _err(r.q[carried], truth[carried]).max() < 3.0  # the gyro carries the heading through it
+    accepted = np.flatnonzero((r.flags & FLAG_MAG_NEW_FIELD) > 0)
+    assert len(accepted) >= 1 and 65 <= t[accepted[0]] <= 80, t[accepted]
+    assert used[t > t[accepted[0]] + 1].mean() > 0.95
+    assert b > 0
+
+
+def test_digital_gyro_samples_are_integrated_as_period_means():
+    """Samples that are the mean rate over the period before them (a digital gyro's): the
+    'average' strapdown is exact for them, the instantaneous three-sample method lags."""
+    sim = _ideal("fast", 20, seed=6, rate=1000.0)
+    truth = sim.truth.sensors["forearm"]
+    t_all = sim.truth.t_ns / 1e9
+    q_all = truth.orientation
+    keep = np.arange(0, len(t_all), 10)  # 100 Hz from 1 kHz
+    t = t_all[keep]
+    # the mean rate over (t_{k-1}, t_k]: the rotation between the attitudes, over the interval
+    d = quaternion_multiply(quaternion_conjugate(q_all[keep][:-1]), q_all[keep][1:])
+    from armtrack.quaternion import rotation_vector_from_quaternion
+
+    w = np.vstack([truth.angular_velocity[:1], rotation_vector_from_quaternion(d) / np.diff(t)[:, None]])
+    q0 = q_all[0]
+    from armtrack.fusion.strapdown import rotation_increments
+
+    errors = {}
+    for method in ("average", "three_sample"):
+        phi = rotation_increments(t, w, method)
+        q = np.empty((len(t), 4))
+        q[0] = q0
+        dq = quaternion_from_rotation_vector(phi)
+        for k in range(len(phi)):
+            q[k + 1] = quaternion_multiply(q[k], dq[k])
+        errors[method] = _err(q, q_all[keep]).max()
+    assert errors["average"] < 0.05 and errors["three_sample"] > 5 * errors["average"], errors
+
+
+def test_the_arm_holds_its_figures_through_magnetic_disturbances():
+    """Simulated fast arm motion with 20 uT disturbances about every 10 s, compensated: the
+    forward filter and the smoother within issue 4's targets (1.0 deg upper arm, 1.5 forearm)."""
+    from armtrack.arm import ArmGeometry
+    from armtrack.fusion import SegmentInput, fuse_arm
+
+    sim = simulate(SimulationSettings(motion="fast", duration_s=40, seed=1, disturbance_rate_per_s=0.1,
+                                      sensor_errors=False, rate_hz=100, mag_rate_hz=100))
+    assert np.linalg.norm(sim.disturbance, axis=1).max() > 15e-6
+    inputs = {seg: SegmentInput(r.t_ns / 1e9, r.gyro, r.accel, r.mag) for seg, r in sim.recordings.items()}
+    s = FusionSettings(gyro_sampling="instant")
+    for smoother in (False, True):
+        up, fo = fuse_arm(inputs["upper_arm"], inputs["forearm"], sim.settings.geometry or ArmGeometry(), s,
+                          smoother=smoother)
+        for seg, out, limit in (("upper_arm", up, 1.0), ("forearm", fo, 1.5)):
+            truth = sim.truth.sensors[seg].orientation
+            e = _err(out.result.q, quaternion_interpolate(inputs[seg].t_s, sim.truth.t_ns / 1e9, truth))
+            assert np.sqrt(np.mean(e**2)) < limit, (seg, smoother, np.sqrt(np.mean(e**2)))
