@@ -4,7 +4,8 @@
 
 1. Per-sensor throughput of the forward filter (9D) and of the smoother, against
    ``vqf.VQF.updateBatch`` and ``vqf.offlineVQF`` on the same simulated arrays (paper profile,
-   `fast` motion, 200 Hz), in the same run.
+   `fast` motion, 200 Hz, raw: the field carries the simulated hard and soft iron), in the same
+   run, in rounds of the four in turn.
 2. End to end: ``fuse_file`` on a simulated 1 h, two IMUs at 200 Hz file (MCAP read, fusion with
    and without compensation, MCAP write), wall time.
 Medians of ``--repeat`` runs.
@@ -50,12 +51,20 @@ def main(argv=None) -> int:
     t, gyro, acc, mag = rec.t_ns / 1e9, rec.gyro, rec.accel, rec.mag
     n = len(t)
     estimate_orientation(t[:500], gyro[:500], acc[:500], mag[:500])  # load the kernel
-    rows = [
-        ("armtrack forward 9D", _median_time(lambda: estimate_orientation(t, gyro, acc, mag), args.repeat)),
-        ("VQF updateBatch 9D", _median_time(lambda: VQF(0.005).updateBatch(gyro, acc, mag * 1e6), args.repeat)),
-        ("armtrack smoother 9D", _median_time(lambda: estimate_orientation(t, gyro, acc, mag, smoother=True), args.repeat)),
-        ("offlineVQF 9D", _median_time(lambda: offlineVQF(gyro, acc, mag * 1e6, 0.005), args.repeat)),
-    ]
+    calls = {
+        "armtrack forward 9D": lambda: estimate_orientation(t, gyro, acc, mag),
+        "VQF updateBatch 9D": lambda: VQF(0.005).updateBatch(gyro, acc, mag * 1e6),
+        "armtrack smoother 9D": lambda: estimate_orientation(t, gyro, acc, mag, smoother=True),
+        "offlineVQF 9D": lambda: offlineVQF(gyro, acc, mag * 1e6, 0.005),
+    }
+    # rounds of all four in turn, so that the machine's noise falls on every estimator alike
+    times = {name: [] for name in calls}
+    for _ in range(args.repeat):
+        for name, fn in calls.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    rows = [(name, statistics.median(v)) for name, v in times.items()]
     print(f"\nper-sensor throughput, {n:,} samples ({args.hours} h at 200 Hz):\n")
     print("| estimator | median s | samples/s |")
     print("| --- | ---: | ---: |")

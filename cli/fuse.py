@@ -20,7 +20,8 @@ from armtrack.pipeline.fuse import COMPENSATION, FILTERS, GYRO_SAMPLING, fuse_fi
               help="cal.json to correct raw topics (calibrated topics in the file are used as they are).")
 @click.option("--arm", "arm_file", type=click.Path(dir_okay=False),
               help="arm.json with the arm geometry (default: the file's arm.json attachment).")
-@click.option("--smoother", is_flag=True, help="Offline forward-backward smoothing (uses the future).")
+@click.option("--smoother", is_flag=True,
+              help="Offline: disturbances judged over the whole recording, and the Rauch-Tung-Striebel smoother.")
 @click.option("--filter", "filter_kind", type=click.Choice(FILTERS), default="armtrack", show_default=True,
               help="armtrack: adaptive observation noise; paper: the paper's fixed R, for comparison.")
 @click.option("--gyro-sampling", type=click.Choice(GYRO_SAMPLING), default="auto", show_default=True,

@@ -163,7 +163,7 @@ def _reference_forward(t, gyro, acc, mag, s: FusionSettings, c):
     q, b = initial_attitude(acc[init], mag[init]), np.zeros(3)
     ref_norm, ref_dip = c.field_norm, c.sin_dip  # the dip as its sine, its gate dip_tol cos(dip)
     inside_s, disturbed_s = s.mag_settle_s, 0.0
-    w_lp, a_lp, still, var_w, var_a = gyro[0].copy(), acc[0].copy(), 0.0, 0.0, 0.0
+    w_lp, a_lp, still = gyro[0].copy(), acc[0].copy(), 0.0
     out = {"q": np.empty((n, 4)), "b": np.empty((n, 3)), "flags": np.zeros(n, np.uint8), "P": [], "Pp": [],
            "F": [], "qp": [], "bp": []}
     for k in range(n):
@@ -180,9 +180,8 @@ def _reference_forward(t, gyro, acc, mag, s: FusionSettings, c):
         alpha = dt / (s.rest_window_s / 3 + dt)
         w_lp += alpha * (gyro[k] - w_lp)
         a_lp += alpha * (acc[k] - a_lp)
-        var_w += alpha * (np.sum((gyro[k] - w_lp) ** 2) - var_w)
-        var_a += alpha * (np.sum((acc[k] - a_lp) ** 2) - var_a)
-        calm = np.linalg.norm(w_lp) < s.rest_rate and var_w < s.rest_rate_spread**2 and var_a < s.rest_acc_spread**2
+        calm = (np.linalg.norm(w_lp) < s.rest_rate and np.linalg.norm(gyro[k] - w_lp) < c.rest_rate_spread
+                and np.linalg.norm(acc[k] - a_lp) < s.rest_acc_spread)
         still = still + dt if calm else 0.0
         if still >= s.rest_window_s:
             for i in range(3):

@@ -147,7 +147,8 @@ def _coefficients(s: FusionSettings, ref: magnetic.FieldReference, online: bool,
         sat_rate_var=s.saturated_rate_sigma**2,
         rest_var=s.gyro_noise_density**2 / dt,  # one sample's white noise
         rest_window_s=s.rest_window_s, rest_tau=s.rest_window_s / 3, rest_rate=s.rest_rate,
-        rest_rate_spread=s.rest_rate_spread, rest_acc_spread=s.rest_acc_spread,
+        rest_rate_spread=max(s.rest_rate_spread, 3 * np.sqrt(3.0 / dt) * s.gyro_noise_density),
+        rest_acc_spread=s.rest_acc_spread,
         tilt_var=s.tilt_sigma**2, tilt_var_per_eps=s.tilt_sigma_per_eps**2, acc_lp_tau=s.acc_lowpass_tau_s,
         gravity=s.gravity, heading_var=(s.heading_sigma * (s.smoother_heading_factor if smoother else 1.0)) ** 2,
         heading_gate=s.heading_gate, heading_gate_s=s.heading_gate_s, field_norm=ref.norm, sin_dip=np.sin(ref.dip), norm_tol=s.field_norm_tol,
@@ -160,7 +161,7 @@ def _coefficients(s: FusionSettings, ref: magnetic.FieldReference, online: bool,
 
 def _run_kernel(x: _Inputs, mag: np.ndarray | None, mag_ok: np.ndarray | None, delay, c: Coefficients,
                 s: FusionSettings, q0, store) -> tuple[FusionResult, np.ndarray, np.ndarray]:
-    """One forward pass: its result, each field sample's norm and dip (n, 2), and P (n, 21).
+    """One forward pass: its result, each field sample's norm and dip sine (n, 2), and P (n, 21).
 
     ``store``: False, or True for a new (n, 21) float32 array to keep P in (the RTS pass needs
     it: 84 bytes a sample), or such an array to reuse.
@@ -174,7 +175,7 @@ def _run_kernel(x: _Inputs, mag: np.ndarray | None, mag_ok: np.ndarray | None, d
     P0 = np.diag([(s.init_attitude_sigma_deg * DEG) ** 2] * 3 + [s.init_bias_sigma**2] * 3)
     out = FusionResult(np.empty((n, 4)), np.empty((n, 3)), np.empty(n), np.empty((n, 3)), np.empty(n),
                        np.empty(n, np.uint8), np.empty((n, 3)))
-    field = np.empty((n, 2))
+    field = np.empty((n if store is not False else 0, 2))
     if isinstance(store, np.ndarray):
         p_store = store
     else:

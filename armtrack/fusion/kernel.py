@@ -105,14 +105,14 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
     (n, 21) or (0, 21): the upper triangle of P after each update, for
     :func:`armtrack.fusion.rts.rts_backward`.
 
-    Rest, after VQF's detector: the gyro and the specific force low-passed with ``rest_tau``; a
-    sample is still when the low-passed rate, and the mean squares (over the same time) of both
-    sensors' deviations from their low-pass, stay under the thresholds (a mean square rather
-    than each sample's, so that a noisy gyro's tails do not break the rest); at rest when it has
-    been still for ``rest_window_s``.
+    Rest, as VQF detects it: the gyro and the specific force low-passed with ``rest_tau``; a
+    sample is still when the low-passed rate, and both sensors' deviations from their low-pass,
+    stay under the thresholds (the gyro's, at least 3 sqrt(3) of its per-sample noise, so that a
+    noisy gyro's tails do not break a rest); at rest when it has been still for ``rest_window_s``.
     """
     n = gyro.shape[0]
     store = p_store.shape[0] == n
+    keep_field = field_out.shape[0] == n
     offset = acc_world_offset.shape[0] == n
     qw, qx, qy, qz = q0[0], q0[1], q0[2], q0[3]
     bx, by, bz = b0[0], b0[1], b0[2]
@@ -126,7 +126,6 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
     wr = gyro[0].copy()  # the rest detector's low-passes
     ar = acc[0].copy()
     still_s = 0.0
-    var_w = var_a = 0.0
     gated_s = 0.0  # how long the heading gate has held the field out
     catching_up = False  # the gate gave up holding out: the heading follows the field
     ref_norm, ref_dip = c.field_norm, c.sin_dip  # the field checker's state (_field_check)
@@ -157,9 +156,7 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
                 dw += (gyro[k, i] - wr[i]) ** 2
                 da += (acc[k, i] - ar[i]) ** 2
                 wl += wr[i] ** 2
-            var_w += alpha * (dw - var_w)  # the deviations' mean square over the same time
-            var_a += alpha * (da - var_a)
-            if wl < c.rest_rate**2 and var_w < c.rest_rate_spread**2 and var_a < c.rest_acc_spread**2:
+            if wl < c.rest_rate**2 and dw < c.rest_rate_spread**2 and da < c.rest_acc_spread**2:
                 still_s += step
             else:
                 still_s = 0.0
@@ -200,7 +197,8 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
             an = np.sqrt(ax * ax + ay * ay + az * az)
             eps = an - c.gravity
         innov_out[k, 0] = innov_out[k, 1] = innov_out[k, 2] = np.nan
-        field_out[k, 0] = field_out[k, 1] = np.nan
+        if keep_field:
+            field_out[k, 0] = field_out[k, 1] = np.nan
         if acc_ok[k] and an > 0.1 * c.gravity:
             var = c.tilt_var + c.tilt_var_per_eps * eps * eps
             # residual r = a/|a| - g = [g x] dtheta lies in the plane normal to g: its two
@@ -236,21 +234,21 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
             mwy = r10 * mx + r11 * my + r12 * mz
             mwz = r20 * mx + r21 * my + r22 * mz
             d = -mwz / mn if mn > 0 else 0.0  # the sine of the dip
-            field_out[k, 0], field_out[k, 1] = mn, d
+            if keep_field:
+                field_out[k, 0], field_out[k, 1] = mn, d
             turn = step * np.sqrt((gyro[k, 0] - bx) ** 2 + (gyro[k, 1] - by) ** 2 + (gyro[k, 2] - bz) ** 2)
             (use, new_field, ref_norm, ref_dip, inside_s, cand_norm, cand_dip, cand_s, cand_turn,
              disturbed_s) = _field_check(c, mn, d, turn, step, ref_norm, ref_dip, inside_s, cand_norm, cand_dip,
                                          cand_s, cand_turn, disturbed_s)
             if new_field:
                 flags |= FLAG_MAG_NEW_FIELD
+            psi = np.arctan2(mwx, mwy) if use else 0.0  # east over north: 0 when the field points north
             if use and c.heading_gate > 0:
                 # the innovation against its own spread: a field turned by a disturbance that kept
                 # its norm and dip; for at most heading_gate_s at a time, then the heading follows the
                 # field until they agree again (a true drift, a new field)
-                psi = np.arctan2(mwx, mwy)
-                pg = 0.0
-                for i in range(3):
-                    pg += (P[i, 0] * gx + P[i, 1] * gy + P[i, 2] * gz) * (gx if i == 0 else (gy if i == 1 else gz))
+                pg = (gx * (P[0, 0] * gx + P[0, 1] * gy + P[0, 2] * gz) + gy * (P[1, 0] * gx + P[1, 1] * gy + P[1, 2] * gz)
+                      + gz * (P[2, 0] * gx + P[2, 1] * gy + P[2, 2] * gz))
                 innov = psi - (gx * dx[0] + gy * dx[1] + gz * dx[2])
                 if innov * innov <= c.heading_gate**2 * (pg + c.heading_var):
                     gated_s = 0.0
@@ -261,7 +259,6 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
                     use = False
                     gated_s += step
             if use:  # heading only: h = [g, 0], so the field never tilts the inclination
-                psi = np.arctan2(mwx, mwy)  # east over north: 0 when the field points north
                 nis += attitude_update(P, dx, gx, gy, gz, psi, c.heading_var, ph, kg)
                 innov_out[k, 2] = psi
                 flags |= FLAG_MAG_USED

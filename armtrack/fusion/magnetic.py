@@ -75,8 +75,8 @@ def estimate_delay(t_s: np.ndarray, gyro: np.ndarray, mag: np.ndarray, causal: b
         return float(_refine(cost.sum(axis=1)[:, None], lags)[0]) * dt
     total = np.cumsum(cost, axis=1)  # the estimate from the points up to each
     best = np.where(np.arange(1, len(rows) + 1) >= 200, _refine(total, lags) * dt, 0.0)
-    upto = np.searchsorted(rows, np.arange(n), side="right") - 1  # the last point before each sample
-    return np.where(upto >= 0, best[np.maximum(upto, 0)], 0.0)
+    # each sample gets the estimate of the last point at or before it
+    return np.repeat(np.r_[0.0, best], np.diff(np.r_[0, rows, n]))
 
 
 def _refine(cost: np.ndarray, lags: np.ndarray) -> np.ndarray:

@@ -54,8 +54,9 @@ class FusionSettings:
 
     Rest (the gyro reads its bias; :mod:`.rest`):
     rest_window_s: s, how long the sensor must lie still (0: no rest detection);
-    rest_rate: rad/s, the most the mean rate may be then; rest_rate_spread: rad/s, and the RMS of
-    its deviation from that mean; rest_acc_spread: m/s^2, the RMS of the specific force's.
+    rest_rate: rad/s, the most the low-passed rate may be then; rest_rate_spread: rad/s, the most
+    a sample may deviate from it (at least 3 sqrt(3) times one sample's noise, from
+    gyro_noise_density); rest_acc_spread: m/s^2, the same for the specific force.
 
     The magnetometer (:mod:`.magnetic`):
     mag_delay_s: s, how late the magnetometer reads against the gyro; None: estimated from the
