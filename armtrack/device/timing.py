@@ -77,3 +77,71 @@ def sample_timing(t_ns: np.ndarray, gap_factor: float = GAP_FACTOR) -> SampleTim
         backwards=int(np.sum(dt < 0)),
         duplicates=int(np.sum(dt == 0)),
     )
+
+
+#: a sample may be moved at most this many places to put the stamps in order; beyond, the clock jumped
+MAX_REORDER_SHIFT = 16
+
+
+@dataclass(frozen=True)
+class StampRepair:
+    """How :func:`repair_stamps` put a series in order.
+
+    keep: (m,) indices of the rows to use, in time order; repeats: exact repeats dropped (the
+    same stamp and the same values as the row before); reordered: rows that were out of order and
+    were moved (each by at most MAX_REORDER_SHIFT places).
+    """
+
+    keep: np.ndarray
+    repeats: int
+    reordered: int
+
+    def notes(self, what: str) -> list[str]:
+        out = []
+        if self.repeats:
+            out.append(f"{what}: {self.repeats} exact repeats (same stamp, same values) dropped")
+        if self.reordered:
+            out.append(f"{what}: {self.reordered} samples arrived out of order and were put in time order")
+        return out
+
+
+class StampError(ValueError):
+    """Stamps that cannot be put in order safely (a clock that jumped back, or a stamp repeated with
+    other values); the message names the first bad one."""
+
+
+def repair_stamps(t_ns: np.ndarray, values: np.ndarray | None = None,
+                  max_shift: int = MAX_REORDER_SHIFT) -> StampRepair:
+    """Drop exact repeats and sort stamps that arrived slightly out of order; refuse the rest.
+
+    ``values`` (n, k): the row's data, to tell an exact repeat (an upsampling logger's) from a
+    stamp repeated with other values (which cannot be ordered: :class:`StampError`). A stamp more
+    than ``max_shift`` places out of order is a clock that jumped back: :class:`StampError`.
+    """
+    t = np.asarray(t_ns, np.int64)
+    n = len(t)
+    idx = np.arange(n)
+    if n < 2 or (np.diff(t) > 0).all():
+        return StampRepair(idx, 0, 0)
+    order = np.argsort(t, kind="stable")
+    shift = np.abs(order - idx)
+    if shift.max() > max_shift:
+        first = int(np.flatnonzero(np.diff(t) < 0)[0]) + 1
+        raise StampError(f"stamp {first} ({t[first] / 1e9:.6f} s) goes back {(t[first - 1] - t[first]) / 1e9:.6f} s, "
+                         f"further than reordering a few samples can explain (a clock that jumped back)")
+    reordered = int((order != idx).sum())
+    ts = t[order]
+    same = np.flatnonzero(np.diff(ts) == 0) + 1  # rows whose stamp equals the previous row's
+    if len(same):
+        if values is None:
+            exact = np.zeros(len(same), bool)
+        else:
+            v = np.asarray(values)[order]
+            both_nan = np.isnan(v[same]) & np.isnan(v[same - 1]) if v.dtype.kind == "f" else False
+            exact = ((v[same] == v[same - 1]) | both_nan).all(axis=1)
+        if not exact.all():
+            bad = int(order[same[~exact][0]])
+            raise StampError(f"stamp {bad} ({t[bad] / 1e9:.6f} s) repeats the one before it with other values: "
+                             f"which came first cannot be told")
+        order = np.delete(order, same)
+    return StampRepair(order, int(len(same)), reordered)
