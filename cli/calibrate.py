@@ -3,6 +3,7 @@
 import click
 
 from armtrack.calibration.fit import CalibrationSettings
+from armtrack.cli.options import RECORDING, segment_option
 from armtrack.pipeline.allan import allan_file
 from armtrack.pipeline.calibrate import apply_file, fit_file
 from armtrack.calibration.magnetometer import MODELS
@@ -21,7 +22,7 @@ def command() -> None:
 
 
 @command.command("fit")
-@click.argument("file", type=click.Path(dir_okay=False, allow_dash=True))
+@click.argument("file", type=RECORDING)
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
               help="cal.json to write (- for stdout).")
 @click.option("--gyro", is_flag=True, help="Fit the gyroscope (bias, noise, scale and misalignment).")
@@ -36,39 +37,48 @@ def command() -> None:
 @click.option("--start", "start_s", type=float, metavar="S", help="Fit from this many seconds into the recording.")
 @click.option("--end", "end_s", type=float, metavar="S", help="Fit up to this many seconds into the recording.")
 @click.option("--skip-nan", is_flag=True, help="Leave samples with NaN out instead of stopping.")
+@segment_option
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
 def fit(file, output, gyro, accel, mag, mag_model, field_strength, gravity, no_gyro_matrix, start_s, end_s, skip_nan,
-        quiet) -> None:
+        segment_map, quiet) -> None:
     """Fit every sensor of every /<segment>/imu in FILE (all three unless some are named)."""
     sensors = tuple(name for name, on in (("gyroscope", gyro), ("accelerometer", accel), ("magnetometer", mag)) if on)
     settings = CalibrationSettings(
         sensors=sensors or ("gyroscope", "accelerometer", "magnetometer"), mag_model=mag_model,
         field_strength=None if field_strength is None else field_strength * 1e-6, gravity=gravity,
         gyro_matrix=not no_gyro_matrix)
-    report = fit_file(file, output, settings, skip_nan=skip_nan, start_s=start_s, end_s=end_s)
+    report = fit_file(file, output, settings, skip_nan=skip_nan, start_s=start_s, end_s=end_s,
+                      segment_map=segment_map)
     if not quiet:
         click.echo(report.to_text(), err=True)
 
 
 @command.command("apply")
-@click.argument("file", type=click.Path(dir_okay=False, allow_dash=True))
+@click.argument("file", type=RECORDING)
 @click.option("--cal", "cal_file", required=True, type=click.Path(dir_okay=False), help="cal.json from calibrate fit.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
               help="Output MCAP file (- for stdout).")
+@segment_option
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
-def apply(file, cal_file, output, quiet) -> None:
+def apply(file, cal_file, output, segment_map, quiet) -> None:
     """Add /<segment>/imu/calibrated and /<segment>/mag/calibrated to FILE's topics."""
-    counts = apply_file(file, output, cal_file)
+    counts = apply_file(file, output, cal_file, segment_map)
     if not quiet:
         click.echo("\n".join(f"{topic}: {n} messages" for topic, n in counts.items()), err=True)
 
 
 @command.command("allan")
-@click.argument("file", type=click.Path(dir_okay=False, allow_dash=True))
-@click.option("--segment", help="Which /<segment>/imu (default: the first).")
+@click.argument("file", type=RECORDING)
+@click.option("--segment", "segment_map", multiple=True, metavar="NAME[=IMU_TOPIC[,MAG_TOPIC]]",
+              help="Which segment (default: the first), and, for a bag, which topics are its sensors.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
               help="PNG plot to write.")
 @click.option("--whole", is_flag=True, help="Use the whole recording, not its longest still interval.")
-def allan(file, segment, output, whole) -> None:
+def allan(file, segment_map, output, whole) -> None:
     """Allan deviation of a gyroscope: angle random walk and bias instability, with a plot."""
-    click.echo(allan_file(file, segment, output, whole).to_text())
+    names = [v for v in segment_map if "=" not in v]
+    if len(names) > 1:
+        raise click.UsageError("--segment NAME names one segment")
+    mapping = [v for v in segment_map if "=" in v]
+    segment = names[0] if names else (mapping[0].split("=")[0] if len(mapping) == 1 else None)
+    click.echo(allan_file(file, segment, output, whole, mapping).to_text())

@@ -2,16 +2,19 @@
 
 import click
 
-from armtrack.formats.tables.export import FORMATS, export_topic
+from armtrack.cli.options import RECORDING, segment_option
+from armtrack.formats.tables.export import FORMATS
+from armtrack.pipeline.export import export_file
 
 
 @click.command("export")
-@click.argument("file", type=click.Path(dir_okay=False, allow_dash=True))
+@click.argument("file", type=RECORDING)
 @click.option("--topic", required=True, help="The topic to export, e.g. /forearm/imu.")
 @click.option("--format", "fmt", type=click.Choice(FORMATS), default="csv", show_default=True)
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
               help="Output file (- for stdout).")
-def command(file: str, topic: str, fmt: str, output: str) -> None:
+@segment_option
+def command(file: str, topic: str, fmt: str, output: str, segment_map) -> None:
     """Export one topic of FILE as a table: t_ns, t_s, then one column per field.
 
     Vectors become .x/.y/.z columns and quaternions .w/.x/.y/.z (scalar first).
@@ -20,5 +23,5 @@ def command(file: str, topic: str, fmt: str, output: str) -> None:
     Example:
       armtrack export trial.mcap --topic /forearm/imu --format csv -o forearm_imu.csv
     """
-    n = export_topic(file, topic, fmt, output)
+    n = export_file(file, topic, fmt, output, segment_map)
     click.echo(f"exported {n} rows of {topic}", err=True)

@@ -2,13 +2,14 @@
 
 import click
 
+from armtrack.cli.options import RECORDING, segment_option
 from armtrack.cli.progress import Progress
 from armtrack.pipeline.batch import expand_inputs, output_paths, raise_failures, run_batch
 from armtrack.pipeline.fuse import COMPENSATION, FILTERS, GYRO_SAMPLING, fuse_file
 
 
 @click.command("fuse")
-@click.argument("files", nargs=-1, required=True, type=click.Path(allow_dash=True))
+@click.argument("files", nargs=-1, required=True, type=RECORDING)
 @click.option("-o", "--output", required=True, type=click.Path(allow_dash=True),
               help="Output MCAP file (- for stdout); a folder for several inputs.")
 @click.option("-j", "--jobs", type=click.IntRange(1), default=1, show_default=True,
@@ -27,13 +28,15 @@ from armtrack.pipeline.fuse import COMPENSATION, FILTERS, GYRO_SAMPLING, fuse_fi
 @click.option("--gyro-sampling", type=click.Choice(GYRO_SAMPLING), default="auto", show_default=True,
               help="average: each gyro sample is the mean rate over its period (digital IMUs); instant: an "
                    "analog gyro read by an ADC; auto: instant for simulate's and the paper profile's recordings.")
+@segment_option
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
 def command(files, output, jobs, compensation, cal_file, arm_file, smoother, filter_kind, gyro_sampling,
-            quiet) -> None:
+            segment_map, quiet) -> None:
     """Fuse gyro, accelerometer and magnetometer of every /<segment>/imu into orientations.
 
-    FILES: one recording (or - for stdin), or several files or folders of *.mcap; with several,
-    -o is a folder and each result is named after its input.
+    FILES: one recording (an MCAP file, - for stdin, or a ROS 2 bag: its folder or a .db3 file),
+    or several, or folders of them; with several, -o is a folder and each result is named after
+    its input.
 
     \b
     Example:
@@ -43,7 +46,7 @@ def command(files, output, jobs, compensation, cal_file, arm_file, smoother, fil
     inputs = expand_inputs(list(files))
     outputs = output_paths(inputs, output, ".mcap")
     options = dict(compensation=compensation, cal_file=cal_file, arm_file=arm_file, smoother=smoother,
-                   filter_kind=filter_kind, gyro_sampling=gyro_sampling)
+                   filter_kind=filter_kind, gyro_sampling=gyro_sampling, segment_map=segment_map)
     if len(inputs) == 1:
         report = fuse_file(inputs[0], outputs[0], progress=Progress("fuse", quiet), **options)
         if not quiet:

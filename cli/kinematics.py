@@ -2,11 +2,12 @@
 
 import click
 
+from armtrack.cli.options import RECORDING, segment_option
 from armtrack.pipeline.kinematics import ALIGN, kinematics_file
 
 
 @click.command("kinematics")
-@click.argument("file", type=click.Path(dir_okay=False, allow_dash=True))
+@click.argument("file", type=RECORDING)
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
               help="Output MCAP file (- for stdout).")
 @click.option("--arm", "arm_file", type=click.Path(dir_okay=False), help="arm.json (default: the file's attachment).")
@@ -23,9 +24,10 @@ from armtrack.pipeline.kinematics import ALIGN, kinematics_file
 @click.option("--csv", "csv_file", type=click.Path(dir_okay=False), help="Also write positions and angles (deg) as CSV.")
 @click.option("--sto", "sto_file", type=click.Path(dir_okay=False), help="Also write the joint angles as OpenSim .sto.")
 @click.option("--trc", "trc_file", type=click.Path(dir_okay=False), help="Also write shoulder, elbow and wrist as .trc.")
+@segment_option
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
 def command(file, output, arm_file, upper_arm_length, forearm_length, align_pose, pose_at, no_axes, heading,
-            elbow_constraint, arm_out, csv_file, sto_file, trc_file, quiet) -> None:
+            elbow_constraint, arm_out, csv_file, sto_file, trc_file, segment_map, quiet) -> None:
     """Elbow and wrist positions, joint angles and /tf from the fused orientations (paper eqs 3-4).
 
     \b
@@ -38,6 +40,6 @@ def command(file, output, arm_file, upper_arm_length, forearm_length, align_pose
                              forearm_length=forearm_length, align_pose=align_pose, pose_at=pose_at,
                              fit_axes=not no_axes, heading_deg=heading, arm_out=arm_out,
                              elbow_constraint=elbow_constraint,
-                             exports={"csv": csv_file, "sto": sto_file, "trc": trc_file})
+                             exports={"csv": csv_file, "sto": sto_file, "trc": trc_file}, segment_map=segment_map)
     if not quiet:
         click.echo(report.to_text(), err=True)

@@ -8,7 +8,7 @@ import numpy as np
 
 from armtrack.errors import ArmtrackError
 from armtrack.formats.output import atomic_output
-from armtrack.formats.mcap.reader import read_mcap
+from armtrack.pipeline.stage_io import read_input
 from armtrack.calibration.allan import AllanDeviation, allan_deviation
 from armtrack.calibration.static_intervals import static_intervals
 
@@ -29,12 +29,13 @@ class AllanReport:
                 f"[{', '.join(f'{v:.1f}' for v in bi)}] deg/h (x, y, z)")
 
 
-def allan_file(source, segment: str | None, output, whole: bool = False) -> AllanReport:
-    """Allan deviation of ``segment``'s gyro over its longest still interval (or the whole file)."""
-    rec = read_mcap(source, lambda t: t.endswith("/imu") and not t.startswith("/truth/"))
-    segments = sorted(t.split("/")[1] for t in rec.topics)
-    if not segments:
-        raise ArmtrackError(f"{rec.source} has no /<segment>/imu topic")
+def allan_file(source, segment: str | None, output, whole: bool = False, segment_map=()) -> AllanReport:
+    """Allan deviation of ``segment``'s gyro over its longest still interval (or the whole file).
+
+    segment_map: ``--segment`` values (:mod:`armtrack.pipeline.segments`).
+    """
+    rec = read_input(source, lambda t: t.endswith("/imu") and not t.startswith("/truth/"), segment_map)
+    segments = sorted(rec.segments)
     if segment is None:
         segment = segments[0]
     if segment not in segments:

@@ -1,6 +1,7 @@
 """Many recordings at once: input lists and folders, one output per input, in parallel processes.
 
-``fuse`` and ``report`` take several files or folders (every ``*.mcap`` inside, sorted). With
+``fuse`` and ``report`` take several files or folders (every ``*.mcap`` and ROS 2 bag inside,
+sorted; a bag folder itself is one recording). With
 more than one input the output is a folder, and each input's result is named after it. Each
 file is one job; ``jobs`` processes share them. A file that fails does not stop the others; the
 failures are reported together at the end.
@@ -13,6 +14,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 from armtrack.errors import ArmtrackError
+from armtrack.formats.bag.folder import is_bag_folder
 
 
 @dataclass(frozen=True)
@@ -22,15 +24,17 @@ class BatchFailure:
 
 
 def expand_inputs(paths: list[str]) -> list[str]:
-    """Files as given, folders replaced by their ``*.mcap`` files (sorted); '-' only alone."""
+    """Files as given, a ROS 2 bag folder as one input, other folders replaced by their ``*.mcap``
+    files and the bag folders in them (sorted); '-' only alone."""
     out: list[str] = []
     for p in paths:
         if p == "-" and len(paths) > 1:
             raise ArmtrackError("'-' (stdin) can only be the one input")
-        if os.path.isdir(p):
-            found = sorted(os.path.join(p, f) for f in os.listdir(p) if f.endswith(".mcap"))
+        if os.path.isdir(p) and not is_bag_folder(p):
+            found = sorted(os.path.join(p, f) for f in os.listdir(p)
+                           if f.endswith(".mcap") or is_bag_folder(os.path.join(p, f)))
             if not found:
-                raise ArmtrackError(f"folder {p} holds no .mcap file")
+                raise ArmtrackError(f"folder {p} holds no .mcap file and no ROS 2 bag")
             out += found
         else:
             out.append(p)
@@ -48,7 +52,7 @@ def output_paths(inputs: list[str], output: str, suffix: str) -> list[str]:
     if os.path.exists(output) and not os.path.isdir(output):
         raise ArmtrackError(f"several inputs need an output folder, and {output} is a file")
     os.makedirs(output, exist_ok=True)
-    stems = [os.path.splitext(os.path.basename(p))[0] for p in inputs]
+    stems = [os.path.splitext(os.path.basename(os.path.normpath(p)))[0] for p in inputs]
     if len(set(stems)) != len(stems):
         raise ArmtrackError("two inputs have the same file name; their outputs would collide: rename one")
     return [os.path.join(output, stem + suffix) for stem in stems]

@@ -1,6 +1,7 @@
 """``armtrack calibrate fit`` and ``apply``: recordings in, cal.json out, and back.
 
-fit reads every ``/<segment>/imu`` (with ``/<segment>/imu/saturated`` and ``/<segment>/mag``)
+fit reads every ``/<segment>/imu`` (with ``/<segment>/imu/saturated`` and ``/<segment>/mag``; a
+bag's topics as :mod:`armtrack.pipeline.segments` maps them)
 and writes cal.json (:mod:`armtrack.calibration.cal_json`). apply writes ``/<segment>/imu/calibrated``
 and ``/<segment>/mag/calibrated`` beside the raw topics, which it copies through untouched, and
 attaches the calibration as ``calibration.json``.
@@ -22,9 +23,8 @@ from armtrack.errors import ArmtrackError
 from armtrack.formats.io_faults import io_fault
 from armtrack.formats.output import atomic_output
 from armtrack.formats.mcap.provenance import PROVENANCE, provenance
-from armtrack.formats.mcap.reader import read_mcap
 from armtrack.formats.mcap.schemas import no_orientation_covariance
-from armtrack.pipeline.stage_io import read_stage_input, stage_writer
+from armtrack.pipeline.stage_io import read_input, read_stage_input, stage_writer
 
 ATTACHMENT = "calibration.json"
 
@@ -138,19 +138,18 @@ def _in_window(d: ModuleData, t0: float, window, seg: str) -> ModuleData:
 
 
 def fit_file(source, output, settings: CalibrationSettings | None = None, *, skip_nan: bool = False,
-             start_s: float | None = None, end_s: float | None = None, arguments: dict | None = None) -> FitReport:
+             start_s: float | None = None, end_s: float | None = None, segment_map=(),
+             arguments: dict | None = None) -> FitReport:
     """Fit every segment of ``source``; write cal.json to ``output`` (path or -).
 
     start_s / end_s: fit only the samples this many seconds after each module's first sample.
+    segment_map: ``--segment`` values (:mod:`armtrack.pipeline.segments`).
     """
     if start_s is not None and end_s is not None and end_s <= start_s:
         raise ArmtrackError(f"--end ({end_s:g} s) must come after --start ({start_s:g} s)")
     settings = settings or CalibrationSettings()
-    rec = read_mcap(source, _module_topics, hash_input=True)
-    segments = sorted({t.split("/")[1] for t in rec.topics if t.count("/") == 2 and t.endswith("/imu")})
-    if not segments:
-        raise ArmtrackError(f"{rec.source} has no /<segment>/imu topic to calibrate "
-                            f"(it has: {', '.join(sorted(rec.channels)) or 'no topics'})")
+    rec = read_input(source, _module_topics, segment_map, hash_input=True)
+    segments = sorted(rec.segments)
     cal: dict = {
         "format": FORMAT, "version": VERSION,
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -159,7 +158,7 @@ def fit_file(source, output, settings: CalibrationSettings | None = None, *, ski
         "settings": {"sensors": list(settings.sensors), "mag_model": settings.mag_model,
                      "field_strength": settings.field_strength, "gravity": settings.gravity,
                      "gyro_matrix": settings.gyro_matrix, "detector": vars(settings.detector).copy(),
-                     "start_s": start_s, "end_s": end_s,
+                     "start_s": start_s, "end_s": end_s, "segment": list(segment_map),
                      **(arguments or {})},
         "units": UNITS,
         "segments": {},
@@ -175,7 +174,7 @@ def fit_file(source, output, settings: CalibrationSettings | None = None, *, ski
     return report
 
 
-def apply_file(source, output, cal_file: str, arguments: dict | None = None) -> dict[str, int]:
+def apply_file(source, output, cal_file: str, segment_map=(), arguments: dict | None = None) -> dict[str, int]:
     """Write ``source`` with calibrated topics added; returns messages per new topic."""
     try:
         with open(cal_file) as f:
@@ -183,10 +182,8 @@ def apply_file(source, output, cal_file: str, arguments: dict | None = None) -> 
     except OSError as e:
         raise io_fault(e, cal_file, writing=False) from None
     cal = load_calibration(text, cal_file)
-    rec = read_stage_input(source, _module_topics)
-    segments = sorted({t.split("/")[1] for t in rec.topics if t.count("/") == 2 and t.endswith("/imu")})
-    if not segments:
-        raise ArmtrackError(f"{rec.source} has no /<segment>/imu topic to calibrate")
+    rec = read_stage_input(source, _module_topics, segment_map)
+    segments = sorted(rec.segments)
     missing = [s for s in segments if s not in cal["segments"]]
     if len(missing) == len(segments):
         raise ArmtrackError(f"{cal_file} has no calibration for {', '.join(segments)} (it has "
@@ -210,6 +207,7 @@ def apply_file(source, output, cal_file: str, arguments: dict | None = None) -> 
         for topic, (type_name, columns, frame) in written.items():
             w.write_topic(topic, type_name, columns, frame_id=frame)
         w.add_attachment(ATTACHMENT, text.encode())
-        w.add_metadata(PROVENANCE, provenance("calibrate apply", {"cal": cal_file, **(arguments or {})},
+        w.add_metadata(PROVENANCE, provenance("calibrate apply", {"cal": cal_file, "segment": list(segment_map),
+                                                                  **(arguments or {})},
                                               {rec.source: rec.sha256}))
     return {topic: len(cols["t"]) for topic, (_, cols, _) in written.items()}

@@ -19,7 +19,7 @@ from armtrack.errors import ArmtrackError
 from armtrack.device.wire_profile import WireProfile
 from armtrack.formats.io_faults import io_fault, is_broken_pipe
 from armtrack.formats.output import atomic_output
-from armtrack.formats.mcap.reader import read_mcap
+from armtrack.pipeline.stage_io import read_input
 from armtrack.formats.wire.binary import FLAG_MAG_FRESH, FRAME_SIZE, encode_frames
 from armtrack.formats.wire.csv_lines import encode_lines
 
@@ -58,8 +58,8 @@ class EmulateReport:
 def frame_fields(source, wire: WireProfile):
     """The frames' fields of a recording, in send order: module (n,), sequence (n,), t_us (n,),
     fresh-field flags (n,), counts (n, 9), device time (n,) s."""
-    rec = read_mcap(source, lambda t: t.count("/") == 2 and t.split("/")[2] in ("imu", "mag")
-                    and not t.startswith("/truth/"))
+    rec = read_input(source, lambda t: t.count("/") == 2 and t.split("/")[2] in ("imu", "mag")
+                     and not t.startswith("/truth/"), required=False)
     parts = []
     for mid, seg in sorted(wire.modules.items()):
         if f"/{seg}/imu" not in rec.topics:

@@ -10,8 +10,10 @@ import numpy as np
 from armtrack.fusion.arm import interpolate_rows
 from armtrack.errors import ArmtrackError
 from armtrack.kinematics.joint_angles import GIMBAL_LOCK_DEG
-from armtrack.formats.mcap.reader import read_mcap
 from armtrack.metrics import OrientationErrors, evaluate_orientation
+from armtrack.pipeline.stage_io import read_input
+from armtrack.pipeline.truth import (TruthAlignment, alignment_dict, alignment_lines, align_truth,
+                                     parse_truth_options, truth_topics)
 
 
 @dataclass(frozen=True)
@@ -33,10 +35,11 @@ class Evaluation:
     rows: list[tuple[str, OrientationErrors]]
     positions: list[tuple[str, PositionErrors]] = field(default_factory=list)
     joints: list[tuple[str, JointErrors]] = field(default_factory=list)
+    alignments: list[TruthAlignment] = field(default_factory=list)  # with --truth
 
     def to_text(self) -> str:
         head = f"{'topic':<38} {'total':>8} {'heading':>8} {'incl.':>8} {'peak':>8}  (RMSE, deg)"
-        lines = [head]
+        lines = alignment_lines(self.alignments) + [head]
         for topic, e in self.rows:
             total = "-" if e.total_rmse_deg is None else f"{e.total_rmse_deg:8.3f}"
             heading = "-" if e.heading_rmse_deg is None else f"{e.heading_rmse_deg:8.3f}"
@@ -55,27 +58,54 @@ class Evaluation:
         d.update({t: asdict(e) for t, e in self.positions})
         if self.joints:
             d["joints"] = {j: asdict(e) for j, e in self.joints}
+        if self.alignments:
+            d["alignment"] = {ta.estimate: alignment_dict(ta) for ta in self.alignments}
         return json.dumps(d, indent=2, default=float)
 
 
-def evaluate_file(source) -> Evaluation:
-    return evaluate_recording(read_mcap(source, None))
+def evaluated_topic(topic: str) -> bool:
+    """The topics evaluate reads: estimates, references, the arm (not the sensors: no /tf)."""
+    parts = topic.strip("/").split("/")
+    return (topic.startswith("/truth/") or topic.startswith("/arm/")
+            or (len(parts) >= 2 and parts[1] == "orientation"))
 
 
-def evaluate_recording(rec) -> Evaluation:
-    """:func:`evaluate_file` on a recording already read (all topics)."""
+def evaluate_file(source, truth=(), segment_map=()) -> Evaluation:
+    """Every orientation topic of ``source`` against its reference.
+
+    truth: ``--truth`` values (:mod:`armtrack.pipeline.truth`): a motion-capture reference per
+    segment, aligned in time and frames first; without, the file's ``/truth/<segment>/...`` topics.
+    segment_map: ``--segment`` values (:mod:`armtrack.pipeline.segments`).
+    """
+    truth_map = parse_truth_options(truth)
+    decoded, raw = truth_topics(truth_map)
+    rec = read_input(source, lambda t: evaluated_topic(t) or t in decoded, segment_map,
+                     required=bool(truth_map), raw=sorted(raw))
+    alignments, references = align_truth(rec, truth_map) if truth_map else ([], {})
+    ev = evaluate_recording(rec, references)
+    ev.alignments = alignments
+    return ev
+
+
+def evaluate_recording(rec, references: dict | None = None) -> Evaluation:
+    """:func:`evaluate_file` on a recording already read (all topics).
+
+    references: per estimate topic, its own reference (TopicData), instead of the segment's
+    ``/truth/<segment>/orientation``.
+    """
+    references = references or {}
     rows = []
     for topic in sorted(rec.topics):
         parts = topic.strip("/").split("/")
         if topic.startswith("/truth/") or len(parts) < 2 or parts[1] != "orientation":
             continue
         truth = f"/truth/{parts[0]}/orientation"
-        if truth not in rec.topics:
+        if topic not in references and truth not in rec.topics:
             continue
-        est, ref = rec.topic(topic), rec.topic(truth)
+        est, ref = rec.topic(topic), references.get(topic) or rec.topic(truth)
         mask = None
         movement = f"/truth/{parts[0]}/movement"
-        if movement in rec.topics:
+        if movement in rec.topics and topic not in references:
             mv = rec.topic(movement)
             mask = np.interp(ref.t, mv.t, mv["data"].astype(float)) > 0.5
         rows.append((topic, evaluate_orientation(est.t, est["quaternion"], ref.t, ref["quaternion"], mask=mask)))

@@ -1,6 +1,7 @@
 """``armtrack fuse``: read the sensor topics, fuse every segment, write orientations.
 
-Inputs, per segment found (any ``/<segment>/imu``): ``/<segment>/imu/calibrated`` and
+Inputs, per segment (any ``/<segment>/imu``, or a bag's topics mapped as
+:mod:`armtrack.pipeline.segments` says): ``/<segment>/imu/calibrated`` and
 ``/<segment>/mag/calibrated`` when the file has them, else the raw topics corrected with
 ``cal.json`` when given. The arm geometry comes from ``arm.json`` (attachment, or a file).
 Both arm segments with a known geometry are lever-arm compensated; any other IMU (a single
@@ -110,17 +111,18 @@ def _segment_input(rec, seg: str, cal: dict | None) -> SegmentInput:
 
 def fuse_file(source, output, *, compensation: str = "both", cal_file: str | None = None,
               arm_file: str | None = None, smoother: bool = False, filter_kind: str = "armtrack",
-              gyro_sampling: str = "auto", arguments: dict | None = None, progress=None) -> FuseReport:
-    """Fuse ``source`` into ``output``; ``progress(step)`` is called as the work goes on."""
+              gyro_sampling: str = "auto", segment_map=(), arguments: dict | None = None,
+              progress=None) -> FuseReport:
+    """Fuse ``source`` into ``output``; ``progress(step)`` is called as the work goes on.
+
+    segment_map: ``--segment`` values (``NAME=IMU_TOPIC,MAG_TOPIC``), :mod:`armtrack.pipeline.segments`.
+    """
     progress = progress or (lambda step: None)
     progress("reading")
     if compensation not in COMPENSATION:
         raise ArmtrackError(f"--compensation must be one of {', '.join(COMPENSATION)}")
-    rec = read_stage_input(source, _sensor_topic)
-    segments = sorted({t.split("/")[1] for t in rec.channels if t.count("/") >= 2 and t.split("/")[2] == "imu"
-                       and not t.startswith("/truth/")})
-    if not segments:
-        raise ArmtrackError(f"{rec.source} has no /<segment>/imu topic to fuse (it has: {', '.join(sorted(rec.channels))})")
+    rec = read_stage_input(source, _sensor_topic, segment_map)
+    segments = sorted(rec.segments)
     cal_text = _read(cal_file) if cal_file else None
     cal = load_calibration(cal_text, cal_file) if cal_file else None
     geometry = None
@@ -166,6 +168,9 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
         names[seg] = (main_key, {key: f"/{seg}/orientation" if key == main_key else f"/{seg}/orientation/{key}"
                                  for key in outs})
     written = {t for _, topics in names.values() for t in topics.values()} | {f"/{seg}/fusion" for seg in results}
+    # the device's own fusion, read from its Imu messages, beside armtrack's for evaluate and report
+    device = {f"/{seg}/orientation/device" for seg in segments} & set(rec.topics) - set(rec.channels)
+    written |= device
     progress("writing")
     with stage_writer(output, source, rec, written,
                       skip_attachments={CALIBRATION_ATTACHMENT} if cal_text else ()) as w:
@@ -191,11 +196,15 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
                 "eps_raw_peak_g": float(np.nanmax(np.abs(main.epsilon_raw)) / settings.gravity),
                 "eps_comp_peak_g": float(np.nanmax(np.abs(comp.result.epsilon)) / settings.gravity) if comp else None,
             }
+        for topic in sorted(device):
+            d = rec.topic(topic)
+            w.write_topic(topic, d.type_name, {"t": d.t, "quaternion": d["quaternion"]}, frame_id="world")
         if cal_text:  # the calibration the raw topics were corrected with travels with them
             w.add_attachment(CALIBRATION_ATTACHMENT, cal_text.encode())
         w.add_metadata(PROVENANCE, provenance("fuse", {"compensation": compensation, "cal": cal_file, "smoother": smoother,
                                                        "filter": filter_kind, "gyro_sampling": sampling,
-                                                       "arm": arm_file, **(arguments or {})},
+                                                       "arm": arm_file, "segment": list(segment_map),
+                                                       **(arguments or {})},
                                               {rec.source: rec.sha256}))
     return report
 

@@ -155,10 +155,12 @@ def _pose_window(rec, t_ns: np.ndarray, q1: np.ndarray, q2: np.ndarray, pose: st
 def kinematics_file(source, output, *, arm_file: str | None = None, upper_arm_length: float | None = None,
                     forearm_length: float | None = None, align_pose: str = "none", pose_at: float | None = None,
                     fit_axes: bool = True, heading_deg: float | None = None, arm_out: str | None = None,
-                    elbow_constraint: bool = False, exports: dict[str, str | None] | None = None, arguments: dict | None = None) -> KinematicsReport:
+                    elbow_constraint: bool = False, exports: dict[str, str | None] | None = None,
+                    segment_map=(), arguments: dict | None = None) -> KinematicsReport:
     """Compute the arm from ``source``'s orientations and write ``output`` (see the module docstring).
 
     exports: optional extra files, ``{"csv": path, "sto": path, "trc": path}`` (None: not written).
+    segment_map: ``--segment`` values, for a bag's IMU topics (:mod:`armtrack.pipeline.segments`).
     """
     if align_pose not in ALIGN:
         raise ArmtrackError(f"--align must be one of {', '.join(ALIGN)}")
@@ -169,7 +171,7 @@ def kinematics_file(source, output, *, arm_file: str | None = None, upper_arm_le
         return topic in wanted or (len(parts) >= 2 and parts[0] in SEGMENTS and parts[1] in ("imu", "fusion")
                                    and not topic.endswith("saturated"))
 
-    rec = read_stage_input(source, needed)
+    rec = read_stage_input(source, needed, segment_map, required=False)
     missing = sorted(wanted - set(rec.topics))
     if missing:
         raise ArmtrackError(f"{rec.source} has no {', '.join(missing)}: run armtrack fuse on it first")
@@ -210,7 +212,8 @@ def kinematics_file(source, output, *, arm_file: str | None = None, upper_arm_le
     kin = arm_kinematics(t_ns / 1e9, q1, q2, geometry)
     _write(rec, source, output, t_ns, kin, geometry,
            {"align": align_pose, "pose_at": pose_at, "axes": fit_axes, "heading_deg": heading_deg,
-            "arm": arm_file, "elbow_constraint": elbow_constraint, **(arguments or {})}, constrained)
+            "arm": arm_file, "elbow_constraint": elbow_constraint, "segment": list(segment_map),
+            **(arguments or {})}, constrained)
     if arm_out:
         with atomic_output(arm_out) as f:
             f.write(geometry.to_json().encode())

@@ -151,6 +151,26 @@ def make_cases() -> list[Case]:
             {"name": ("name", "armtrack.fuse"), "msg": ("msg", "gap of 3 samples"),
              "file": ("file", "fuse.py"), "function": ("function", "run")},
         ),
+        # references that motion capture publishes (armtrack evaluate --truth)
+        _stamped("geometry_msgs/msg/PoseStamped", "/mocap/imu_pose", "mocap", [
+            ("pose.position", "vec", "pose.position", None), ("pose.orientation", "quat", "pose.orientation", None),
+        ]),
+        _stamped("geometry_msgs/msg/PoseWithCovarianceStamped", "/mocap/pose_cov", "mocap", [
+            ("pose.pose.position", "vec", "pose.pose.position", None),
+            ("pose.pose.orientation", "quat", "pose.pose.orientation", None),
+            ("pose.covariance", "f64", "pose.covariance", 36),
+        ]),
+        Case(
+            "nav_msgs/msg/Odometry", "/odom",
+            [("t", "time", "header.stamp", None),
+             ("pose.pose.position", "vec", "pose.pose.position", None),
+             ("pose.pose.orientation", "quat", "pose.pose.orientation", None),
+             ("pose.covariance", "f64", "pose.covariance", 36),
+             ("twist.twist.linear", "vec", "twist.twist.linear", None),
+             ("twist.twist.angular", "vec", "twist.twist.angular", None),
+             ("twist.covariance", "f64", "twist.covariance", 36)],
+            {"frame_id": ("header.frame_id", "odom"), "child_frame_id": ("child_frame_id", "imu_body")},
+        ),
         _stamped("armtrack_msgs/msg/BoolStamped", "/truth/moving", "b", [
             ("data", "bool", "data", None),
         ]),
@@ -172,7 +192,8 @@ DEPENDENCY_ONLY = {
     "geometry_msgs/msg/Point", "geometry_msgs/msg/Quaternion", "geometry_msgs/msg/Transform",
     "geometry_msgs/msg/TransformStamped", "builtin_interfaces/msg/Duration", "geometry_msgs/msg/Pose",
     "std_msgs/msg/ColorRGBA", "sensor_msgs/msg/CompressedImage", "visualization_msgs/msg/UVCoordinate",
-    "visualization_msgs/msg/MeshFile",
+    "visualization_msgs/msg/MeshFile", "geometry_msgs/msg/PoseWithCovariance", "geometry_msgs/msg/Twist",
+    "geometry_msgs/msg/TwistWithCovariance",
 }
 #: top-level types checked against the reference decoder elsewhere, with the columns armtrack writes
 CHECKED_ELSEWHERE = {"visualization_msgs/msg/Marker"}  # tests/test_kinematics.py, /arm/markers

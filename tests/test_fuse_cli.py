@@ -76,28 +76,50 @@ def test_fuse_bad_inputs(tmp_path, runner, cli, recording):
                       {"t": np.arange(3), "point": np.zeros((3, 3))}, frame_id="world")
         w.finish()
     r = runner.invoke(cli, ["fuse", str(no_imu), "-o", str(tmp_path / "o.mcap")])
-    assert r.exit_code == 1 and "has no /<segment>/imu topic to fuse" in r.stderr
+    assert r.exit_code == 1
+    assert r.stderr == (f"Error: {no_imu} has no IMU topic armtrack can map to a segment; it has no "
+                        f"sensor_msgs/msg/Imu topic (it has: /truth/arm/elbow)\n")
     r = runner.invoke(cli, ["evaluate", str(path)])
     assert r.exit_code == 1 and "has no orientation topic with a /truth/<segment>/orientation twin" in r.stderr
     assert not (tmp_path / "o.mcap").exists()
 
 
-def test_fuse_rejects_stamps_going_back(tmp_path, runner, cli):
+def _imu_with_stamps(path, t):
     from armtrack.formats.mcap.writer import McapWriter
 
-    t = np.arange(200, dtype=np.int64) * 10_000_000
-    t[50], t[51] = t[51], t[50]
-    p = tmp_path / "back.mcap"
-    with open(p, "wb") as f:
+    rng = np.random.default_rng(5)
+    with open(path, "wb") as f:
         w = McapWriter(f)
         w.write_topic("/forearm/imu", "sensor_msgs/msg/Imu",
-                      {"t": t, "linear_acceleration": np.tile([0, 0, 9.81], (200, 1))}, frame_id="forearm",
+                      {"t": t, "angular_velocity": rng.normal(0, 0.01, (len(t), 3)),
+                       "linear_acceleration": np.tile([0, 0, 9.81], (len(t), 1))}, frame_id="forearm",
                       log_time=np.sort(t))
         w.finish()
-    r = runner.invoke(cli, ["fuse", str(p), "-o", str(tmp_path / "o.mcap")])
+
+
+def test_fuse_sorts_stamps_slightly_out_of_order_and_logs_it(tmp_path, runner, cli):
+    t = np.arange(200, dtype=np.int64) * 10_000_000
+    t[50], t[51] = t[51], t[50]
+    _imu_with_stamps(tmp_path / "swapped.mcap", t)
+    r = runner.invoke(cli, ["fuse", str(tmp_path / "swapped.mcap"), "-o", str(tmp_path / "o.mcap")])
+    assert r.exit_code == 0, r.stderr
+    rec = read_mcap(tmp_path / "o.mcap", ["/forearm/orientation", "/armtrack/log"])
+    assert (np.diff(rec.topic("/forearm/orientation").t) > 0).all() and len(rec.topic("/forearm/orientation")) == 200
+    log = rec.topic("/armtrack/log")
+    assert len(log) == 1
+    assert log.strings["msg"] == "/forearm/imu: 2 samples arrived out of order and were put in time order"
+
+
+def test_fuse_rejects_a_clock_that_jumped_back(tmp_path, runner, cli):
+    t = np.arange(200, dtype=np.int64) * 10_000_000
+    t[120:] -= 1_000_000_000  # the clock jumped back 1 s at sample 120
+    _imu_with_stamps(tmp_path / "back.mcap", t)
+    r = runner.invoke(cli, ["fuse", str(tmp_path / "back.mcap"), "-o", str(tmp_path / "o.mcap")])
     assert r.exit_code == 1
-    assert r.stderr == ("Error: /forearm/imu: 1 stamps go back in time and 0 repeat; fix the recording's "
-                        "clock (armtrack info shows where) before fusing\n")
+    assert r.stderr == ("Error: /forearm/imu: stamp 120 (0.200000 s) goes back 0.990000 s, further than reordering "
+                        "a few samples can explain (a clock that jumped back); fix the recording's clock before "
+                        "using it\n")
+    assert not (tmp_path / "o.mcap").exists()
 
 
 def test_copy_through_is_exact_and_valid(simulated, runner, cli):

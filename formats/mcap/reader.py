@@ -106,6 +106,9 @@ class Recording:
     sha256: str = ""  # of the input bytes, when read with hash_input
     kept_chunks: list | None = None  # KeptChunk per chunk, when read with keep_chunks
     loose_messages: bool = False  # messages outside chunks (a file written without chunking)
+    bag: object = None  # formats.bag.BagInfo, when the recording is a ROS 2 bag
+    segments: dict = field(default_factory=dict)  # pipeline.segments.SegmentTopics by segment, once mapped
+    notes: list[str] = field(default_factory=list)  # what reading it repaired (for /armtrack/log)
 
     def topic(self, name: str) -> TopicData:
         if name not in self.topics:
@@ -255,6 +258,7 @@ def read_mcap(
     allow_truncated: bool = False,
     hash_input: bool = False,
     keep_chunks: bool = False,
+    types: Iterable[str] = (),
 ) -> Recording:
     """Read an MCAP file (path, ``-`` for stdin, or binary stream) in one pass.
 
@@ -270,16 +274,19 @@ def read_mcap(
     hash_input: compute the SHA-256 of the bytes read (``Recording.sha256``), for provenance.
     keep_chunks: keep every chunk's compressed bytes and message index
         (``Recording.kept_chunks``), so a writer can copy them without re-encoding.
+    types: message types (``sensor_msgs/msg/Imu``) whose topics are decoded too, whatever
+        their names (a bag's sensors, before they are mapped to segments).
     """
     f, name, seekable = _open(source)
     try:
-        return _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash_input, keep_chunks)
+        return _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash_input, keep_chunks,
+                     {normalize_type_name(t) for t in types})
     finally:
         if isinstance(source, (str, os.PathLike)) and str(source) != STDIO:
             f.close()
 
 
-def _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash_input, keep_chunks):
+def _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash_input, keep_chunks, types):
     counts = _summary_counts(f) if seekable else None
     hasher = hashlib.sha256() if hash_input else None
     stream = _RecordStream(f, name, hasher)
@@ -327,7 +334,7 @@ def _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash
         ch = Channel(cid, topic, enc, schemas.get(sid), meta)
         by_id[cid] = ch
         rec.channels[topic] = ch
-        if decode_topic(topic):
+        if decode_topic(topic) or (types and ch.schema and normalize_type_name(ch.schema.name) in types):
             decoders[cid] = TopicDecoder(topic, ch.schema.name if ch.schema else "", _defs_for(ch),
                                          (counts or {}).get(cid))
         if want_raw is True or (want_raw and topic in want_raw):

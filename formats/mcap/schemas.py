@@ -51,6 +51,16 @@ DEFINITIONS: dict[str, str] = {
         "string[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n"
     ),
     "tf2_msgs/msg/TFMessage": "geometry_msgs/TransformStamped[] transforms\n",
+    # references that motion capture publishes (armtrack evaluate --truth), as in ROS 2 Humble
+    "geometry_msgs/msg/PoseStamped": "std_msgs/Header header\nPose pose\n",
+    "geometry_msgs/msg/PoseWithCovariance": "Pose pose\nfloat64[36] covariance\n",
+    "geometry_msgs/msg/PoseWithCovarianceStamped": "std_msgs/Header header\nPoseWithCovariance pose\n",
+    "geometry_msgs/msg/Twist": "Vector3 linear\nVector3 angular\n",
+    "geometry_msgs/msg/TwistWithCovariance": "Twist twist\nfloat64[36] covariance\n",
+    "nav_msgs/msg/Odometry": (
+        "std_msgs/Header header\nstring child_frame_id\n"
+        "geometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist\n"
+    ),
     # visualization_msgs/Marker as in ROS 2 Humble and later (the arm as a line strip in Foxglove)
     "builtin_interfaces/msg/Duration": "int32 sec\nuint32 nanosec\n",
     "geometry_msgs/msg/Pose": "Point position\nQuaternion orientation\n",

@@ -131,19 +131,16 @@ class TopicDecoder:
         ok = layout.decode_checked(buf, starts[local], self._target, self._base + local, self.scratch,
                                    local, tuple(self.constant), convert_stamps=False)
         bad = np.union1d(np.flatnonzero(~fit), local[~ok])
-        self.finish_run(buf, k, starts[bad] - MESSAGE_HEADER, bad)
+        self.finish_run(buf, k, starts[bad], lengths[bad], bad)
 
-    def finish_run(self, buf, k: int, exceptions: np.ndarray, exc_rows: np.ndarray) -> None:
-        """After the kernel: decode the exceptions, fix stamps, re-check constants."""
+    def finish_run(self, buf, k: int, exc_starts: np.ndarray, exc_lengths: np.ndarray, exc_rows: np.ndarray) -> None:
+        """After the kernel: decode the exceptions (payload starts and lengths), fix stamps,
+        re-check constants."""
         rows_final = self._base + np.arange(k, dtype=np.int64)
         ids = None
-        if len(exceptions):
+        if len(exc_rows):
             ids = np.full(k, self.current, np.int32)
-            for pos, i in zip(exceptions.tolist(), exc_rows.tolist()):
-                length = int.from_bytes(bytes(buf[pos - 8 : pos]), "little") - MESSAGE_HEADER
-                start = pos + MESSAGE_HEADER
-                if length < 0:
-                    raise CorruptFileError(f"topic {self.topic}: a message record is shorter than its header")
+            for start, length, i in zip(exc_starts.tolist(), exc_lengths.tolist(), exc_rows.tolist()):
                 lid = self.layout_for(buf[start : start + length].tobytes())
                 ok = self.layouts[lid].decode_checked(
                     buf, np.array([start], np.int64), self._target, np.array([self._base + i], np.int64),

@@ -19,7 +19,8 @@ from armtrack.errors import ArmtrackError
 from armtrack.quaternion import quaternion_interpolate
 from armtrack.metrics import observation_tilt_error
 from armtrack.pipeline.evaluate import Evaluation, evaluate_recording
-from armtrack.formats.mcap.reader import read_mcap
+from armtrack.pipeline.stage_io import read_input
+from armtrack.pipeline.truth import TruthAlignment, align_truth, alignment_dict, parse_truth_options, truth_topics
 
 G = 9.80665
 
@@ -39,6 +40,9 @@ class SegmentSeries:
     uncompensated: np.ndarray | None
     truth: np.ndarray | None
     mode: str
+    device: np.ndarray | None = None  # the device's own fusion (its Imu messages' orientation), q (n, 4)
+    # a --truth reference aligned to each estimate on its own ("uncompensated", "device"), q (n, 4)
+    references: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -51,6 +55,7 @@ class ReportData:
     raw: dict = field(default_factory=dict)  # per segment: raw IMU and mag, for the calibration figure
     provenance: list[dict] = field(default_factory=list)
     summary: dict = field(default_factory=dict)
+    alignments: list[TruthAlignment] = field(default_factory=list)  # a --truth reference's
 
 
 def _peak_rms(x: np.ndarray) -> tuple[float, float]:
@@ -58,8 +63,24 @@ def _peak_rms(x: np.ndarray) -> tuple[float, float]:
     return (float(np.abs(x).max()), float(np.sqrt(np.mean(x**2)))) if len(x) else (float("nan"), float("nan"))
 
 
-def read_report_data(source) -> ReportData:
-    rec = read_mcap(source, None)
+def _reported(topic: str) -> bool:
+    """What the report reads: every armtrack topic (not the other topics of a bag: no /tf)."""
+    parts = topic.strip("/").split("/")
+    return topic.startswith(("/truth/", "/arm/")) or (len(parts) >= 2 and parts[1] in (
+        "imu", "mag", "fusion", "orientation"))
+
+
+def read_report_data(source, truth=(), segment_map=()) -> ReportData:
+    """The report's series and summary from ``source``.
+
+    truth: ``--truth`` values, a motion-capture reference per segment (:mod:`armtrack.pipeline.truth`);
+    segment_map: ``--segment`` values (:mod:`armtrack.pipeline.segments`).
+    """
+    truth_map = parse_truth_options(truth)
+    decoded, raw = truth_topics(truth_map)
+    rec = read_input(source, lambda t: _reported(t) or t in decoded, segment_map, required=bool(truth_map),
+                     raw=sorted(raw))
+    alignments, references = align_truth(rec, truth_map) if truth_map else ([], {})
     segments = sorted(t.split("/")[1] for t in rec.topics if t.count("/") == 2 and t.endswith("/fusion"))
     if not segments:
         raise ArmtrackError(f"{rec.source} has no /<segment>/fusion topic: run armtrack fuse on it first "
@@ -67,7 +88,7 @@ def read_report_data(source) -> ReportData:
     cal = None
     if rec.attachment("calibration.json") is not None:
         cal = validate_calibration(json.loads(rec.attachment("calibration.json").data), "calibration.json")
-    data = ReportData(rec.source, {}, None, None, cal)
+    data = ReportData(rec.source, {}, None, None, cal, alignments=alignments)
     data.provenance = [dict(values) for name, values in rec.metadata if name == "armtrack.provenance"]
     t0 = min(rec.topic(f"/{s}/fusion").t[0] for s in segments)
     for seg in segments:
@@ -99,7 +120,11 @@ def read_report_data(source) -> ReportData:
             fusion["specific_force"] if "specific_force" in fusion.columns else None, comp, mag,
             quats(f"/{seg}/orientation"), quats(f"/{seg}/orientation/uncompensated"),
             quats(f"/truth/{seg}/orientation"),
-            "compensated" if comp is not None else "without compensation")
+            "compensated" if comp is not None else "without compensation",
+            quats(f"/{seg}/orientation/device"),
+            {key: quaternion_interpolate(t_ns, references[topic].t, references[topic]["quaternion"])
+             for key, topic in (("uncompensated", f"/{seg}/orientation/uncompensated"),
+                                ("device", f"/{seg}/orientation/device")) if topic in references})
         imu_name = f"/{seg}/imu"
         if imu_name in rec.topics:
             imu = rec.topic(imu_name)
@@ -107,7 +132,8 @@ def read_report_data(source) -> ReportData:
                              "acc": imu["linear_acceleration"],
                              "mag": rec.topic(f"/{seg}/mag")["magnetic_field"] if f"/{seg}/mag" in rec.topics else None}
     try:
-        data.evaluation = evaluate_recording(rec) if any(s.truth is not None for s in data.segments.values()) else None
+        data.evaluation = (evaluate_recording(rec, references)
+                           if any(s.truth is not None for s in data.segments.values()) else None)
     except ArmtrackError:
         data.evaluation = None
     if "/arm/wrist" in rec.topics:
@@ -156,7 +182,12 @@ def summarize(data: ReportData) -> dict:
                 elif topic == f"/{seg}/orientation/uncompensated":
                     row["orientation_uncompensated_rmse_deg"] = e.total_rmse_deg
                     row["orientation_uncompensated_peak_deg"] = e.total_peak_deg
+                elif topic == f"/{seg}/orientation/device":
+                    row["orientation_device_rmse_deg"] = e.total_rmse_deg
+                    row["orientation_device_peak_deg"] = e.total_peak_deg
         out["segments"][seg] = row
+    if data.alignments:
+        out["alignment"] = {ta.estimate: alignment_dict(ta) for ta in data.alignments}
     if data.evaluation is not None:
         out["positions"] = {t: {"rmse_cm": e.rmse_m * 100, "peak_cm": e.peak_m * 100} for t, e in data.evaluation.positions}
         out["joints"] = {j: {"rmse_deg": e.rmse_deg, "peak_deg": e.peak_deg} for j, e in data.evaluation.joints}

@@ -83,8 +83,8 @@ def attitude_figure(s: SegmentSeries) -> bytes:
     fig, axes = plt.subplots(3, 1, figsize=(9, 6.5), sharex=True)
     for i, name in enumerate(("course", "pitch", "roll")):
         for label, values, color in series:
-            axes[i].plot(s.t_s[k], np.degrees(values[:, i]), lw=0.7 if color != "black" else 1.0, color=color,
-                         label=label, ls="-" if color != "black" else "--")
+            axes[i].plot(*broken_at_wraps(s.t_s[k], np.degrees(values[:, i])), lw=0.7 if color != "black" else 1.0,
+                         color=color, label=label, ls="-" if color != "black" else "--")
         axes[i].set_ylabel(f"{name} (deg)")
         axes[i].grid(alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
@@ -94,11 +94,20 @@ def attitude_figure(s: SegmentSeries) -> bytes:
     return _png(fig)
 
 
+def broken_at_wraps(t: np.ndarray, deg: np.ndarray, limit: float = 180.0) -> tuple[np.ndarray, np.ndarray]:
+    """An angle's curve with a gap (NaN) where it wraps from +limit to -limit, so that the plot
+    draws no line across the whole axis at each wrap."""
+    jumps = np.flatnonzero(np.abs(np.diff(deg)) > limit) + 1
+    return np.insert(np.asarray(t, float), jumps, np.nan), np.insert(np.asarray(deg, float), jumps, np.nan)
+
+
 def orientation_error_figure(s: SegmentSeries) -> bytes:
     k = _thin(len(s.t_s))
-    curves = [(label, np.degrees(orientation_error(q[k], s.truth[k])[0]), color)
-              for label, q, color in (("compensated" if s.compensated is not None else "fused", s.fused, "tab:blue"),
-                                      ("uncompensated", s.uncompensated, "tab:red")) if q is not None]
+    curves = [(label, np.degrees(orientation_error(q[k], s.references.get(key, s.truth)[k])[0]), color)
+              for key, label, q, color in (
+                  ("fused", "compensated" if s.compensated is not None else "fused", s.fused, "tab:blue"),
+                  ("uncompensated", "uncompensated", s.uncompensated, "tab:red"),
+                  ("device", "the device's own fusion", s.device, "tab:gray")) if q is not None]
     return _time_figure(s.t_s[k], curves, "deg", "orientation error (deg)", f"{s.name}: fused orientation against the truth")
 
 

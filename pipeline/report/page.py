@@ -60,6 +60,22 @@ def report_page(data: ReportData, figures: dict[str, bytes]) -> str:
         for joint, r in s.get("joints", {}).items():
             parts.append(f"<tr><td>{joint} (deg)</td><td>{_fmt(r['rmse_deg'])}</td><td>{_fmt(r['peak_deg'])}</td></tr>")
         parts.append("</table>")
+    if s.get("alignment"):
+        parts.append("<h2>Reference alignment</h2><p>The motion-capture reference was put on the IMU's clock and in "
+                     "each estimate's frames first: the time offset and the marker body's rotation from the angular "
+                     "rates, the world rotation from each estimate's mean (its constant error is removed with it).</p>"
+                     "<table><tr><th>estimate</th><th>reference</th><th>time offset (ms)</th>"
+                     "<th>sensor from marker (deg)</th><th>mocap world from estimate's (deg)</th>"
+                     "<th>spread (deg rms)</th><th>RMSE against it (deg)</th><th>problems</th></tr>")
+        rmse = {t: e.total_rmse_deg for t, e in (data.evaluation.rows if data.evaluation else [])}
+        for topic, a in s["alignment"].items():
+            flags = "" if a["offset_determined"] and a["body_determined"] and a["world_determined"] else " (NOT DETERMINED)"
+            parts.append(f"<tr><td>{html.escape(topic)}</td><td><code>{html.escape(a['reference'])}</code></td>"
+                         f"<td>{a['offset_ms']:+.2f}</td><td>{a['sensor_from_marker_deg']:.2f}</td>"
+                         f"<td>{a['mocap_from_world_deg']:.2f}</td><td>{_fmt(a['world_spread_deg'])}</td>"
+                         f"<td>{_fmt(rmse.get(topic))}</td>"
+                         f"<td>{html.escape('; '.join(a['problems'])) + flags or '-'}</td></tr>")
+        parts.append("</table>")
     if data.calibration is not None:
         parts.append("<h2>Calibration</h2><table><tr><th>segment</th><th>sensor</th><th>quality</th></tr>")
         for seg, block in data.calibration["segments"].items():

@@ -58,9 +58,12 @@ def _replace_directory(tmp: str, target: str) -> None:
     os.replace(tmp, target)
 
 
-def report_file(source, directory: str, pdf: bool = False) -> ReportResult:
-    """Write the report of ``source`` (a fused or kinematics file) into ``directory``."""
-    data = read_report_data(source)
+def report_file(source, directory: str, pdf: bool = False, truth=(), segment_map=()) -> ReportResult:
+    """Write the report of ``source`` (a fused or kinematics file) into ``directory``.
+
+    truth, segment_map: ``--truth`` and ``--segment`` values, as :func:`read_report_data` takes them.
+    """
+    data = read_report_data(source, truth, segment_map)
     figures = all_figures(data)
     target = os.path.abspath(directory)
     parent = os.path.dirname(target)

@@ -1,0 +1,18 @@
+"""Options that several stages share, defined once so that they read the same everywhere."""
+
+import click
+
+#: one recording: an MCAP file, - for stdin, or a ROS 2 bag (a folder, or a .db3 file)
+RECORDING = click.Path(allow_dash=True)
+
+segment_option = click.option(
+    "--segment", "segment_map", multiple=True, metavar="NAME=IMU_TOPIC[,MAG_TOPIC]",
+    help="Which topics are a segment's sensors, e.g. upper_arm=/imu1/data_raw,/imu1/mag (repeat per "
+         "segment; NAME=IMU_TOPIC, for none). Default: armtrack's own names, the mapping an earlier stage "
+         "used, or each Imu topic with the MagneticField topic of its namespace.")
+
+truth_option = click.option(
+    "--truth", multiple=True, metavar="SEGMENT=TOPIC",
+    help="A motion-capture reference for a segment: PoseStamped, TransformStamped, QuaternionStamped or "
+         "Odometry, e.g. imu=/mocap/imu_pose, or from /tf by child frame, imu=/tf:imu_body (repeatable). "
+         "Its time offset and frame rotations are estimated from the data.")
