@@ -35,7 +35,7 @@ from armtrack.formats.mcap.salvage import Salvaged, close_after_fault
 from armtrack.formats.mcap.schemas import no_orientation_covariance
 from armtrack.formats.wire.binary import FLAG_MAG_FRESH, FrameParser, Frames
 from armtrack.formats.wire.csv_lines import LineParser
-from armtrack.formats.mcap.writer import McapWriter, Written
+from armtrack.formats.mcap.writer import McapWriter, WriterSettings, Written
 
 READ_SIZE = 1 << 16
 #: gaps logged one by one; beyond, one summary line
@@ -173,7 +173,8 @@ class CaptureWriter:
                     raise self._stopped(e, path) from None
                 self.parts.append(path)
                 self._name = name
-            self.w = McapWriter(self._file)
+            # interleaved chunks: a file cut short by a fault keeps whole stretches of every sensor
+            self.w = McapWriter(self._file, WriterSettings(group_topics=False))
             self._part_start_t = None
             self._described = False
         return self.w

@@ -116,8 +116,12 @@ def test_undefined_type_in_schema(tmp_path, runner, cli):
 
 
 def test_corrupt_chunk(good, tmp_path, runner, cli):
+    from mcap.reader import make_reader
+
+    with open(good, "rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[1]
     data = bytearray(good.read_bytes())
-    data[len(data) // 3] ^= 0xFF  # inside a compressed chunk
+    data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF  # inside a compressed chunk
     p = tmp_path / "flipped.mcap"
     p.write_bytes(bytes(data))
     line = run_fails(runner, cli, ["info", str(p)], tmp_path, "chunk at byte")

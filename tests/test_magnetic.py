@@ -37,7 +37,19 @@ def test_a_known_magnetometer_delay_is_recovered(delay_ms):
     assert abs(est * 1e3 - delay_ms) < 1.0, est
     causal = magnetic.estimate_delay(t, rec.gyro, mag, causal=True)
     assert causal.shape == t.shape and causal[0] == 0.0  # nothing is known before the first turns
-    assert abs(causal[-1] - est) < 1e-12  # at the end it has seen what the whole-recording estimate saw
+    assert abs(causal[-1] * 1e3 - delay_ms) < 1.0, causal[-1]  # from its first 5000 points
+    # fed in blocks, as fuse feeds it, the estimate is the same to the bit
+    rng = np.random.default_rng(4)
+    cuts = np.sort(rng.choice(np.arange(1, len(t)), 40, replace=False))
+    tracker = magnetic.DelayTracker(float(np.median(np.diff(t))))
+    parts, lo = [], 0
+    for hi in [*cuts.tolist(), len(t)]:
+        a = max(0, lo - magnetic.DELAY_BEFORE)
+        b = min(len(t), hi + magnetic.DELAY_AFTER)
+        parts.append(tracker.delays(rec.gyro[a:b], mag[a:b], a, lo, hi,
+                                    len(t) if b == len(t) and hi == len(t) else hi + magnetic.DELAY_AFTER))
+        lo = hi
+    assert np.array_equal(np.concatenate(parts), causal)
 
 
 def test_undoing_the_delay_restores_the_field():

@@ -8,6 +8,8 @@ backwards).
 - Forward (:func:`estimate_orientation`): causal. Each sample is used with what came before it:
   the magnetometer's delay estimated from the past, the reference field taken from the first
   samples and then learned, disturbances detected as they come, rest from a trailing window.
+  It is :class:`armtrack.fusion.stream.ForwardFilter` fed the whole recording at once, which
+  ``fuse`` feeds block by block, with the same result.
 - Smoothed (``smoother=True``, :func:`smooth_orientation`): offline, with the whole recording
   known. A first forward pass gives the inclination; with it the reference field is the
   recording's mode, the disturbed intervals are found from both ends, and the delay from all
@@ -24,44 +26,15 @@ import numpy as np
 
 from armtrack.errors import ArmtrackError
 from armtrack.fusion import magnetic
+from armtrack.fusion.coefficients import NO_FIELD, coefficients
 from armtrack.fusion.ekf_steps import Coefficients
-from armtrack.fusion.kernel import FLAG_MAG_USED, FLAG_RESET, eskf_forward
+from armtrack.fusion.kernel import FLAG_MAG_USED, FLAG_RESET, eskf_forward, initial_state
+from armtrack.fusion.observation import initial_attitude
+from armtrack.fusion.result import FusionResult, concatenate_results
 from armtrack.fusion.rts import rts_backward
-from armtrack.fusion.settings import DEG, FusionSettings
-from armtrack.quaternion import quaternion_from_matrix
+from armtrack.fusion.settings import DEG, SAMPLING, FusionSettings
+from armtrack.fusion.stream import REFERENCE_WINDOW_S, ForwardFilter
 
-#: s of the recording's start from which the forward filter takes its reference field
-REFERENCE_WINDOW_S = 2.0
-NO_FIELD = magnetic.FieldReference(1.0, 0.0)
-SAMPLING = ("average", "instant")  # FusionSettings.gyro_sampling
-
-
-@dataclass
-class FusionResult:
-    q: np.ndarray  # (n, 4) q_W<-S, scalar first
-    bias: np.ndarray  # (n, 3) rad/s
-    epsilon: np.ndarray  # (n,) m/s^2: |a| - g of the observation used
-    innovation: np.ndarray  # (n, 3): tilt (2) and heading (rad) residuals, NaN where unused
-    nis: np.ndarray  # (n,)
-    flags: np.ndarray  # (n,) uint8, see kernel.FLAG_*
-    attitude_var: np.ndarray  # (n, 3) rad^2, diagonal of the forward filter's attitude error covariance
-
-
-def initial_attitude(acc: np.ndarray, mag: np.ndarray | None) -> np.ndarray:
-    """q_W<-S from mean specific force (up) and field (north), TRIAD; heading 0 without mag."""
-    up = np.asarray(acc, float).mean(axis=0)
-    up /= np.linalg.norm(up)
-    if mag is not None:
-        m = np.asarray(mag, float).mean(axis=0)
-        east = np.cross(m, up)
-    else:  # no heading information: take the sensor x axis, made horizontal, as east
-        east = np.array([1.0, 0, 0]) - up[0] * up
-        if np.linalg.norm(east) < 1e-6:
-            east = np.array([0.0, 1, 0]) - up[1] * up
-    east /= np.linalg.norm(east)
-    north = np.cross(up, east)
-    # R_W<-S has the world axes, in sensor coordinates, as its rows
-    return quaternion_from_matrix(np.stack([east, north, up]))
 
 
 def estimate_orientation(t_s, gyro, acc, mag=None, *, settings: FusionSettings | None = None,
@@ -79,7 +52,13 @@ def estimate_orientation(t_s, gyro, acc, mag=None, *, settings: FusionSettings |
     if s.gyro_sampling not in SAMPLING:
         raise ArmtrackError(f"gyro_sampling must be one of {', '.join(SAMPLING)}, not {s.gyro_sampling!r}")
     args = (t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, gyro_saturated)
-    run = _smoothed if smoother else _forward_causal
+    if not smoother:  # the forward filter is the stream's, fed everything at once
+        x = _Inputs.of(*args)
+        f = ForwardFilter(s, has_mag=x.mag is not None, acc_world_offset=len(x.acc_world_offset) > 0, q0=q0)
+        head = f.push(x.t, x.gyro, x.acc, x.mag, acc_world_offset=x.acc_world_offset if len(x.acc_world_offset)
+                      else None, acc_ok=x.acc_ok, mag_ok=x.mag_ok, gyro_saturated=x.gyro_sat)
+        return concatenate_results([head, f.finish()])
+    run = _smoothed
     pieces = [(0, len(t_s))] if q0 is not None else _pieces(np.asarray(t_s, float), s.reinit_gap_s)
     if len(pieces) == 1:
         return run(_Inputs.of(*args), s, q0)
@@ -139,26 +118,6 @@ def _pieces(t: np.ndarray, gap_s: float) -> list[tuple[int, int]]:
     return list(zip(cuts, cuts[1:] + [len(t)]))
 
 
-def _coefficients(s: FusionSettings, ref: magnetic.FieldReference, online: bool, dt: float,
-                  smoother: bool = False) -> Coefficients:
-    return Coefficients(
-        gyro_var=s.gyro_noise_density**2, bias_rw_var=s.bias_random_walk**2, scale_var=s.gyro_scale_sigma**2,
-        inv_bias_tau=0.0 if not np.isfinite(s.bias_tau_s) else 1.0 / s.bias_tau_s,
-        sat_rate_var=s.saturated_rate_sigma**2,
-        rest_var=s.gyro_noise_density**2 / dt,  # one sample's white noise
-        rest_window_s=s.rest_window_s, rest_tau=s.rest_window_s / 3, rest_rate=s.rest_rate,
-        rest_rate_spread=max(s.rest_rate_spread, 3 * np.sqrt(3.0 / dt) * s.gyro_noise_density),
-        rest_acc_spread=s.rest_acc_spread,
-        tilt_var=s.tilt_sigma**2, tilt_var_per_eps=s.tilt_sigma_per_eps**2, acc_lp_tau=s.acc_lowpass_tau_s,
-        gravity=s.gravity, heading_var=(s.heading_sigma * (s.smoother_heading_factor if smoother else 1.0)) ** 2,
-        heading_gate=s.heading_gate, heading_gate_s=s.heading_gate_s, field_norm=ref.norm, sin_dip=np.sin(ref.dip), norm_tol=s.field_norm_tol,
-        sin_dip_tol=s.dip_tol_deg * DEG * np.cos(ref.dip), online=online, mag_settle_s=s.mag_settle_s,
-        mag_settle_max_s=s.mag_settle_max_s,
-        ref_tau=s.field_ref_tau_s, new_field_s=s.new_field_s, new_field_turn=s.new_field_turn_deg * DEG,
-        reinit_dt=s.reinit_gap_s, average_samples=s.gyro_sampling == "average",
-    )
-
-
 def _run_kernel(x: _Inputs, mag: np.ndarray | None, mag_ok: np.ndarray | None, delay, c: Coefficients,
                 s: FusionSettings, q0, store) -> tuple[FusionResult, np.ndarray, np.ndarray]:
     """One forward pass: its result, each field sample's norm and dip sine (n, 2), and P (n, 21).
@@ -180,22 +139,15 @@ def _run_kernel(x: _Inputs, mag: np.ndarray | None, mag_ok: np.ndarray | None, d
         p_store = store
     else:
         p_store = np.empty((n if store else 0, 21), np.float32)
+    state = initial_state(np.asarray(q0, float), np.zeros(3), P0, x.gyro[0], x.acc[0], c)
     eskf_forward(x.t, x.gyro, x.acc, mag, np.atleast_1d(np.asarray(delay, float)), x.acc_world_offset, x.acc_ok,
-                 mag_ok, x.gyro_sat, np.asarray(q0, float), np.zeros(3), P0, c,
+                 mag_ok, x.gyro_sat, state, 0, c,
                  out.q, out.bias, out.epsilon, out.innovation, out.nis, out.flags, out.attitude_var, field, p_store)
     return out, field, p_store
 
 
 def _dt(t: np.ndarray) -> float:
     return float(np.median(np.diff(t)))
-
-
-def _forward_causal(x: _Inputs, s: FusionSettings, q0) -> FusionResult:
-    """The forward filter, causal in everything it uses."""
-    if x.mag is None:
-        return _run_kernel(x, None, None, 0.0, _coefficients(s, NO_FIELD, True, _dt(x.t)), s, q0, store=False)[0]
-    delay = s.mag_delay_s if s.mag_delay_s is not None else magnetic.estimate_delay(x.t, x.gyro, x.mag, causal=True)
-    return _forward_online(x, delay, s, q0, store=False)[0]
 
 
 def _forward_online(x: _Inputs, delay, s: FusionSettings, q0, store: bool, smoother: bool = False):
@@ -205,7 +157,7 @@ def _forward_online(x: _Inputs, delay, s: FusionSettings, q0, store: bool, smoot
     ref = magnetic.field_reference(*magnetic.field_of(magnetic.undelay(x.gyro[first], x.mag[first], delay if
                                                                        np.ndim(delay) == 0 else delay[first]),
                                                       x.acc[first]))
-    c = _coefficients(s, ref, True, _dt(x.t), smoother)
+    c = coefficients(s, ref, True, _dt(x.t), smoother)
     return _run_kernel(x, x.mag, x.mag_ok, delay, c, s, q0, store=store) + (c,)
 
 
@@ -219,7 +171,7 @@ def _smoothed(x: _Inputs, s: FusionSettings, q0) -> FusionResult:
     """
     dt = _dt(x.t)
     if x.mag is None:
-        c = _coefficients(s, NO_FIELD, False, dt, smoother=True)
+        c = coefficients(s, NO_FIELD, False, dt, smoother=True)
         fwd, _, p_store = _run_kernel(x, None, None, 0.0, c, s, q0, store=True)
         return _rts(x, fwd, p_store, c)
     delay = s.mag_delay_s if s.mag_delay_s is not None else magnetic.estimate_delay(x.t, x.gyro, x.mag)
@@ -232,7 +184,7 @@ def _smoothed(x: _Inputs, s: FusionSettings, q0) -> FusionResult:
                                    s.field_norm_tol, s.dip_tol_deg * DEG, s.disturbance_band, s.disturbance_margin_s,
                                    s.disturbance_island_s)
     if (bad & ((fwd.flags & FLAG_MAG_USED) > 0)).any():
-        c = _coefficients(s, ref, False, dt, smoother=True)
+        c = coefficients(s, ref, False, dt, smoother=True)
         fwd, _, p_store = _run_kernel(x, x.mag, x.mag_ok & ~bad, delay, c, s, q0, store=p_store)
     return _rts(x, fwd, p_store, c)
 

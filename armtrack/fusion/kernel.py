@@ -87,10 +87,38 @@ def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s
     return False, False, ref_norm, ref_dip, inside_s, cand_norm, cand_dip, cand_s, cand_turn, disturbed_s
 
 
+#: The filter's whole state between two samples, as one float64 vector (:func:`initial_state`),
+#: so that a recording can be filtered in blocks (a stream) exactly as in one pass.
+STATE_Q, STATE_B, STATE_P = 0, 4, 7  # attitude (4), gyro bias (3), covariance (36, row-major)
+STATE_LP = 43  # the specific force's world-frame low-pass (3), and whether it has started (1)
+STATE_REST = 47  # the rest detector's low-passes of rate (3) and specific force (3), the time still (1)
+STATE_GATE = 54  # the heading gate: time held out, catching up (2)
+STATE_FIELD = 56  # the field checker (_field_check): reference norm and dip sine, inside, candidate (4), disturbed
+STATE_SIZE = 64
+
+
+def initial_state(q0, b0, P0, gyro0, acc0, c: Coefficients) -> np.ndarray:
+    """The state before the first sample: attitude q0 (4,), bias b0 (3,), covariance P0 (6, 6);
+    the rest detector starts from the first sample's rate gyro0 and specific force acc0."""
+    x = np.zeros(STATE_SIZE)
+    x[STATE_Q:STATE_Q + 4] = q0
+    x[STATE_B:STATE_B + 3] = b0
+    x[STATE_P:STATE_P + 36] = np.asarray(P0, float).ravel()
+    x[STATE_REST:STATE_REST + 3] = gyro0
+    x[STATE_REST + 3:STATE_REST + 6] = acc0
+    x[STATE_FIELD:STATE_FIELD + 3] = c.field_norm, c.sin_dip, c.mag_settle_s
+    return x
+
+
 @njit(cache=True, nogil=True, error_model="numpy")  # nogil: fuse runs segments, and batches their files, on both cores
-def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok, gyro_sat, q0, b0, P0,
+def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok, gyro_sat, state, k0,
                  c: Coefficients, q_out, b_out, eps_out, innov_out, nis_out, flags_out, var_out, field_out, p_store):
-    """Run the filter over n samples at times t (n,) s.
+    """Run the filter over samples k0..n-1 at times t (n,) s, from ``state`` (STATE_SIZE,), which
+    it leaves as it is after the last sample.
+
+    A first block starts at k0 = 0 from :func:`initial_state`; a later one repeats the two
+    samples before it (k0 = 2), whose times, rates and saturation the first step's rotation
+    increment needs; outputs are written from row k0.
 
     gyro (n, 3) rad/s; acc (n, 3) m/s^2 specific force (already lever-arm compensated in the
     sensor frame where that is possible); acc_world_offset (n, 3) or (0, 3) m/s^2, a world-frame
@@ -114,23 +142,25 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
     store = p_store.shape[0] == n
     keep_field = field_out.shape[0] == n
     offset = acc_world_offset.shape[0] == n
-    qw, qx, qy, qz = q0[0], q0[1], q0[2], q0[3]
-    bx, by, bz = b0[0], b0[1], b0[2]
-    P = P0.copy()
+    qw, qx, qy, qz = state[STATE_Q], state[STATE_Q + 1], state[STATE_Q + 2], state[STATE_Q + 3]
+    bx, by, bz = state[STATE_B], state[STATE_B + 1], state[STATE_B + 2]
+    P = state[STATE_P:STATE_P + 36].copy().reshape(6, 6)
     dx = np.zeros(6)
     ph = np.empty(6)
     kg = np.empty(6)
     T = np.empty((6, 6))
-    lx = ly = lz = 0.0  # the low-passed specific force in the world frame (acc_lp_tau > 0)
-    lp_ready = False
-    wr = gyro[0].copy()  # the rest detector's low-passes
-    ar = acc[0].copy()
-    still_s = 0.0
-    gated_s = 0.0  # how long the heading gate has held the field out
-    catching_up = False  # the gate gave up holding out: the heading follows the field
-    ref_norm, ref_dip = c.field_norm, c.sin_dip  # the field checker's state (_field_check)
-    inside_s, cand_norm, cand_dip, cand_s, cand_turn, disturbed_s = c.mag_settle_s, 0.0, 0.0, 0.0, 0.0, 0.0
-    for k in range(n):
+    # the low-passed specific force in the world frame (acc_lp_tau > 0)
+    lx, ly, lz = state[STATE_LP], state[STATE_LP + 1], state[STATE_LP + 2]
+    lp_ready = state[STATE_LP + 3] != 0.0
+    wr = state[STATE_REST:STATE_REST + 3].copy()  # the rest detector's low-passes
+    ar = state[STATE_REST + 3:STATE_REST + 6].copy()
+    still_s = state[STATE_REST + 6]
+    gated_s = state[STATE_GATE]  # how long the heading gate has held the field out
+    catching_up = state[STATE_GATE + 1] != 0.0  # the gate gave up holding out: the heading follows the field
+    ref_norm, ref_dip = state[STATE_FIELD], state[STATE_FIELD + 1]  # the field checker's state (_field_check)
+    inside_s, cand_norm, cand_dip = state[STATE_FIELD + 2], state[STATE_FIELD + 3], state[STATE_FIELD + 4]
+    cand_s, cand_turn, disturbed_s = state[STATE_FIELD + 5], state[STATE_FIELD + 6], state[STATE_FIELD + 7]
+    for k in range(k0, n):
         flags = 0
         step = 0.0
         if k > 0:
@@ -280,3 +310,19 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
                 for j in range(i, 6):
                     p_store[k, m_] = P[i, j]
                     m_ += 1
+    state[STATE_Q], state[STATE_Q + 1], state[STATE_Q + 2], state[STATE_Q + 3] = qw, qx, qy, qz
+    state[STATE_B], state[STATE_B + 1], state[STATE_B + 2] = bx, by, bz
+    for i in range(6):
+        for j in range(6):
+            state[STATE_P + 6 * i + j] = P[i, j]
+    state[STATE_LP], state[STATE_LP + 1], state[STATE_LP + 2] = lx, ly, lz
+    state[STATE_LP + 3] = 1.0 if lp_ready else 0.0
+    for i in range(3):
+        state[STATE_REST + i] = wr[i]
+        state[STATE_REST + 3 + i] = ar[i]
+    state[STATE_REST + 6] = still_s
+    state[STATE_GATE] = gated_s
+    state[STATE_GATE + 1] = 1.0 if catching_up else 0.0
+    state[STATE_FIELD], state[STATE_FIELD + 1], state[STATE_FIELD + 2] = ref_norm, ref_dip, inside_s
+    state[STATE_FIELD + 3], state[STATE_FIELD + 4], state[STATE_FIELD + 5] = cand_norm, cand_dip, cand_s
+    state[STATE_FIELD + 6], state[STATE_FIELD + 7] = cand_turn, disturbed_s

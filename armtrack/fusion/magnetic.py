@@ -22,10 +22,17 @@ from dataclasses import dataclass
 import numpy as np
 
 #: the delays tried, in samples, the least turn rate (rad/s) of a sample that informs them, and
-#: the most samples used (evenly spread over those that turn)
+#: the most samples used (offline: evenly spread over those that turn; causal: every
+#: DELAY_STRIDE-th of them, from the start), and the fewest that give an estimate
 DELAY_RANGE = (-2, 12)
 DELAY_MIN_RATE = 0.5
 DELAY_POINTS = 5000
+DELAY_STRIDE = 3
+DELAY_MIN_POINTS = 200
+LAGS = np.arange(DELAY_RANGE[0], DELAY_RANGE[1] + 1)
+#: a point needs the samples from DELAY_BEFORE before it to DELAY_AFTER after it (5-sample means at every lag)
+DELAY_BEFORE = DELAY_RANGE[1] + 2
+DELAY_AFTER = 2 - DELAY_RANGE[0]
 
 
 @dataclass(frozen=True)
@@ -42,41 +49,109 @@ def estimate_delay(t_s: np.ndarray, gyro: np.ndarray, mag: np.ndarray, causal: b
     The residual of dm/dt + w(t - lag) x m is summed per trial lag over the samples that turn
     faster than :data:`DELAY_MIN_RATE` (a robust, clipped square; at most
     :data:`DELAY_POINTS` of them, evenly spread); the best lag, refined by a parabola, is the
-    delay. ``causal``: an estimate per sample, from the samples before it (n,).
+    delay. ``causal``: an estimate per sample, from the samples before it (n,), as
+    :class:`DelayTracker` gives it.
     """
     t = np.asarray(t_s, float)
     n = len(t)
-    zero = np.zeros(n) if causal else 0.0
-    lo, hi = -DELAY_RANGE[0] + 2, n - DELAY_RANGE[1] - 2  # the samples every lag can use
-    if hi - lo < 200:
-        return zero
+    if causal:
+        if n < 2:
+            return np.zeros(n)
+        tracker = DelayTracker(float(np.median(np.diff(t))))
+        return tracker.delays(np.asarray(gyro, float), np.asarray(mag, float), 0, 0, n, n)
+    lo, hi = DELAY_BEFORE, n - DELAY_AFTER  # the samples every lag can use
+    if hi - lo < DELAY_MIN_POINTS:
+        return 0.0
     dt = float(np.median(np.diff(t)))
     w = np.asarray(gyro, float)
     m = np.asarray(mag, float)
     rows = lo + np.flatnonzero(np.linalg.norm(w[lo:hi], axis=1) > DELAY_MIN_RATE)
-    if len(rows) < 200:
-        return zero
+    if len(rows) < DELAY_MIN_POINTS:
+        return 0.0
     rows = rows[np.linspace(0, len(rows) - 1, min(len(rows), DELAY_POINTS)).astype(np.int64)]
-    lags = np.arange(DELAY_RANGE[0], DELAY_RANGE[1] + 1)
-    # centred 5-sample means and slopes, at the points (and the lags' rows) only
-    near = (rows[:, None] - lags[None, :]).ravel()
-    w5 = (w[near - 2] + w[near - 1] + w[near] + w[near + 1] + w[near + 2]).reshape(len(rows), len(lags), 3) / 5
+    residual = _residuals(w, m, rows, dt)
+    # robust: squares clipped at 3 typical residuals (a disturbance or a glitch weighs no more)
+    r = residual / np.median(residual)
+    cost = np.minimum(r * r, 9.0)
+    return float(_refine(cost.sum(axis=1)[:, None], LAGS)[0]) * dt
+
+
+def _residuals(w: np.ndarray, m: np.ndarray, rows: np.ndarray, dt: float) -> np.ndarray:
+    """|dm/dt + w(t - lag) x m| (lags, points), with centred 5-sample means and slopes, at the
+    points' rows of w and m (indices into them)."""
+    near = (rows[:, None] - LAGS[None, :]).ravel()
+    w5 = (w[near - 2] + w[near - 1] + w[near] + w[near + 1] + w[near + 2]).reshape(len(rows), len(LAGS), 3) / 5
     ms = (m[rows - 2] + m[rows - 1] + m[rows] + m[rows + 1] + m[rows + 2]) / 5
     dm = (m[rows + 2] + m[rows + 1] - m[rows - 1] - m[rows - 2]) / (6.0 * dt)  # slope of the 5 samples
     # dm + w(t - lag) x m, for every point and lag at once
     cx = dm[:, None, 0] + w5[..., 1] * ms[:, None, 2] - w5[..., 2] * ms[:, None, 1]
     cy = dm[:, None, 1] + w5[..., 2] * ms[:, None, 0] - w5[..., 0] * ms[:, None, 2]
     cz = dm[:, None, 2] + w5[..., 0] * ms[:, None, 1] - w5[..., 1] * ms[:, None, 0]
-    residual = np.sqrt(cx * cx + cy * cy + cz * cz).T  # (lags, points)
-    # robust: squares clipped at 3 typical residuals (a disturbance or a glitch weighs no more)
-    r = residual / np.median(residual)
-    cost = np.minimum(r * r, 9.0)
-    if not causal:
-        return float(_refine(cost.sum(axis=1)[:, None], lags)[0]) * dt
-    total = np.cumsum(cost, axis=1)  # the estimate from the points up to each
-    best = np.where(np.arange(1, len(rows) + 1) >= 200, _refine(total, lags) * dt, 0.0)
-    # each sample gets the estimate of the last point at or before it
-    return np.repeat(np.r_[0.0, best], np.diff(np.r_[0, rows, n]))
+    return np.sqrt(cx * cx + cy * cy + cz * cz).T
+
+
+class DelayTracker:
+    """The causal estimate of the magnetometer's delay, s, fed in blocks of a recording.
+
+    Its points are every :data:`DELAY_STRIDE`-th sample that turns faster than
+    :data:`DELAY_MIN_RATE`, from the start, up to :data:`DELAY_POINTS`; each point's residuals
+    over the lags are scaled by their median over the first :data:`DELAY_MIN_POINTS` points and
+    clipped, and the estimate after a point is the best lag of the clipped squares summed so far
+    (0 before DELAY_MIN_POINTS points). A sample takes the estimate after the last point at or
+    before it. A point needs :data:`DELAY_AFTER` samples after it: so does the caller, before it
+    asks for a sample's delay. Blocks give what one pass over the whole gives, to the bit.
+    """
+
+    def __init__(self, dt: float):
+        self.dt = dt
+        self.turning = 0  # samples seen that turn, at rows a point may use
+        self.points = 0
+        self.scale: float | None = None
+        self.early: list[np.ndarray] = []  # the residuals of the points before the scale is known
+        self.total = np.zeros(len(LAGS))  # the clipped squares summed over the points so far
+        self.current = 0.0  # the estimate after the last point
+
+    def delays(self, w: np.ndarray, m: np.ndarray, offset: int, s0: int, s1: int, end: int) -> np.ndarray:
+        """The delays (s) of samples s0..s1-1 of the recording, from w and m (its rates and field),
+        which hold samples offset..offset+len(w)-1: at least DELAY_BEFORE before s0 where
+        there are, and DELAY_AFTER after s1 (unless the recording ends at ``end`` first)."""
+        out = np.full(s1 - s0, self.current)
+        if self.points >= DELAY_POINTS or s1 <= s0:
+            return out
+        rows = np.arange(max(s0, DELAY_BEFORE), min(s1, end - DELAY_AFTER))
+        rows = rows[np.linalg.norm(w[rows - offset], axis=1) > DELAY_MIN_RATE] if len(rows) else rows
+        taken = (self.turning + np.arange(len(rows))) % DELAY_STRIDE == 0
+        self.turning += len(rows)
+        rows = rows[taken][: DELAY_POINTS - self.points]
+        if not len(rows):
+            return out
+        residual = _residuals(w, m, rows - offset, self.dt)  # (lags, k)
+        estimates = np.zeros(len(rows))
+        if self.scale is None:
+            self.early.append(residual)
+            have = sum(r.shape[1] for r in self.early)
+            if have < DELAY_MIN_POINTS:
+                self.points += len(rows)
+                return out  # no estimate before DELAY_MIN_POINTS points: 0
+            allr = np.concatenate(self.early, axis=1)
+            self.scale = float(np.median(allr[:, :DELAY_MIN_POINTS]))
+            self.early = []
+            before = self.points
+            residual, first = allr, before - (allr.shape[1] - len(rows))
+        else:
+            first = self.points
+        r = residual / self.scale
+        cost = np.minimum(r * r, 9.0)
+        total = np.cumsum(np.concatenate([self.total[:, None], cost], axis=1), axis=1)[:, 1:]
+        index = first + np.arange(cost.shape[1])  # each point's number
+        est = np.where(index + 1 >= DELAY_MIN_POINTS, _refine(total, LAGS) * self.dt, 0.0)
+        self.total = total[:, -1].copy()
+        self.points = first + cost.shape[1]
+        self.current = float(est[-1])
+        estimates = est[-len(rows):]
+        # each sample takes the estimate after the last point at or before it
+        at = np.searchsorted(rows, np.arange(s0, s1), side="right") - 1
+        return np.where(at >= 0, estimates[np.maximum(at, 0)], out)
 
 
 def _refine(cost: np.ndarray, lags: np.ndarray) -> np.ndarray:

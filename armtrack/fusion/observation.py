@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from armtrack.kinematics.joint_angles import chain_angles
-from armtrack.quaternion import matrix_from_quaternion
+from armtrack.quaternion import matrix_from_quaternion, quaternion_from_matrix
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -45,3 +45,20 @@ def course_pitch_roll(r_ws: np.ndarray) -> np.ndarray:
 
 def course_pitch_roll_of_quaternions(q: np.ndarray) -> np.ndarray:
     return course_pitch_roll(matrix_from_quaternion(q))
+
+
+def initial_attitude(acc: np.ndarray, mag: np.ndarray | None) -> np.ndarray:
+    """q_W<-S from mean specific force (up) and field (north), TRIAD; heading 0 without mag."""
+    up = np.asarray(acc, float).mean(axis=0)
+    up /= np.linalg.norm(up)
+    if mag is not None:
+        m = np.asarray(mag, float).mean(axis=0)
+        east = np.cross(m, up)
+    else:  # no heading information: take the sensor x axis, made horizontal, as east
+        east = np.array([1.0, 0, 0]) - up[0] * up
+        if np.linalg.norm(east) < 1e-6:
+            east = np.array([0.0, 1, 0]) - up[1] * up
+    east /= np.linalg.norm(east)
+    north = np.cross(up, east)
+    # R_W<-S has the world axes, in sensor coordinates, as its rows
+    return quaternion_from_matrix(np.stack([east, north, up]))

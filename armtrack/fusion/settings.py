@@ -13,6 +13,10 @@ import numpy as np
 DEG = np.pi / 180.0
 
 
+#: how a gyro sample was made (FusionSettings.gyro_sampling)
+SAMPLING = ("average", "instant")
+
+
 @dataclass(frozen=True)
 class FusionSettings:
     """Tuning of the filter. Units are SI; every figure is per axis.

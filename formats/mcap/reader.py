@@ -35,6 +35,7 @@ from armtrack.formats.errors import (
     UnknownSchemaError,
 )
 from armtrack.formats.mcap.ros2msg import MessageDef, normalize_type_name, parse_schema
+from armtrack.formats.mcap.summary import ChunkRange, ChunkRef, chunk_counts, read_summary
 from armtrack.formats.mcap.topic_data import TopicData
 from armtrack.formats.mcap.topic_decoder import TopicDecoder, decode_messages
 
@@ -178,6 +179,14 @@ class _RecordStream:
             self.hasher.update(data)
         return data
 
+    def skip_to(self, pos: int) -> None:
+        """Go on reading at ``pos`` (a seekable file), hashing what lies between."""
+        if self.hasher is not None and pos > self.pos:
+            self.read_exact(pos - self.pos)
+            return
+        self.f.seek(pos)
+        self.pos = pos
+
     def next_record(self):
         start = self.pos
         head = self.read_exact(9)
@@ -198,34 +207,6 @@ class _RecordStream:
             f"{self.name} is truncated: it ends inside the record at byte {start}. "
             f"Run 'armtrack recover {self.name} -o FIXED.mcap' to keep every complete chunk"
         )
-
-
-def _summary_counts(f: BinaryIO) -> dict[int, int] | None:
-    """Per-channel message counts from the summary's statistics record, if the file has one."""
-    try:
-        f.seek(0, os.SEEK_END)
-        size = f.tell()
-        if size < len(R.MAGIC) * 2 + 29:
-            return None
-        f.seek(size - len(R.MAGIC) - 29)
-        tail = f.read(29 + len(R.MAGIC))
-        if tail[-8:] != R.MAGIC or tail[0] != R.OP_FOOTER:
-            return None
-        summary_start, _, _ = struct.unpack_from("<QQI", tail, 9)
-        if not summary_start or summary_start >= size:
-            return None
-        f.seek(summary_start)
-        summary = f.read(size - summary_start)
-    except OSError:
-        return None
-    finally:
-        f.seek(0)
-    ops, offs, lens, _ = R.index_records(np.frombuffer(summary, np.uint8))
-    for op, o, n in zip(ops, offs, lens):
-        if op == R.OP_STATISTICS:
-            c = R.Cursor(summary, int(o) + 8 + 2 + 4 * 4 + 16)
-            return c.u16_u64_map()
-    return None
 
 
 # --- per-topic decoding ---------------------------------------------------------------------
@@ -278,16 +259,47 @@ def read_mcap(
         their names (a bag's sensors, before they are mapped to segments).
     """
     f, name, seekable = _open(source)
+    is_path = isinstance(source, (str, os.PathLike)) and str(source) != STDIO
+    # a file's hash is taken on another core while the chunks it needs are read (a stage may
+    # read only some of them); a stream's, from the bytes as they pass
+    hashing = _hash_in_background(name) if hash_input and is_path and seekable else None
     try:
-        return _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash_input, keep_chunks,
-                     {normalize_type_name(t) for t in types})
+        rec = _read(f, name, seekable, topics, raw, stamps, require, allow_truncated,
+                    hash_input and hashing is None, keep_chunks, {normalize_type_name(t) for t in types},
+                    name if is_path else None)
+        if hashing is not None:
+            rec.sha256 = hashing.result()
+        return rec
     finally:
-        if isinstance(source, (str, os.PathLike)) and str(source) != STDIO:
+        if is_path:
             f.close()
 
 
-def _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash_input, keep_chunks, types):
-    counts = _summary_counts(f) if seekable else None
+def _hash_in_background(path: str):
+    def digest() -> str:
+        h = hashlib.sha256()
+        try:
+            with open(path, "rb", buffering=0) as g:
+                buf = bytearray(1 << 22)
+                view = memoryview(buf)
+                while n := g.readinto(buf):
+                    h.update(view[:n])  # releases the GIL
+        except OSError as e:
+            raise io_fault(e, path, writing=False) from None
+        return h.hexdigest()
+
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = ThreadPoolExecutor(max_workers=1)
+    future = pool.submit(digest)
+    pool.shutdown(wait=False)
+    return future
+
+
+def _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash_input, keep_chunks, types,
+          path=None):
+    summary = read_summary(f) if seekable and not allow_truncated else None
+    counts = summary.counts if summary is not None else None
     hasher = hashlib.sha256() if hash_input else None
     stream = _RecordStream(f, name, hasher)
     magic = stream.read_exact(len(R.MAGIC))
@@ -400,6 +412,21 @@ def _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash
         if start < len(ops):
             on_messages(buf, offs[start:], lens[start:])
 
+    # With a summary, the schemas and channels are known before the data, and which chunks hold
+    # which channels: chunks of no channel this read wants are stepped over (kept by reference
+    # for a writer to copy), and the kept chunks are referenced rather than held.
+    skip: dict[int, ChunkRef] = {}
+    ranges: dict[int, ChunkRef] = {}
+    if summary is not None and summary.chunks:
+        for content in summary.schemas:
+            on_schema(content)
+        for content in summary.channels:
+            on_channel(content)
+        needed = set(decoders) | set(raw_parts) | set(stamp_parts)
+        skip = {c.start: c for c in summary.chunks if c.index_offsets and not set(c.index_offsets) & needed}
+        if keep_chunks and path is not None and not hash_input:
+            ranges = {c.start: c for c in summary.chunks}
+
     loose: list[bytes] = []
 
     def flush_loose() -> None:
@@ -409,6 +436,13 @@ def _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash
 
     try:
         while True:
+            ref = skip.get(stream.pos) if skip else None
+            if ref is not None:
+                rec.chunk_count += 1
+                if keep_chunks:
+                    rec.kept_chunks.append(_kept_range(f, path, ref) if ranges else _kept_read(stream, ref))
+                stream.skip_to(ref.start + ref.length + ref.index_length)
+                continue
             opcode, content, start = stream.next_record()
             if opcode is None:
                 raise TruncatedFileError(
@@ -442,7 +476,8 @@ def _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash
                         continue
                     rec.chunk_count += 1
                     if keep_chunks:
-                        rec.kept_chunks.append(_kept(content, chunk_index))
+                        rec.kept_chunks.append(_kept_range(f, path, ranges[start]) if start in ranges
+                                               else _kept(content, chunk_index))
                 elif opcode == R.OP_METADATA:
                     c = R.Cursor(content)
                     rec.metadata.append((c.string(), c.string_map()))
@@ -474,6 +509,9 @@ def _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash
                 pass
         rec.sha256 = hasher.hexdigest()
     for cid, ch in by_id.items():
+        if skip and summary.counts is not None and cid not in decoders and cid not in raw_parts \
+                and cid not in stamp_parts:
+            rec.message_counts[ch.topic] = summary.counts.get(cid, 0)  # some of its chunks were not read
         rec.message_counts.setdefault(ch.topic, 0)
     if require:
         for topic in sorted(required):
@@ -491,6 +529,29 @@ def _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash
             st = [p[1] for p in parts]
             rec.stamps[topic] = np.concatenate(st) if st else np.zeros(0, np.int64)
     return rec
+
+
+def _kept_range(f, path: str, ref: ChunkRef) -> ChunkRange:
+    """A chunk kept by reference (its byte range in ``path``); f's position is restored."""
+    pos = f.tell()
+    try:
+        return ChunkRange(path, ref, chunk_counts(f, ref))
+    finally:
+        f.seek(pos)
+
+
+def _kept_read(stream, ref: ChunkRef) -> KeptChunk:
+    """A chunk that is not decoded but must be kept in memory (the input is hashed as it is read)."""
+    stream.skip_to(ref.start)
+    opcode, content, start = stream.next_record()
+    buf = _decompress_chunk(content, stream.name, start)
+    offs, lens, chan, log_time, stop = R.index_messages(buf)
+    if stop != -1:
+        ops, offs, lens, _ = R.index_records(buf)
+        keep = ops == R.OP_MESSAGE
+        offs, lens = offs[keep], lens[keep]
+        chan, _, log_time, _ = R.message_fields(buf, offs)
+    return _kept(content, [(offs - R.RECORD_PREFIX_SIZE, chan, log_time)])
 
 
 def _kept(content: bytes, parts: list) -> KeptChunk:

@@ -1,8 +1,9 @@
 """Writing MCAP files from whole topics.
 
 :class:`McapWriter` collects topics (arrays, encoded once per topic) and writes the file on
-:meth:`McapWriter.finish`: messages of all topics merged in log-time order, in compressed
-chunks, each followed by its message indexes, then metadata, attachments and a full summary
+:meth:`McapWriter.finish`: compressed chunks of one topic each (small topics share one), in
+log-time order within each and in the order of their first message in the file, each chunk
+followed by its message indexes, then metadata, attachments and a full summary
 (schemas, channels, statistics, chunk/attachment/metadata indexes, summary offsets), with
 every CRC filled in. Such files open in Foxglove and PlotJuggler, replay with ``ros2 bag``,
 and pass the mcap library's CRC validation.
@@ -11,7 +12,9 @@ and pass the mcap library's CRC validation.
 from __future__ import annotations
 
 import bisect
+import errno
 import io
+import os
 import re
 import struct
 import zlib
@@ -27,6 +30,7 @@ from armtrack.formats.mcap import records as R
 from armtrack.formats.mcap.blocks import MessageBlock
 from armtrack.formats.mcap.cdr import compile_layout, encode_message
 from armtrack.formats.mcap.schemas import message_defs, schema_text
+from armtrack.formats.mcap.summary import ChunkRange
 from armtrack.formats.mcap.ros2msg import normalize_type_name
 
 COMPRESSIONS = ("zstd", "lz4", "")
@@ -42,11 +46,16 @@ class WriterSettings:
         (files about a quarter smaller) or ``""`` (none).
     zstd_level: zstd compression level; 1 is several times faster than zstd's default 3
         and only a little larger on sensor data.
+    group_topics: each chunk one topic's messages (small topics share one), so that a stage
+        decompresses only the chunks of the topics it reads and copies the others as they are;
+        False: all topics merged in log-time order, every chunk a stretch of time of all of them
+        (a live capture: a file cut short by a fault keeps whole stretches of every sensor).
     """
 
     chunk_size: int = 4 << 20
     compression: str = "lz4"
     zstd_level: int = 1
+    group_topics: bool = True
 
     def __post_init__(self):
         if self.compression not in COMPRESSIONS:
@@ -71,11 +80,55 @@ class _CountingStream:
         self.stream = stream
         self.pos = 0
         self.crc = 0
+        self.crc_known = True
 
     def write(self, b) -> None:
         self.stream.write(b)
         self.pos += len(b)
         self.crc = zlib.crc32(b, self.crc)
+
+    def copy_from(self, fd: int, offset: int, count: int) -> None:
+        """Append ``count`` bytes of the file ``fd`` from ``offset``: in the kernel where it can
+        (copy_file_range into a file, sendfile into a pipe), else through a buffer."""
+        try:
+            out_fd = self.stream.fileno()
+        except (AttributeError, OSError, io.UnsupportedOperation):
+            out_fd = None
+        done = 0
+        if out_fd is not None:
+            self.stream.flush()
+            for copy in (_copy_file_range, _sendfile):
+                try:
+                    while done < count:
+                        n = copy(fd, out_fd, offset + done, count - done)
+                        if n <= 0:
+                            break
+                        done += n
+                    if done == count:
+                        break
+                except OSError as e:
+                    if e.errno not in _NO_KERNEL_COPY or done:
+                        raise
+        while done < count:
+            block = os.pread(fd, min(count - done, 1 << 22), offset + done)
+            if not block:
+                raise OSError(errno.EIO, f"the input ended {count - done} bytes short of a chunk it lists")
+            self.stream.write(block)
+            done += len(block)
+        self.pos += count
+        self.crc_known = False
+
+
+#: errnos that say a kernel copy does not apply to these two files (then a buffer copies them)
+_NO_KERNEL_COPY = {errno.EXDEV, errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP, errno.EBADF, errno.ESPIPE}
+
+
+def _copy_file_range(src: int, dst: int, offset: int, count: int) -> int:
+    return os.copy_file_range(src, dst, min(count, 1 << 30), offset)
+
+
+def _sendfile(src: int, dst: int, offset: int, count: int) -> int:
+    return os.sendfile(dst, src, offset, min(count, 1 << 30))
 
 
 class McapWriter:
@@ -371,7 +424,8 @@ class McapWriter:
                 + R.pack_string(name)
                 + R.pack_string(media_type)
             )
-        out.write(R.record(R.OP_DATA_END, struct.pack("<I", out.crc)))
+        # the data section's CRC is unknown (0) where chunks were copied by the kernel, unseen
+        out.write(R.record(R.OP_DATA_END, struct.pack("<I", out.crc if out.crc_known else 0)))
 
         # The summary: groups of records, then one summary offset per group, then the footer.
         summary_start = out.pos
@@ -467,16 +521,51 @@ class McapWriter:
         self._mark()
 
     def _write_verbatim(self) -> None:
-        """Write the kept chunks as they were, each with fresh message indexes."""
-        for chunk in self._verbatim:
-            head = R.Cursor(chunk.content)
-            start_t, end_t, size, _crc = head.u64(), head.u64(), head.u64(), head.u32()
-            compression = head.string()
-            compressed_size = head.u64()
-            self._write_indexed_chunk(
-                R.record(R.OP_CHUNK, chunk.content), start_t, end_t, size, compression, compressed_size,
-                chunk.channel, chunk.log_time, chunk.offset,
-            )
+        """Write the kept chunks as they were: a chunk kept by reference (a byte range of its
+        file) with its message indexes, copied by the kernel; a chunk kept in memory with fresh
+        message indexes."""
+        sources: dict[str, int] = {}
+        try:
+            for chunk in self._verbatim:
+                if isinstance(chunk, ChunkRange):
+                    if chunk.path not in sources:
+                        sources[chunk.path] = os.open(chunk.path, os.O_RDONLY)
+                    self._copy_range(sources[chunk.path], chunk)
+                    continue
+                self._write_kept(chunk)
+        finally:
+            for fd in sources.values():
+                os.close(fd)
+
+    def _copy_range(self, fd: int, chunk: ChunkRange) -> None:
+        ref = chunk.ref
+        out = self._out
+        start = out.pos
+        out.copy_from(fd, ref.start, ref.length + ref.index_length)
+        shift = start - ref.start
+        index_map = b"".join(struct.pack("<HQ", k, v + shift) for k, v in ref.index_offsets.items())
+        self._chunk_indexes.append(R.record(
+            R.OP_CHUNK_INDEX,
+            struct.pack("<QQQQ", ref.start_time, ref.end_time, start, ref.length)
+            + R.pack_bytes32(index_map)
+            + struct.pack("<Q", ref.index_length)
+            + R.pack_string(ref.compression)
+            + struct.pack("<QQ", ref.compressed_size, ref.uncompressed_size),
+        ))
+        self._stats = _merge_stats(self._stats, (sum(chunk.counts.values()), ref.start_time, ref.end_time,
+                                                 dict(chunk.counts)))
+        self._mark()
+
+    def _write_kept(self, chunk) -> None:
+        """A chunk kept in memory (reader.KeptChunk), with message indexes written afresh."""
+        head = R.Cursor(chunk.content)
+        start_t, end_t, size, _crc = head.u64(), head.u64(), head.u64(), head.u32()
+        compression = head.string()
+        compressed_size = head.u64()
+        self._write_indexed_chunk(
+            R.record(R.OP_CHUNK, chunk.content), start_t, end_t, size, compression, compressed_size,
+            chunk.channel, chunk.log_time, chunk.offset,
+        )
 
     def _write_chunk(self, a, b, size, rec_offs, sealed, log_time, chan) -> None:
         """Write one packed chunk (messages a..b of the merged order)."""
@@ -489,24 +578,42 @@ class McapWriter:
                                   chan[a:b], log_time[a:b], rec_offs)
 
     def _write_chunks(self) -> None:
-        """Merge every source in log-time order and write it as chunks."""
+        """Write every source as chunks, each chunk one topic's messages (a topic too small for
+        a chunk of its own shares one with the other small topics), in log-time order within
+        it; the chunks go into the file in the order of their first message."""
         sources = self._sources
         if not sources:
             return
         plan = _PackPlan(sources)
-        order = np.argsort(plan.log_time, kind="stable")
+        record_size = plan.length + (R.RECORD_PREFIX_SIZE + R.MESSAGE_HEADER_SIZE)
+        target = self.settings.chunk_size
+        # a stage reads its topics' chunks and copies the rest untouched: one topic per chunk
+        if self.settings.group_topics:
+            per_channel = np.bincount(plan.chan, weights=record_size)
+            own = per_channel >= target // 4
+            group = np.where(own[plan.chan], plan.chan.astype(np.int64), -1)
+        else:
+            group = np.zeros(len(plan.chan), np.int64)
+        order = np.lexsort((plan.log_time, group))
         msgs = {name: getattr(plan, name)[order] for name in _PackPlan.PER_MESSAGE}
+        group = group[order]
         del order
         record_end = np.cumsum(msgs["length"] + (R.RECORD_PREFIX_SIZE + R.MESSAGE_HEADER_SIZE))
         n = len(record_end)
-        target = self.settings.chunk_size
-        bounds = [0]
-        while bounds[-1] < n:
-            base = record_end[bounds[-1] - 1] if bounds[-1] else 0
-            nxt = int(np.searchsorted(record_end, base + target, side="left")) + 1
-            bounds.append(min(max(nxt, bounds[-1] + 1), n))
-        compressor = _compressor(self.settings)
+        # chunk bounds: at most ``target`` bytes, never across a group
+        group_starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+        bounds = []
+        for g0, g1 in zip(group_starts, np.r_[group_starts[1:], n]):
+            a = int(g0)
+            while a < g1:
+                base = record_end[a - 1] if a else 0
+                b = int(np.searchsorted(record_end, base + target, side="left")) + 1
+                b = min(max(b, a + 1), int(g1))
+                bounds.append((a, b))
+                a = b
         log_time, chan = msgs["log_time"], msgs["chan"]
+        bounds.sort(key=lambda ab: (int(log_time[ab[0]]), ab[0]))
+        compressor = _compressor(self.settings)
 
         def seal(raw: np.ndarray) -> tuple[bytes, int]:
             # runs in a worker thread: zstd, lz4 and zlib release the GIL
@@ -515,7 +622,7 @@ class McapWriter:
         # Pack chunk k+1 (numba, no GIL) while chunk k is compressed on the other core.
         with ThreadPoolExecutor(max_workers=1) as pool:
             in_flight: deque = deque()
-            for a, b in zip(bounds[:-1], bounds[1:]):
+            for a, b in bounds:
                 size = int(record_end[b - 1] - (record_end[a - 1] if a else 0))
                 buf = np.empty(size, np.uint8)
                 rec_offs = R.pack_records(

@@ -1,0 +1,38 @@
+"""The kernel's coefficients (:class:`~armtrack.fusion.ekf_steps.Coefficients`), derived from the
+settings, the reference field and the nominal sample interval: settings stay what the user
+chose, coefficients are what the recursion uses, and the state lives in the kernel alone."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from armtrack.fusion import magnetic
+from armtrack.fusion.ekf_steps import Coefficients
+from armtrack.fusion.settings import DEG, FusionSettings
+
+#: the reference of a filter without magnetometer
+NO_FIELD = magnetic.FieldReference(1.0, 0.0)
+
+
+def coefficients(s: FusionSettings, ref: magnetic.FieldReference, online: bool, dt: float,
+                 smoother: bool = False) -> Coefficients:
+    """s: the settings; ref: the reference field (its norm in the magnetometer's unit, dip);
+    online: the field checker learns its reference and accepts new fields (the forward filter)
+    or keeps it fixed (offline); dt: the nominal sample interval, s; smoother: with the
+    smoother's heading noise."""
+    return Coefficients(
+        gyro_var=s.gyro_noise_density**2, bias_rw_var=s.bias_random_walk**2, scale_var=s.gyro_scale_sigma**2,
+        inv_bias_tau=0.0 if not np.isfinite(s.bias_tau_s) else 1.0 / s.bias_tau_s,
+        sat_rate_var=s.saturated_rate_sigma**2,
+        rest_var=s.gyro_noise_density**2 / dt,  # one sample's white noise
+        rest_window_s=s.rest_window_s, rest_tau=s.rest_window_s / 3, rest_rate=s.rest_rate,
+        rest_rate_spread=max(s.rest_rate_spread, 3 * np.sqrt(3.0 / dt) * s.gyro_noise_density),
+        rest_acc_spread=s.rest_acc_spread,
+        tilt_var=s.tilt_sigma**2, tilt_var_per_eps=s.tilt_sigma_per_eps**2, acc_lp_tau=s.acc_lowpass_tau_s,
+        gravity=s.gravity, heading_var=(s.heading_sigma * (s.smoother_heading_factor if smoother else 1.0)) ** 2,
+        heading_gate=s.heading_gate, heading_gate_s=s.heading_gate_s, field_norm=ref.norm, sin_dip=np.sin(ref.dip), norm_tol=s.field_norm_tol,
+        sin_dip_tol=s.dip_tol_deg * DEG * np.cos(ref.dip), online=online, mag_settle_s=s.mag_settle_s,
+        mag_settle_max_s=s.mag_settle_max_s,
+        ref_tau=s.field_ref_tau_s, new_field_s=s.new_field_s, new_field_turn=s.new_field_turn_deg * DEG,
+        reinit_dt=s.reinit_gap_s, average_samples=s.gyro_sampling == "average",
+    )

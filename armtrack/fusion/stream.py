@@ -1,0 +1,266 @@
+"""The forward filter of one IMU, fed a recording in blocks: causal, in bounded memory.
+
+:class:`ForwardFilter` takes the samples as they come (:meth:`~ForwardFilter.push`) and gives
+back the estimates of those it could filter; :meth:`~ForwardFilter.finish` gives the rest. The
+result is the same, to the bit, however the recording is cut into blocks:
+:func:`armtrack.fusion.filter.estimate_orientation` is one push and a finish.
+
+What it waits for before it filters a sample, and why:
+
+- the start of each piece (the recording's first sample, and the first after a gap longer than
+  ``reinit_gap_s``): ``max(init_window_s, REFERENCE_WINDOW_S)`` seconds and
+  :data:`NOMINAL_INTERVALS` intervals of it, for the initial attitude, the reference field and
+  the nominal sample interval;
+- :data:`armtrack.fusion.magnetic.DELAY_AFTER` samples after it, which the magnetometer's delay
+  estimate at it needs;
+- two samples after a gap, which decide whether the gap starts a piece (a piece is at least two
+  samples long).
+
+Memory: the samples waiting (a few seconds at a piece's start, a few samples otherwise), the
+kernel's state (:data:`armtrack.fusion.kernel.STATE_SIZE` values) and the delay estimate's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from armtrack.errors import ArmtrackError
+from armtrack.fusion import magnetic
+from armtrack.fusion.coefficients import NO_FIELD, coefficients
+from armtrack.fusion.kernel import FLAG_RESET, eskf_forward, initial_state
+from armtrack.fusion.observation import initial_attitude
+from armtrack.fusion.result import FusionResult, concatenate_results
+from armtrack.fusion.settings import DEG, SAMPLING, FusionSettings
+
+#: intervals whose median is the nominal sample interval of a piece (its first ones)
+NOMINAL_INTERVALS = 256
+#: s of a piece's start from which the forward filter takes its reference field
+REFERENCE_WINDOW_S = 2.0
+
+
+@dataclass
+class _Pending:
+    """Samples pushed and not yet filtered (and the two before them, once a piece runs)."""
+
+    t: np.ndarray
+    gyro: np.ndarray
+    acc: np.ndarray
+    mag: np.ndarray | None
+    offset: np.ndarray | None  # acc_world_offset
+    acc_ok: np.ndarray
+    mag_ok: np.ndarray
+    sat: np.ndarray
+
+    NAMES = ("t", "gyro", "acc", "mag", "offset", "acc_ok", "mag_ok", "sat")
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def take(self, a: int, b: int) -> "_Pending":
+        return _Pending(*(None if getattr(self, k) is None else getattr(self, k)[a:b] for k in self.NAMES))
+
+    def join(self, other: "_Pending") -> "_Pending":
+        return _Pending(*(None if getattr(self, k) is None else np.concatenate([getattr(self, k), getattr(other, k)])
+                          for k in self.NAMES))
+
+
+@dataclass
+class _Piece:
+    """A piece being filtered: the kernel's state, its coefficients and delay estimate."""
+
+    state: np.ndarray
+    coefficients: object
+    delays: magnetic.DelayTracker | None
+    fixed_delay: float | None
+    reset: bool  # the piece follows a gap: its first sample carries FLAG_RESET
+    index: int = 0  # samples of the piece filtered so far
+    tail: _Pending | None = None  # the last filtered samples: the next step's increment and the delay's lags reach back
+
+
+#: filtered samples kept for the next block: the rotation increment needs 2, a delay point DELAY_BEFORE
+TAIL = max(2, magnetic.DELAY_BEFORE)
+
+
+class ForwardFilter:
+    """The causal forward filter of one IMU (see the module docstring).
+
+    settings: :class:`FusionSettings`; has_mag: whether field samples will be given (every push
+    the same); acc_world_offset: whether each push gives a world-frame acceleration to remove
+    (the elbow's); q0: the first piece's initial attitude (default: from its first samples).
+    """
+
+    def __init__(self, settings: FusionSettings, *, has_mag: bool, acc_world_offset: bool = False, q0=None):
+        if settings.gyro_sampling not in SAMPLING:
+            raise ArmtrackError(f"gyro_sampling must be one of {', '.join(SAMPLING)}, not {settings.gyro_sampling!r}")
+        self.settings = settings
+        self.has_mag = has_mag
+        self.has_offset = acc_world_offset
+        self.q0 = q0
+        self.pending: _Pending | None = None  # pushed, not yet filtered
+        self.piece: _Piece | None = None
+        self.pieces = 0
+        self.last_t: float | None = None
+
+    @property
+    def waiting(self) -> int:
+        """Samples pushed and not yet given back."""
+        return 0 if self.pending is None else len(self.pending)
+
+    # --- feeding ---------------------------------------------------------------------------
+
+    def push(self, t_s, gyro, acc, mag=None, *, acc_world_offset=None, acc_ok=None, mag_ok=None,
+             gyro_saturated=None):
+        """Add samples (as :func:`armtrack.fusion.filter.estimate_orientation` takes them);
+        returns the FusionResult of the samples filtered now, the oldest of those not yet given back."""
+        block = self._block(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, gyro_saturated)
+        self.pending = block if self.pending is None else self.pending.join(block)
+        return self._run(final=False)
+
+    def finish(self):
+        """The FusionResult of every sample still waiting."""
+        return self._run(final=True)
+
+    def _block(self, t_s, gyro, acc, mag, offset, acc_ok, mag_ok, sat) -> _Pending:
+        t = np.ascontiguousarray(t_s, float)
+        n = len(t)
+        gyro = np.ascontiguousarray(gyro, float)
+        acc = np.ascontiguousarray(acc, float)
+        if gyro.shape != (n, 3) or acc.shape != (n, 3):
+            raise ArmtrackError("gyro and accelerometer must be (n, 3) each, with one row per sample time")
+        if (mag is not None) != self.has_mag:
+            raise ArmtrackError("give field samples with every block, or with none")
+        if (offset is not None) != self.has_offset:
+            raise ArmtrackError("give acc_world_offset with every block, or with none")
+        if n and not (np.diff(np.r_[self.last_t if self.last_t is not None else -np.inf, t]) > 0).all():
+            raise ArmtrackError("sample times must increase strictly (sort and de-duplicate them first)")
+        if n:
+            self.last_t = float(t[-1])
+        return _Pending(
+            t, gyro, acc,
+            None if mag is None else np.ascontiguousarray(mag, float),
+            None if offset is None else np.ascontiguousarray(offset, float),
+            np.ones(n, np.bool_) if acc_ok is None else np.ascontiguousarray(acc_ok, np.bool_),
+            (np.ones(n, np.bool_) if mag_ok is None else np.ascontiguousarray(mag_ok, np.bool_)) & self.has_mag,
+            np.zeros((n, 3), np.bool_) if sat is None else np.ascontiguousarray(sat, np.bool_),
+        )
+
+    # --- filtering -------------------------------------------------------------------------
+
+    def _run(self, final: bool):
+        out = []
+        while self.pending is not None and len(self.pending):
+            p = self.pending
+            cut, undecided = self._cut(p, final)
+            if self.piece is None:
+                first_end = cut if cut is not None else len(p)
+                if cut is None and not final and (undecided is not None or not self._start_ready(p)):
+                    break
+                self._start(p.take(0, first_end))
+            if cut is not None:
+                ready, piece_end = cut, True
+            elif final:
+                ready, piece_end = len(p), True
+            else:
+                ready = (len(p) if undecided is None else undecided) - magnetic.DELAY_AFTER
+                piece_end = False
+            if ready <= 0:
+                if piece_end:  # a gap right after the last filtered sample: the next piece begins
+                    self.piece = None
+                    continue
+                break
+            out.append(self._filter(ready, piece_end))
+        return concatenate_results(out)
+
+    def _cut(self, p: _Pending, final: bool) -> tuple[int | None, int | None]:
+        """(where a gap cuts the pending samples into a new piece, where an undecided gap lies):
+        a piece is at least two samples long, and so is the one after it (which the samples to
+        come decide, unless the recording has ended)."""
+        before = self.piece.tail.t[-1:] if self.piece is not None and self.piece.tail is not None else np.zeros(0)
+        t = np.r_[before, p.t]
+        steps = np.flatnonzero(np.diff(t) > self.settings.reinit_gap_s) + 1 - len(before)
+        done = self.piece.index if self.piece is not None else 0
+        for c in steps.tolist():
+            if done + c < 2:
+                continue
+            if len(p) - c >= 2:
+                return c, None
+            return None, (None if final else c)
+        return None, None
+
+    def _start_ready(self, p: _Pending) -> bool:
+        """Enough of a piece's start for its initial attitude, reference field and nominal
+        interval, and for the delays of the reference window's samples."""
+        window = max(self.settings.init_window_s, REFERENCE_WINDOW_S)
+        beyond = np.count_nonzero(p.t >= p.t[0] + window)
+        return len(p) > NOMINAL_INTERVALS and beyond > magnetic.DELAY_AFTER
+
+    def _start(self, first: _Pending) -> None:
+        """A new piece from its first samples: initial attitude, coefficients, delay tracker."""
+        s = self.settings
+        dt = float(np.median(np.diff(first.t[: NOMINAL_INTERVALS + 1]))) if len(first) > 1 else 1.0
+        init = first.t < first.t[0] + s.init_window_s
+        mag = first.mag
+        q0 = self.q0 if (self.q0 is not None and self.pieces == 0) else initial_attitude(
+            first.acc[init], mag[init] if mag is not None else None)
+        P0 = np.diag([(s.init_attitude_sigma_deg * DEG) ** 2] * 3 + [s.init_bias_sigma**2] * 3)
+        delays = fixed = None
+        ref = NO_FIELD
+        if mag is not None:
+            near = first.t < first.t[0] + REFERENCE_WINDOW_S
+            if s.mag_delay_s is not None:
+                fixed = float(s.mag_delay_s)
+                d_near = np.full(int(near.sum()), fixed)
+            else:
+                delays = magnetic.DelayTracker(dt)
+                d_near = magnetic.DelayTracker(dt).delays(first.gyro, mag, 0, 0, len(first), len(first))[near]
+            ref = magnetic.field_reference(*magnetic.field_of(
+                magnetic.undelay(first.gyro[near], mag[near], d_near), first.acc[near]))
+        c = coefficients(s, ref, True, dt)
+        state = initial_state(np.asarray(q0, float), np.zeros(3), P0, first.gyro[0], first.acc[0], c)
+        self.piece = _Piece(state, c, delays, fixed, reset=self.pieces > 0)
+        self.pieces += 1
+
+    def _filter(self, ready: int, piece_end: bool):
+        """Filter the first ``ready`` pending samples of the running piece; keep the rest."""
+        piece = self.piece
+        p = self.pending
+        new = p.take(0, ready)
+        tail = piece.tail
+        prefix = tail.take(len(tail) - 2, len(tail)) if tail is not None else None
+        block = new if prefix is None else prefix.join(new)
+        k0 = 0 if prefix is None else 2
+        n = len(block)
+        s0, s1 = piece.index, piece.index + ready
+        if block.mag is not None:
+            if piece.delays is not None:
+                # the points' lags reach DELAY_BEFORE samples back and DELAY_AFTER forward
+                ahead = p.take(0, ready if piece_end else min(len(p), ready + magnetic.DELAY_AFTER))
+                w = ahead.gyro if tail is None else np.concatenate([tail.gyro, ahead.gyro])
+                m = ahead.mag if tail is None else np.concatenate([tail.mag, ahead.mag])
+                offset = s0 - (0 if tail is None else len(tail))
+                end = s1 if piece_end else s1 + magnetic.DELAY_AFTER
+                d = piece.delays.delays(w, m, offset, s0, s1, end)
+                delay = d if k0 == 0 else np.r_[np.zeros(k0), d]
+            else:
+                delay = np.full(n, piece.fixed_delay)
+            mag, mag_ok = block.mag, block.mag_ok
+        else:
+            delay = np.zeros(1)
+            mag, mag_ok = np.zeros((n, 3)), np.zeros(n, np.bool_)
+        out = FusionResult.empty(n)
+        eskf_forward(block.t, block.gyro, block.acc, mag, delay,
+                     block.offset if block.offset is not None else np.zeros((0, 3)), block.acc_ok, mag_ok, block.sat,
+                     piece.state, k0, piece.coefficients, out.q, out.bias, out.epsilon, out.innovation, out.nis,
+                     out.flags, out.attitude_var, np.empty((0, 2)), np.empty((0, 21), np.float32))
+        result = out.rows(k0, n)
+        if piece.reset and s0 == 0:
+            result.flags[0] |= FLAG_RESET
+        piece.index = s1
+        joined = new if tail is None else tail.join(new)
+        piece.tail = joined.take(max(0, len(joined) - TAIL), len(joined))
+        self.pending = p.take(ready, len(p))
+        if piece_end:
+            self.piece = None
+        return result
