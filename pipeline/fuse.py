@@ -109,6 +109,19 @@ def _segment_input(rec, seg: str, cal: dict | None) -> SegmentInput:
     return SegmentInput(t_ns / 1e9, gyro, acc, mag, acc_ok, mag_ok, gyro_sat)
 
 
+def fusion_columns(t_ns: np.ndarray, main: SegmentOutput, comp: SegmentOutput | None) -> dict[str, np.ndarray]:
+    """The columns of ``/<segment>/fusion`` (armtrack_msgs/msg/Fusion, float32 diagnostics)."""
+    n = len(t_ns)
+    f32 = np.float32
+    return {
+        "t": t_ns, "epsilon_raw": main.epsilon_raw.astype(f32),
+        "epsilon_compensated": comp.result.epsilon.astype(f32) if comp else np.full(n, np.nan, f32),
+        "gyro_bias": main.result.bias.astype(f32), "innovation": main.result.innovation.astype(f32),
+        "nis": main.result.nis.astype(f32), "flags": main.result.flags.astype(np.uint8),
+        "specific_force_compensated": comp.compensated.astype(f32) if comp else np.full((n, 3), np.nan, f32),
+    }
+
+
 def fuse_file(source, output, *, compensation: str = "both", cal_file: str | None = None,
               arm_file: str | None = None, smoother: bool = False, filter_kind: str = "armtrack",
               gyro_sampling: str = "auto", segment_map=(), arguments: dict | None = None,
@@ -182,14 +195,7 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
                               {"t": t_ns, "quaternion": out.result.q}, frame_id="world")
             main = outs[main_key]
             comp = outs.get("compensated")
-            w.write_topic(f"/{seg}/fusion", "armtrack_msgs/msg/Fusion", {
-                "t": t_ns, "epsilon_raw": main.epsilon_raw,
-                "epsilon_compensated": comp.result.epsilon if comp else np.full(len(t_ns), np.nan),
-                "gyro_bias": main.result.bias, "innovation": main.result.innovation,
-                "nis": main.result.nis, "flags": main.result.flags.astype(np.uint32),
-                "specific_force": main.specific_force,
-                "specific_force_compensated": comp.compensated if comp else np.full((len(t_ns), 3), np.nan)},
-                frame_id=seg)
+            w.write_topic(f"/{seg}/fusion", "armtrack_msgs/msg/Fusion", fusion_columns(t_ns, main, comp), frame_id=seg)
             report.segments[seg] = {
                 "samples": len(t_ns),
                 "mode": main_key if main_key != "free" else "single IMU, no lever arm known",

@@ -51,7 +51,7 @@ COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "": Co
 # sec/nanosec), ``vec`` ((n, 3) <-> x, y, z), ``quat`` ((n, 4) w, x, y, z <-> wire x, y, z, w),
 # ``f64`` (scalar or (n, k)), ``u8``, ``u32``, ``bool``.
 
-DTYPES = {"time": np.int64, "vec": np.float64, "quat": np.float64, "f64": np.float64,
+DTYPES = {"time": np.int64, "vec": np.float64, "quat": np.float64, "f64": np.float64, "f32": np.float32,
           "u8": np.uint8, "u32": np.uint32, "bool": np.bool_}
 
 
@@ -175,12 +175,11 @@ def make_cases() -> list[Case]:
             ("data", "bool", "data", None),
         ]),
         _stamped("armtrack_msgs/msg/Fusion", "/upper_arm/fusion", "upper_arm", [
-            ("epsilon_raw", "f64", "epsilon_raw", None),
-            ("epsilon_compensated", "f64", "epsilon_compensated", None),
-            ("gyro_bias", "vec", "gyro_bias", None), ("innovation", "vec", "innovation", None),
-            ("nis", "f64", "nis", None), ("flags", "u32", "flags", None),
-            ("specific_force", "vec", "specific_force", None),
-            ("specific_force_compensated", "vec", "specific_force_compensated", None),
+            ("epsilon_raw", "f32", "epsilon_raw", None),
+            ("epsilon_compensated", "f32", "epsilon_compensated", None),
+            ("gyro_bias", "f32", "gyro_bias", 3), ("innovation", "f32", "innovation", 3),
+            ("nis", "f32", "nis", None), ("flags", "u8", "flags", None),
+            ("specific_force_compensated", "f32", "specific_force_compensated", 3),
         ]),
     ]
 
@@ -241,6 +240,9 @@ def make_columns(case: Case, n: int, seed: int) -> dict[str, np.ndarray]:
             cols[name] = _floats(rng, (n, 4))
         elif kind == "f64":
             cols[name] = _floats(rng, (n,) if k is None else (n, k))
+        elif kind == "f32":
+            with np.errstate(over="ignore", invalid="ignore"):
+                cols[name] = _floats(rng, (n,) if k is None else (n, k)).astype(np.float32)
         elif kind == "u8":
             cols[name] = rng.integers(0, 256, n).astype(np.uint8)
         elif kind == "u32":
@@ -308,7 +310,7 @@ def ref_dict(case: Case, cols: dict, i: int, strings: dict | None = None) -> dic
             set_path(d, path, {c: float(x) for c, x in zip("xyz", v)})
         elif kind == "quat":  # ours is scalar first
             set_path(d, path, {"w": float(v[0]), "x": float(v[1]), "y": float(v[2]), "z": float(v[3])})
-        elif kind == "f64":
+        elif kind in ("f64", "f32"):
             set_path(d, path, float(v) if k is None else [float(x) for x in v])
         elif kind in ("u8", "u32"):
             set_path(d, path, int(v))
@@ -339,11 +341,11 @@ def check_message(case: Case, msg, cols: dict, i: int, strings: dict | None = No
             assert_bits([get_path(msg, f"{path}.{c}") for c in "xyz"], ours, what)
         elif kind == "quat":
             assert_bits([get_path(msg, f"{path}.{c}") for c in "wxyz"], ours, what)
-        elif kind == "f64":
+        elif kind in ("f64", "f32"):
             got = get_path(msg, path)
             if k is not None:
                 assert len(got) == k, what
-            assert_bits(got, ours, what)
+            assert_bits(got, np.asarray(ours, np.float64), what)
         elif kind in ("u8", "u32"):
             assert int(get_path(msg, path)) == int(ours), what
         elif kind == "bool":

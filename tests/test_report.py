@@ -89,11 +89,15 @@ def test_summary_equals_what_the_library_computes(kinematics_file, runner, cli):
     for seg in ("upper_arm", "forearm"):
         s = summary["segments"][seg]
         fusion = rec.topic(f"/{seg}/fusion")
-        assert s["epsilon_raw_peak_g"] == pytest.approx(np.abs(fusion["epsilon_raw"]).max() / G, rel=1e-12)
+        assert s["epsilon_raw_peak_g"] == pytest.approx(float(np.abs(fusion["epsilon_raw"]).max()) / G, rel=1e-12)
         assert s["epsilon_compensated_rms_g"] == pytest.approx(
-            np.sqrt(np.mean(fusion["epsilon_compensated"] ** 2)) / G, rel=1e-12)
+            float(np.sqrt(np.mean(fusion["epsilon_compensated"] ** 2))) / G, rel=1e-6)
         truth = rec.topic(f"/truth/{seg}/orientation")["quaternion"]
-        raw = np.degrees(observation_tilt_error(fusion["specific_force"], truth))
+        # the specific force as fused: the raw accelerometer corrected as cal.json says, matrix @ (raw - bias)
+        block = json.loads((d / "cal.json").read_text())["segments"][seg]["accelerometer"]
+        raw_acc = rec.topic(f"/{seg}/imu")["linear_acceleration"]
+        specific_force = (raw_acc - np.asarray(block["bias"])) @ np.asarray(block["matrix"]).T
+        raw = np.degrees(observation_tilt_error(specific_force, truth))
         assert s["observation_error_raw_peak_deg"] == pytest.approx(raw.max(), rel=1e-9)
         assert s["orientation_compensated_rmse_deg"] == pytest.approx(rows[f"/{seg}/orientation"].total_rmse_deg)
         assert s["orientation_uncompensated_peak_deg"] == pytest.approx(

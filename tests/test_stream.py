@@ -75,3 +75,41 @@ def test_it_waits_for_a_pieces_start_and_says_how_much(forearm):
     got = f.push(t[100:1000], gyro[100:1000], acc[100:1000], mag[100:1000])
     assert len(got.q) == 1000 - 4 and f.waiting == 4  # the delay estimate looks 4 samples ahead
     assert len(f.finish().q) == 4
+
+
+def test_the_compensated_arm_in_blocks_gives_the_one_pass_result():
+    from armtrack.arm import ArmGeometry
+    from armtrack.fusion.arm import SegmentInput, fuse_arm
+    from armtrack.fusion.arm_stream import ArmStream, StreamOutput, samples
+
+    sim = simulate(SimulationSettings(motion="fast", duration_s=30, seed=2, rate_hz=200.0))
+    geometry = ArmGeometry()
+    inputs = {}
+    for seg in ("upper_arm", "forearm"):
+        r = sim.recordings[seg]
+        t = r.t_ns / 1e9
+        inputs[seg] = SegmentInput(t, r.gyro, r.accel, interpolate_rows(r.t_ns, r.mag_t_ns, r.mag))
+    s = FusionSettings()
+    up, fore = fuse_arm(inputs["upper_arm"], inputs["forearm"], geometry, s)
+    rng = np.random.default_rng(3)
+    for count in (3, 40):
+        stream = ArmStream(geometry, s, upper_mag=True, forearm_mag=True)
+        # the two segments cut at different times, as the chunks of two topics are
+        cuts = {seg: _blocks(len(inputs[seg].t_s), rng, count) for seg in inputs}
+        outs = {"upper_arm": [], "forearm": []}
+        for (ua, ub), (fa, fb) in zip(cuts["upper_arm"], cuts["forearm"]):
+            u, f = (inputs[k] for k in ("upper_arm", "forearm"))
+            ou, of = stream.push(samples(u.t_s[ua:ub], u.gyro[ua:ub], u.acc[ua:ub], u.mag[ua:ub]),
+                                 samples(f.t_s[fa:fb], f.gyro[fa:fb], f.acc[fa:fb], f.mag[fa:fb]))
+            outs["upper_arm"].append(ou)
+            outs["forearm"].append(of)
+        ou, of = stream.finish()
+        outs["upper_arm"].append(ou)
+        outs["forearm"].append(of)
+        for seg, whole in (("upper_arm", up), ("forearm", fore)):
+            got = StreamOutput.join(outs[seg])
+            assert len(got) == len(inputs[seg].t_s)
+            for f in FIELDS:
+                assert np.array_equal(getattr(whole.result, f), getattr(got.result, f), equal_nan=True), (seg, f)
+            assert np.array_equal(whole.compensated, got.compensated), seg
+            assert np.array_equal(whole.epsilon_raw, got.epsilon_raw), seg

@@ -12,9 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from armtrack.arm import ArmGeometry
+from armtrack.fusion.arm_stream import ArmStream, SegmentStream, StreamOutput, samples
 from armtrack.fusion.filter import FusionResult, estimate_orientation
-from armtrack.fusion.settings import FusionSettings
 from armtrack.fusion.lever_arm import angular_acceleration, compensate, elbow_acceleration_world
+from armtrack.fusion.settings import FusionSettings
 from armtrack.quaternion import matrix_from_quaternion, quaternion_conjugate, quaternion_interpolate, quaternion_rotate
 
 
@@ -44,9 +45,23 @@ def interpolate_rows(t_new, t, values):
     return np.stack([np.interp(t_new, t, values[:, i]) for i in range(values.shape[1])], axis=1)
 
 
+def _rows(x: SegmentInput, elbow=None):
+    return samples(x.t_s, x.gyro, x.acc, x.mag, x.acc_ok, x.mag_ok, x.gyro_saturated, elbow)
+
+
+def _output(o: StreamOutput) -> SegmentOutput:
+    return SegmentOutput(o.result, o.epsilon_raw, o.rows["acc"], o.compensated)
+
+
 def fuse_segment(x: SegmentInput, settings: FusionSettings, r=None, elbow_world=None,
                  smoother: bool = False) -> SegmentOutput:
-    """Fuse one segment; with ``r`` (sensor position, m) compensate its own lever arm."""
+    """Fuse one segment; with ``r`` (sensor position, m) compensate its own lever arm.
+
+    Forward, it is :class:`armtrack.fusion.arm_stream.SegmentStream` fed everything at once.
+    """
+    if not smoother:
+        stream = SegmentStream(settings, r=r, has_mag=x.mag is not None, has_elbow=elbow_world is not None)
+        return _output(StreamOutput.join([stream.push(_rows(x, elbow_world)), stream.finish()]))
     acc = x.acc
     if r is not None:
         acc = compensate(acc, x.gyro, angular_acceleration(x.t_s, x.gyro), r)
@@ -59,9 +74,17 @@ def fuse_segment(x: SegmentInput, settings: FusionSettings, r=None, elbow_world=
 
 def fuse_arm(upper: SegmentInput, forearm: SegmentInput, geometry: ArmGeometry, settings: FusionSettings,
              compensated: bool = True, smoother: bool = False) -> tuple[SegmentOutput, SegmentOutput]:
-    """Upper arm, then forearm (compensated with the upper arm's estimates)."""
+    """Upper arm, then forearm (compensated with the upper arm's estimates).
+
+    Forward, it is :class:`armtrack.fusion.arm_stream.ArmStream` fed everything at once.
+    """
     if not compensated:
         return fuse_segment(upper, settings, smoother=smoother), fuse_segment(forearm, settings, smoother=smoother)
+    if not smoother:
+        stream = ArmStream(geometry, settings, upper_mag=upper.mag is not None, forearm_mag=forearm.mag is not None)
+        u1, f1 = stream.push(_rows(upper), _rows(forearm))
+        u2, f2 = stream.finish()
+        return _output(StreamOutput.join([u1, u2])), _output(StreamOutput.join([f1, f2]))
     # the lever arms in the sensors' own frames: r_S = M^T r_seg, M = R_seg<-S (the mounts)
     m_u = matrix_from_quaternion(np.asarray(geometry.upper_mount, float))
     m_f = matrix_from_quaternion(np.asarray(geometry.forearm_mount, float))

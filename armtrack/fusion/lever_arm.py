@@ -31,15 +31,14 @@ DERIVATIVE_POLYORDER = 3
 
 def angular_acceleration(t_s: np.ndarray, gyro: np.ndarray, window_s: float = DERIVATIVE_WINDOW_S,
                          polyorder: int = DERIVATIVE_POLYORDER) -> np.ndarray:
-    """w' (n, 3), rad/s^2: the Savitzky-Golay derivative of the rates, on the median spacing."""
-    from scipy.signal import savgol_filter
+    """w' (n, 3), rad/s^2: the Savitzky-Golay derivative of the rates, on the nominal spacing
+    (the median of the first intervals), as :class:`armtrack.fusion.derivative.DerivativeStream`
+    gives it in blocks."""
+    from armtrack.fusion.derivative import DerivativeStream
 
-    t = np.asarray(t_s, float)
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
-    window = max(polyorder + 2, int(round(window_s / dt)) | 1)
-    if len(t) < window:
-        return np.gradient(gyro, t, axis=0) if len(t) > 1 else np.zeros_like(gyro)
-    return savgol_filter(np.asarray(gyro, float), window, polyorder, deriv=1, delta=dt, axis=0)
+    d = DerivativeStream(window_s, polyorder)
+    head = d.push(np.asarray(t_s, float), np.asarray(gyro, float))
+    return np.concatenate([head, d.finish()])
 
 
 def lever_acceleration(w: np.ndarray, w_dot: np.ndarray, r) -> np.ndarray:

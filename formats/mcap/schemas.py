@@ -88,17 +88,20 @@ DEFINITIONS: dict[str, str] = {
         "# A flag per sample, e.g. the BROAD benchmark's movement mask.\n"
         "std_msgs/Header header\nbool data\n"
     ),
+    # Per-sample diagnostics of the filter, in float32, which holds the sensors' precision: the
+    # specific force as fused is the IMU topic's (calibrated with the calibration.json that
+    # travels with the file), and is not repeated here.
     "armtrack_msgs/msg/Fusion": (
         "# Per-sample diagnostics of armtrack's error-state Kalman filter.\n"
         "std_msgs/Header header\n"
-        "float64 epsilon_raw          # |a| - g of the raw specific force, m/s^2 (eq. 16)\n"
-        "float64 epsilon_compensated  # |a| - g after lever-arm compensation, m/s^2\n"
-        "geometry_msgs/Vector3 gyro_bias  # estimated gyro bias, rad/s, sensor frame\n"
-        "geometry_msgs/Vector3 innovation # attitude innovation, rad\n"
-        "float64 nis                  # normalised innovation squared\n"
-        "uint32 flags                 # bit 0 update used, 1 gated, 2 rest, 3 saturated, 4 reset\n"
-        "geometry_msgs/Vector3 specific_force              # the accelerometer as fused (calibrated), m/s^2\n"
-        "geometry_msgs/Vector3 specific_force_compensated  # after lever-arm compensation (eqs. 11, 15), m/s^2\n"
+        "float32 epsilon_raw          # |a| - g of the specific force as fused, m/s^2 (eq. 16)\n"
+        "float32 epsilon_compensated  # |a| - g after lever-arm compensation, m/s^2 (NaN without)\n"
+        "float32[3] gyro_bias         # estimated gyro bias, rad/s, sensor frame\n"
+        "float32[3] innovation        # tilt (2) and heading (rad) residuals, NaN where unused\n"
+        "float32 nis                  # normalised innovation squared\n"
+        "uint8 flags                  # bit 0 tilt update, 1 heading update, 2 field gated, 3 saturated, "
+        "4 reset, 5 rest, 6 new field\n"
+        "float32[3] specific_force_compensated  # after lever-arm compensation (eqs. 11, 15), m/s^2 (NaN without)\n"
     ),
 }
 

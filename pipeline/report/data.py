@@ -117,7 +117,7 @@ def read_report_data(source, truth=(), segment_map=()) -> ReportData:
         eps_c = fusion["epsilon_compensated"]
         data.segments[seg] = SegmentSeries(
             seg, (t_ns - t0) / 1e9, fusion["epsilon_raw"], eps_c if np.isfinite(eps_c).any() else None,
-            fusion["specific_force"] if "specific_force" in fusion.columns else None, comp, mag,
+            _specific_force(rec, seg, fusion, cal), comp, mag,
             quats(f"/{seg}/orientation"), quats(f"/{seg}/orientation/uncompensated"),
             quats(f"/truth/{seg}/orientation"),
             "compensated" if comp is not None else "without compensation",
@@ -157,6 +157,23 @@ def read_report_data(source, truth=(), segment_map=()) -> ReportData:
         data.arm = arm
     data.summary = summarize(data)
     return data
+
+
+def _specific_force(rec, seg: str, fusion, cal) -> np.ndarray | None:
+    """The specific force as fuse fused it, at the fusion's samples: a fusion topic of an earlier
+    armtrack kept it; now it is the IMU's, calibrated (the topic, or calibration.json)."""
+    if "specific_force" in fusion.columns:
+        return fusion["specific_force"]
+    for name, calibrated in ((f"/{seg}/imu/calibrated", True), (f"/{seg}/imu", False)):
+        if name in rec.topics:
+            imu = rec.topic(name)
+            acc = imu["linear_acceleration"]
+            if not calibrated:
+                acc = apply_sensor(acc, segment_block(cal, seg).get("accelerometer"), "accelerometer")
+            if len(imu.t) == len(fusion.t) and np.array_equal(imu.t, fusion.t):
+                return np.asarray(acc, float)
+            return interpolate_rows(fusion.t, imu.t, np.asarray(acc, float))
+    return None
 
 
 def summarize(data: ReportData) -> dict:
