@@ -27,6 +27,8 @@ from armtrack.fusion.settings import FusionSettings
 from armtrack.calibration.saturation import rail_axes
 from armtrack.formats.io_faults import io_fault
 from armtrack.formats.mcap.provenance import PROVENANCE, provenance
+from armtrack.pipeline.fuse_feed import NeedsWholeRecording
+from armtrack.pipeline.fuse_stream import FLUSH_MESSAGES, FilterBank, FuseJob, read_blocks, read_structure, segment_topics
 from armtrack.pipeline.stage_io import read_stage_input, stage_writer
 
 COMPENSATION = ("on", "off", "both")
@@ -109,8 +111,9 @@ def _segment_input(rec, seg: str, cal: dict | None) -> SegmentInput:
     return SegmentInput(t_ns / 1e9, gyro, acc, mag, acc_ok, mag_ok, gyro_sat)
 
 
-def fusion_columns(t_ns: np.ndarray, main: SegmentOutput, comp: SegmentOutput | None) -> dict[str, np.ndarray]:
-    """The columns of ``/<segment>/fusion`` (armtrack_msgs/msg/Fusion, float32 diagnostics)."""
+def fusion_columns(t_ns: np.ndarray, main, comp) -> dict[str, np.ndarray]:
+    """The columns of ``/<segment>/fusion`` (armtrack_msgs/msg/Fusion, float32 diagnostics), from
+    the main fusion and the compensated one (or None); a SegmentOutput or a StreamOutput each."""
     n = len(t_ns)
     f32 = np.float32
     return {
@@ -125,61 +128,158 @@ def fusion_columns(t_ns: np.ndarray, main: SegmentOutput, comp: SegmentOutput | 
 def fuse_file(source, output, *, compensation: str = "both", cal_file: str | None = None,
               arm_file: str | None = None, smoother: bool = False, filter_kind: str = "armtrack",
               gyro_sampling: str = "auto", segment_map=(), arguments: dict | None = None,
-              progress=None) -> FuseReport:
+              progress=None, stream: bool = True) -> FuseReport:
     """Fuse ``source`` into ``output``; ``progress(step)`` is called as the work goes on.
 
     segment_map: ``--segment`` values (``NAME=IMU_TOPIC,MAG_TOPIC``), :mod:`armtrack.pipeline.segments`.
+    stream: fuse an indexed MCAP file a few chunks at a time (:mod:`armtrack.pipeline.fuse_stream`);
+        False, or where that does not apply: from the whole recording. Both give the same messages.
     """
     progress = progress or (lambda step: None)
     progress("reading")
     if compensation not in COMPENSATION:
         raise ArmtrackError(f"--compensation must be one of {', '.join(COMPENSATION)}")
-    rec = read_stage_input(source, _sensor_topic, segment_map)
-    segments = sorted(rec.segments)
+    if filter_kind not in FILTERS:
+        raise ArmtrackError(f"--filter must be one of {', '.join(FILTERS)}")
+    if gyro_sampling not in GYRO_SAMPLING:
+        raise ArmtrackError(f"--gyro-sampling must be one of {', '.join(GYRO_SAMPLING)}")
     cal_text = _read(cal_file) if cal_file else None
     cal = load_calibration(cal_text, cal_file) if cal_file else None
+    options = {"compensation": compensation, "cal": cal_file, "smoother": smoother, "filter": filter_kind,
+               "gyro_sampling": gyro_sampling, "arm": arm_file, "segment": list(segment_map), **(arguments or {})}
+    if stream:
+        try:
+            rec, hashing = read_structure(source, segment_map, smoother)
+            job = _job(rec, compensation, arm_file, filter_kind, gyro_sampling)
+            return _fuse_streamed(rec, hashing, source, output, job, cal, cal_text, options, progress)
+        except NeedsWholeRecording:
+            pass  # nothing was written: the output appears only when complete
+    rec = read_stage_input(source, _sensor_topic, segment_map)
+    job = _job(rec, compensation, arm_file, filter_kind, gyro_sampling)
+    return _fuse_whole(rec, source, output, job, cal, cal_text, options, smoother, progress)
+
+
+def _job(rec, compensation: str, arm_file: str | None, filter_kind: str, gyro_sampling: str) -> FuseJob:
     geometry = None
     if arm_file:
         geometry = ArmGeometry.from_json(_read(arm_file))
     elif rec.attachment("arm.json") is not None:
         geometry = ArmGeometry.from_json(rec.attachment("arm.json").data.decode())
-    inputs = {seg: _segment_input(rec, seg, cal) for seg in segments}
-    progress(f"fusing {', '.join(segments)}")
-    arm = geometry is not None and {"upper_arm", "forearm"} <= set(segments)
-    results: dict[str, dict[str, SegmentOutput]] = {seg: {} for seg in segments}
-    if filter_kind not in FILTERS:
-        raise ArmtrackError(f"--filter must be one of {', '.join(FILTERS)}")
-    if gyro_sampling not in GYRO_SAMPLING:
-        raise ArmtrackError(f"--gyro-sampling must be one of {', '.join(GYRO_SAMPLING)}")
     sampling = recorded_gyro_sampling(rec) if gyro_sampling == "auto" else gyro_sampling
     settings = replace(FusionSettings.paper() if filter_kind == "paper" else FusionSettings(), gyro_sampling=sampling)
     free_settings = replace(FusionSettings.free_imu(), gyro_sampling=sampling)
     modes = {"on": ("on",), "off": ("off",), "both": ("on", "off")}[compensation]
+    return FuseJob(modes, settings, free_settings, geometry)
+
+
+def _topic_names(kinds: dict[str, list[str]]) -> dict[str, tuple[str, dict[str, str]]]:
+    """Per segment: the main kind (its /<segment>/orientation and fusion), and each kind's topic."""
+    names = {}
+    for seg, keys in kinds.items():
+        main_key = "compensated" if "compensated" in keys else keys[0]
+        names[seg] = (main_key, {key: f"/{seg}/orientation" if key == main_key else f"/{seg}/orientation/{key}"
+                                 for key in keys})
+    return names
+
+
+def _mode(main_key: str) -> str:
+    return main_key if main_key != "free" else "single IMU, no lever arm known"
+
+
+def _provenance(rec, job: FuseJob, options: dict, sha256: str) -> dict[str, str]:
+    if options["gyro_sampling"] == "auto":  # as the recording told it
+        options = {**options, "gyro_sampling": job.settings.gyro_sampling}
+    return provenance("fuse", options, {rec.source: sha256})
+
+
+def _fuse_streamed(rec, hashing, source, output, job: FuseJob, cal, cal_text, options, progress) -> FuseReport:
+    segments = sorted(rec.segments)
+    feeds, has_mag = {}, {}
+    for seg in segments:
+        feeds[seg], has_mag[seg] = segment_topics(rec, seg, cal)
+    bank = FilterBank(segments, has_mag, job)
+    kinds = bank.kinds()
+    names = _topic_names({seg: kinds[seg] for seg in segments})
+    written = {t for _, topics in names.values() for t in topics.values()} | {f"/{seg}/fusion" for seg in names}
+    if written & set(rec.channels):
+        raise NeedsWholeRecording("the input's own topics rewritten")
+    progress(f"fusing {', '.join(segments)}")
+    peaks = {seg: [-np.inf, -np.inf] for seg in names}
+    counts = dict.fromkeys(names, 0)
+    g = job.settings.gravity
+
+    def write(w, outputs: dict) -> int:
+        n = 0
+        for (seg, key), out in sorted(outputs.items()):
+            if not len(out):
+                continue
+            t_ns = np.rint(out.rows["t"] * 1e9).astype(np.int64)
+            main_key, topics = names[seg]
+            w.write_topic(topics[key], "geometry_msgs/msg/QuaternionStamped",
+                          {"t": t_ns, "quaternion": out.result.q}, frame_id="world")
+            n += len(t_ns)
+            if key == main_key:
+                comp = out if key == "compensated" else None
+                w.write_topic(f"/{seg}/fusion", "armtrack_msgs/msg/Fusion", fusion_columns(t_ns, out, comp),
+                              frame_id=seg)
+                counts[seg] += len(t_ns)
+                n += len(t_ns)
+                peaks[seg][0] = max(peaks[seg][0], float(np.fmax.reduce(np.abs(out.epsilon_raw), initial=-np.inf)))
+                if comp is not None:
+                    peaks[seg][1] = max(peaks[seg][1], float(np.fmax.reduce(np.abs(out.result.epsilon),
+                                                                             initial=-np.inf)))
+        return n
+
+    with stage_writer(output, source, rec, written,
+                      skip_attachments={CALIBRATION_ATTACHMENT} if cal_text else ()) as w:
+        held = 0
+        for blocks in read_blocks(rec, feeds):
+            held += write(w, bank.push(blocks))
+            if held >= FLUSH_MESSAGES:
+                w.flush()
+                held = 0
+        progress("writing")
+        for outputs in bank.finish():
+            write(w, outputs)
+        if cal_text:
+            w.add_attachment(CALIBRATION_ATTACHMENT, cal_text.encode())
+        w.add_metadata(PROVENANCE, _provenance(rec, job, options, hashing.result()))
+    report = FuseReport()
+    for seg, (main_key, _) in names.items():
+        raw, comp = (p if np.isfinite(p) else np.nan for p in peaks[seg])
+        report.segments[seg] = {"samples": counts[seg], "mode": _mode(main_key), "eps_raw_peak_g": raw / g,
+                                "eps_comp_peak_g": comp / g if main_key == "compensated" else None}
+    return report
+
+
+def _fuse_whole(rec, source, output, job: FuseJob, cal, cal_text, options, smoother: bool, progress) -> FuseReport:
+    segments = sorted(rec.segments)
+    geometry, settings = job.geometry, job.settings
+    inputs = {seg: _segment_input(rec, seg, cal) for seg in segments}
+    progress(f"fusing {', '.join(segments)}")
+    arm = geometry is not None and {"upper_arm", "forearm"} <= set(segments)
+    results: dict[str, dict[str, SegmentOutput]] = {seg: {} for seg in segments}
     # Independent fusions run on both cores (the kernel releases the GIL): each free IMU, the
     # compensated arm (upper arm, then forearm), and each uncompensated segment.
     jobs: dict[tuple[str, str], Callable[[], SegmentOutput]] = {}
     for seg in segments:
         if not (arm and seg in ("upper_arm", "forearm")):
-            jobs[seg, "free"] = partial(fuse_segment, inputs[seg], free_settings, smoother=smoother)
-    if arm and "on" in modes:
+            jobs[seg, "free"] = partial(fuse_segment, inputs[seg], job.free_settings, smoother=smoother)
+    if arm and "on" in job.modes:
         jobs["arm", "compensated"] = partial(fuse_arm, inputs["upper_arm"], inputs["forearm"], geometry, settings,
                                              compensated=True, smoother=smoother)
-    if arm and "off" in modes:
+    if arm and "off" in job.modes:
         for seg in ("upper_arm", "forearm"):
             jobs[seg, "uncompensated"] = partial(fuse_segment, inputs[seg], settings, smoother=smoother)
     with ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:
-        running = {key: pool.submit(job) for key, job in jobs.items()}
+        running = {key: pool.submit(fn) for key, fn in jobs.items()}
         for (seg, key), future in running.items():
             if seg == "arm":
                 results["upper_arm"][key], results["forearm"][key] = future.result()
             else:
                 results[seg][key] = future.result()
     report = FuseReport()
-    names = {}
-    for seg, outs in results.items():
-        main_key = "compensated" if "compensated" in outs else next(iter(outs))
-        names[seg] = (main_key, {key: f"/{seg}/orientation" if key == main_key else f"/{seg}/orientation/{key}"
-                                 for key in outs})
+    names = _topic_names({seg: list(outs) for seg, outs in results.items()})
     written = {t for _, topics in names.values() for t in topics.values()} | {f"/{seg}/fusion" for seg in results}
     # the device's own fusion, read from its Imu messages, beside armtrack's for evaluate and report
     device = {f"/{seg}/orientation/device" for seg in segments} & set(rec.topics) - set(rec.channels)
@@ -198,7 +298,7 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
             w.write_topic(f"/{seg}/fusion", "armtrack_msgs/msg/Fusion", fusion_columns(t_ns, main, comp), frame_id=seg)
             report.segments[seg] = {
                 "samples": len(t_ns),
-                "mode": main_key if main_key != "free" else "single IMU, no lever arm known",
+                "mode": _mode(main_key),
                 "eps_raw_peak_g": float(np.nanmax(np.abs(main.epsilon_raw)) / settings.gravity),
                 "eps_comp_peak_g": float(np.nanmax(np.abs(comp.result.epsilon)) / settings.gravity) if comp else None,
             }
@@ -207,11 +307,7 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
             w.write_topic(topic, d.type_name, {"t": d.t, "quaternion": d["quaternion"]}, frame_id="world")
         if cal_text:  # the calibration the raw topics were corrected with travels with them
             w.add_attachment(CALIBRATION_ATTACHMENT, cal_text.encode())
-        w.add_metadata(PROVENANCE, provenance("fuse", {"compensation": compensation, "cal": cal_file, "smoother": smoother,
-                                                       "filter": filter_kind, "gyro_sampling": sampling,
-                                                       "arm": arm_file, "segment": list(segment_map),
-                                                       **(arguments or {})},
-                                              {rec.source: rec.sha256}))
+        w.add_metadata(PROVENANCE, _provenance(rec, job, options, rec.sha256))
     return report
 
 

@@ -1,19 +1,24 @@
-"""Clipped samples: a sensor at its rail repeats its extreme value exactly."""
+"""Clipped samples: a sensor at its rail stays at its extreme value, exactly, sample after sample.
+
+A clipped stretch holds the rail for as long as the motion exceeds the range, so the extreme
+comes as a run of equal samples. A quantized sensor's peak within its range may repeat its
+extreme too (a 16-bit gyro in slow motion has a few hundred distinct values), but apart, not as
+a run: repeats alone read such peaks as clipping.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-#: an extreme value seen this often on one axis is a rail, not a peak
-MIN_RAIL_REPEATS = 3
+#: an axis's extreme held this many samples in a row is a rail, not a peak
+MIN_RAIL_RUN = 3
 
 
 def rail_axes(values: np.ndarray) -> np.ndarray:
     """(n, k) bool: each axis of ``values`` (n, k) at that axis's extreme, where the extreme
-    repeats (clipping).
+    is held for :data:`MIN_RAIL_RUN` samples in a row somewhere (clipping).
 
-    Works on raw samples (before calibration mixes the axes). A sensor that never reaches its
-    rail has unique extremes in practice (16-bit or finer), so nothing is flagged.
+    Works on raw samples (before calibration mixes the axes). NaN counts as 0.
     """
     values = np.asarray(values)
     out = np.zeros(values.shape, bool)
@@ -22,7 +27,7 @@ def rail_axes(values: np.ndarray) -> np.ndarray:
         v = finite[:, i]
         for extreme in (v.max(initial=0.0), v.min(initial=0.0)):
             at = v == extreme
-            if extreme != 0.0 and at.sum() >= MIN_RAIL_REPEATS:
+            if extreme != 0.0 and _longest_run(at) >= MIN_RAIL_RUN:
                 out[:, i] |= at
     return out
 
@@ -30,3 +35,46 @@ def rail_axes(values: np.ndarray) -> np.ndarray:
 def rail_samples(values: np.ndarray) -> np.ndarray:
     """(n,) bool: samples with any axis at its rail (see :func:`rail_axes`)."""
     return rail_axes(values).any(axis=1)
+
+
+def _longest_run(flags: np.ndarray) -> int:
+    edges = np.flatnonzero(np.diff(np.r_[0, flags.astype(np.int8), 0]))
+    return int((edges[1::2] - edges[::2]).max(initial=0))
+
+
+class RailTracker:
+    """:func:`rail_axes`'s question, asked of samples (n, 3) that come in blocks: does the
+    recording so far hold an axis whose extreme is a rail? (:meth:`clipped`)
+
+    It keeps each axis's running extremes, whether each came as a run, and the last
+    MIN_RAIL_RUN - 1 samples (a run may span blocks).
+    """
+
+    def __init__(self, axes: int = 3):
+        self.high = np.zeros(axes)
+        self.low = np.zeros(axes)
+        self.high_run = np.zeros(axes, bool)
+        self.low_run = np.zeros(axes, bool)
+        self.tail = np.zeros((0, axes))
+
+    def push(self, values: np.ndarray) -> None:
+        v = np.where(np.isfinite(values), values, 0.0)
+        if not len(v):
+            return
+        x = np.concatenate([self.tail, v])
+        k = MIN_RAIL_RUN
+        held = np.ones((len(x) - k + 1, x.shape[1]), bool) if len(x) >= k else np.zeros((0, x.shape[1]), bool)
+        for j in range(1, k):
+            held &= x[j:len(x) - k + 1 + j] == x[: len(x) - k + 1]
+        run_values = x[k - 1:]  # the last sample of each window of k
+        high, low = v.max(axis=0, initial=0.0), v.min(axis=0, initial=0.0)
+        for extreme, has_run, new, beyond in ((self.high, self.high_run, high, high > self.high),
+                                              (self.low, self.low_run, low, low < self.low)):
+            value = np.where(beyond, new, extreme)
+            found = (held & (run_values == value)).any(axis=0)
+            has_run[:] = np.where(beyond, found, has_run | found)
+            extreme[:] = value
+        self.tail = x[-(k - 1):]
+
+    def clipped(self) -> bool:
+        return bool(((self.high != 0) & self.high_run).any() or ((self.low != 0) & self.low_run).any())

@@ -150,20 +150,41 @@ class ArmStream:
         self.deriving: Rows | None = None  # forearm samples waiting for w1's derivative
 
     def push(self, upper: Rows, forearm: Rows) -> tuple[StreamOutput, StreamOutput]:
-        up = self.upper.push(upper)
-        self._keep_upper(up)
-        self.waiting = forearm if self.waiting is None else self.waiting.join(forearm)
-        covered = int(np.searchsorted(self.waiting["t"], self.t_u[-1], side="right")) if len(self.t_u) else 0
-        return up, self._forearm(covered, final=False)
+        up = self.push_upper(upper)
+        return up, self.push_forearm(up, forearm)
 
     def finish(self) -> tuple[StreamOutput, StreamOutput]:
-        up = self.upper.finish()
+        up = self.finish_upper()
+        return up, self.finish_forearm(up)
+
+    # The two halves touch separate state: the forearm's half of one block may run on another
+    # thread while the upper arm's half of the next block runs (each half in order).
+
+    def push_upper(self, upper: Rows) -> StreamOutput:
+        """The upper arm's samples: the upper arm's output, for :meth:`push_forearm`."""
+        return self.upper.push(upper)
+
+    def finish_upper(self) -> StreamOutput:
+        return self.upper.finish()
+
+    def push_forearm(self, up: StreamOutput | None, forearm: Rows | None) -> StreamOutput:
+        """The forearm's samples (or None), after the upper arm's output ``up`` of the same push."""
+        self._keep_upper(up)
+        if forearm is not None and len(forearm):
+            self.waiting = forearm if self.waiting is None else self.waiting.join(forearm)
+        if self.waiting is None or not len(self.t_u):
+            return self._forearm(0, final=False)
+        covered = int(np.searchsorted(self.waiting["t"], self.t_u[-1], side="right"))
+        return self._forearm(covered, final=False)
+
+    def finish_forearm(self, up: StreamOutput) -> StreamOutput:
+        """The forearm's last samples, after the upper arm's last output ``up``."""
         self._keep_upper(up)
         n = 0 if self.waiting is None else len(self.waiting)
-        return up, self._forearm(n, final=True)
+        return self._forearm(n, final=True)
 
-    def _keep_upper(self, up: StreamOutput) -> None:
-        if not len(up):
+    def _keep_upper(self, up: StreamOutput | None) -> None:
+        if up is None or not len(up):
             return
         q = up.result.q
         # sign continuity across blocks, as quaternion_continuous over the whole recording

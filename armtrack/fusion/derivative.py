@@ -31,6 +31,8 @@ class DerivativeStream:
         self.t = np.zeros(0)  # the samples kept: the last `window` filtered ones, then those waiting
         self.x = np.zeros((0, 3))
         self.waiting = 0  # of those kept, the last ones without a derivative yet
+        self.started = False  # the first derivatives (the recording's start) are given
+        self.coeffs: np.ndarray | None = None  # the window's convolution coefficients
 
     def push(self, t: np.ndarray, x: np.ndarray) -> np.ndarray:
         """Add samples; returns the derivatives (k, 3) of the next k samples waiting."""
@@ -61,7 +63,8 @@ class DerivativeStream:
         self.window = max(self.polyorder + 2, int(round(self.window_s / self.dt)) | 1)
 
     def _emit(self, final: bool) -> np.ndarray:
-        from scipy.signal import savgol_filter
+        from scipy.ndimage import convolve1d
+        from scipy.signal import savgol_coeffs, savgol_filter
 
         half = self.window // 2
         n = len(self.t)
@@ -69,7 +72,13 @@ class DerivativeStream:
         last = n if final else n - half  # the samples whose window is complete
         if last <= first or n < self.window:
             return np.zeros((0, 3))
-        d = savgol_filter(self.x, self.window, self.polyorder, deriv=1, delta=self.dt, axis=0)
+        if final or not self.started:  # the recording's ends: savgol_filter's polynomial fit there
+            d = savgol_filter(self.x, self.window, self.polyorder, deriv=1, delta=self.dt, axis=0)
+        else:  # whole windows only: savgol_filter's own convolution, without refitting its coefficients
+            if self.coeffs is None:
+                self.coeffs = savgol_coeffs(self.window, self.polyorder, deriv=1, delta=self.dt)
+            d = convolve1d(self.x, self.coeffs, axis=0, mode="constant")
+        self.started = True
         out = d[first:last]
         self.waiting = n - last
         keep = max(self.window, self.waiting + half)  # the window before the first waiting sample

@@ -43,8 +43,20 @@ def angular_acceleration(t_s: np.ndarray, gyro: np.ndarray, window_s: float = DE
 
 def lever_acceleration(w: np.ndarray, w_dot: np.ndarray, r) -> np.ndarray:
     """d(w, r) = w' x r + w x (w x r), (n, 3), in the segment frame (eq. 9)."""
-    r = np.broadcast_to(np.asarray(r, float), np.shape(w))
-    return np.cross(w_dot, r) + np.cross(w, np.cross(w, r))
+    r = np.asarray(r, float)
+    return cross(w_dot, r) + cross(w, cross(w, r))
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of rows (n, 3) by rows or one vector (3,): np.cross's products and differences, to the
+    bit, without its per-call axis handling (which dominates for blocks of samples)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = (b[0], b[1], b[2]) if b.ndim == 1 else (b[:, 0], b[:, 1], b[:, 2])
+    out = np.empty(a.shape)
+    out[:, 0] = a1 * b2 - a2 * b1
+    out[:, 1] = a2 * b0 - a0 * b2
+    out[:, 2] = a0 * b1 - a1 * b0
+    return out
 
 
 def compensate(acc: np.ndarray, w: np.ndarray, w_dot: np.ndarray, r) -> np.ndarray:

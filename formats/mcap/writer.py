@@ -123,6 +123,36 @@ class _CountingStream:
 _NO_KERNEL_COPY = {errno.EXDEV, errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP, errno.EBADF, errno.ESPIPE}
 
 
+def _copy_at(dst: int, jobs: list[tuple[str, int, int, int]]) -> None:
+    """Copy (path, source offset, destination offset, bytes) ranges into the file ``dst`` at
+    their offsets (its own position untouched): by copy_file_range, else pread and pwrite."""
+    sources: dict[str, int] = {}
+    try:
+        for path, src_offset, dst_offset, count in jobs:
+            if path not in sources:
+                sources[path] = os.open(path, os.O_RDONLY)
+            fd, done, kernel = sources[path], 0, True
+            while done < count:
+                n = 0
+                if kernel:
+                    try:
+                        n = os.copy_file_range(fd, dst, min(count - done, 1 << 30), src_offset + done,
+                                               dst_offset + done)
+                    except OSError as e:
+                        if e.errno not in _NO_KERNEL_COPY:
+                            raise
+                        kernel = False
+                if not kernel:
+                    block = os.pread(fd, min(count - done, 1 << 22), src_offset + done)
+                    n = os.pwrite(dst, block, dst_offset + done) if block else 0
+                if n <= 0:
+                    raise OSError(errno.EIO, f"{path} ended {count - done} bytes short of a chunk it lists")
+                done += n
+    finally:
+        for fd in sources.values():
+            os.close(fd)
+
+
 def _copy_file_range(src: int, dst: int, offset: int, count: int) -> int:
     return os.copy_file_range(src, dst, min(count, 1 << 30), offset)
 
@@ -143,6 +173,7 @@ class McapWriter:
         self._channels: dict[str, _Channel] = {}
         self._sources: list[_Source] = []
         self._verbatim: list = []  # reader.KeptChunk, copied as they are
+        self._copying: list = []  # futures of kept ranges being copied into the file
         self._metadata: list[tuple[str, dict]] = []
         self._attachments: list[tuple[int, int, str, str, bytes]] = []
         self._finished = False
@@ -364,6 +395,8 @@ class McapWriter:
         self._finished = True
         self._write_tail(self._out, self._schema_records, list(self._channels.values()), self._chunk_indexes,
                          self._stats, self._metadata, self._attachments)
+        for copying in self._copying:  # the kept chunks, in their place
+            copying.result()
 
     # --- ending a file cut short -------------------------------------------------------------
 
@@ -523,7 +556,14 @@ class McapWriter:
     def _write_verbatim(self) -> None:
         """Write the kept chunks as they were: a chunk kept by reference (a byte range of its
         file) with its message indexes, copied by the kernel; a chunk kept in memory with fresh
-        message indexes."""
+        message indexes.
+
+        Into a file, chunks kept by reference are copied on another thread, each to its place
+        (the writer goes on after them), and :meth:`finish` waits for the copy: the kernel's
+        copy runs while the stage computes and writes the rest.
+        """
+        if self._verbatim and all(isinstance(c, ChunkRange) for c in self._verbatim) and self._copy_behind():
+            return
         sources: dict[str, int] = {}
         try:
             for chunk in self._verbatim:
@@ -537,11 +577,41 @@ class McapWriter:
             for fd in sources.values():
                 os.close(fd)
 
-    def _copy_range(self, fd: int, chunk: ChunkRange) -> None:
-        ref = chunk.ref
+    def _copy_behind(self) -> bool:
+        """Reserve the kept ranges' place in the file, and copy them into it on another thread
+        (False: the stream is no file that allows it)."""
         out = self._out
-        start = out.pos
-        out.copy_from(fd, ref.start, ref.length + ref.index_length)
+        try:
+            out.stream.flush()
+            dst = out.stream.fileno()
+            origin = out.stream.tell() - out.pos
+        except (AttributeError, OSError, io.UnsupportedOperation):
+            return False
+        if not out.stream.seekable() or not hasattr(os, "copy_file_range"):
+            return False
+        jobs = []
+        for chunk in self._verbatim:
+            n = chunk.ref.length + chunk.ref.index_length
+            jobs.append((chunk.path, chunk.ref.start, origin + out.pos, n))
+            self._note_range(chunk, out.pos)
+            out.pos += n
+        out.crc_known = False
+        out.stream.seek(origin + out.pos)
+        from concurrent.futures import ThreadPoolExecutor
+
+        pool = ThreadPoolExecutor(max_workers=1)
+        self._copying.append(pool.submit(_copy_at, dst, jobs))
+        pool.shutdown(wait=False)
+        return True
+
+    def _copy_range(self, fd: int, chunk: ChunkRange) -> None:
+        start = self._out.pos
+        self._out.copy_from(fd, chunk.ref.start, chunk.ref.length + chunk.ref.index_length)
+        self._note_range(chunk, start)
+
+    def _note_range(self, chunk: ChunkRange, start: int) -> None:
+        """The chunk index and statistics of a range copied to ``start``, and a mark after it."""
+        ref = chunk.ref
         shift = start - ref.start
         index_map = b"".join(struct.pack("<HQ", k, v + shift) for k, v in ref.index_offsets.items())
         self._chunk_indexes.append(R.record(
@@ -594,9 +664,12 @@ class McapWriter:
             group = np.where(own[plan.chan], plan.chan.astype(np.int64), -1)
         else:
             group = np.zeros(len(plan.chan), np.int64)
-        order = np.lexsort((plan.log_time, group))
-        msgs = {name: getattr(plan, name)[order] for name in _PackPlan.PER_MESSAGE}
-        group = group[order]
+        order = _merge_order(plan, group, [len(src.log_time) for src in sources])
+        if order is None:  # already in order: each group one source, sorted, in group order
+            msgs = {name: getattr(plan, name) for name in _PackPlan.PER_MESSAGE}
+        else:
+            msgs = {name: getattr(plan, name)[order] for name in _PackPlan.PER_MESSAGE}
+            group = group[order]
         del order
         record_end = np.cumsum(msgs["length"] + (R.RECORD_PREFIX_SIZE + R.MESSAGE_HEADER_SIZE))
         n = len(record_end)
@@ -633,6 +706,29 @@ class McapWriter:
                     self._write_chunk(*in_flight.popleft(), log_time, chan)
             while in_flight:
                 self._write_chunk(*in_flight.popleft(), log_time, chan)
+
+
+def _merge_order(plan: "_PackPlan", group: np.ndarray, counts: list[int]) -> np.ndarray | None:
+    """The order of the messages by (group, log time), stable; None where that is their order.
+
+    A stage that streams adds each topic a block at a time, sorted: when every group's
+    messages are one source's, in time order, the order is the sources' in group order, and
+    sorting the whole is not needed.
+    """
+    starts = np.cumsum([0] + counts[:-1])
+    nonempty = [i for i, n in enumerate(counts) if n]
+    first = starts[nonempty]
+    steps = np.diff(plan.log_time)
+    if len(steps):
+        steps[first[1:] - 1] = 0  # across sources
+    groups = group[first]
+    if (steps < 0).any() or len(np.unique(groups)) != len(groups):
+        return np.lexsort((plan.log_time, group))
+    by_group = np.argsort(groups, kind="stable")
+    if (by_group == np.arange(len(by_group))).all():
+        return None
+    return np.concatenate([np.arange(starts[nonempty[i]], starts[nonempty[i]] + counts[nonempty[i]])
+                           for i in by_group])
 
 
 @dataclass(frozen=True)

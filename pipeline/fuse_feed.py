@@ -1,0 +1,160 @@
+"""One segment's fusion inputs, assembled from topic pieces as they are read (fuse, streamed).
+
+:class:`SegmentFeed` takes pieces of a segment's IMU topic (calibrated, or raw corrected with
+cal.json), its field topic and its saturation topic, as :class:`~armtrack.formats.mcap.chunk_stream.ChunkStream`
+gives them, and hands on :class:`~armtrack.fusion.arm.SegmentInput` blocks of the IMU samples
+that every topic now covers. They are what :func:`armtrack.pipeline.fuse.segment_input` makes of
+the whole recording, sample for sample:
+
+- the field linearly interpolated at the IMU's times (a sample waits for the field sample after it);
+- one heading update per field sample, at the first IMU sample at or after it (the last field
+  samples, after the last IMU sample, at that sample);
+- accelerometer samples that are NaN or flagged saturated left out of the observation.
+
+What the whole recording decides better is not guessed here: stamps out of order or repeated
+(which the whole read repairs and logs), NaN rates, too few samples, and clipped rates (whose
+rail is the extreme of the whole recording, known at its end) raise :class:`NeedsWholeRecording`, and the stage
+starts again on the whole recording, as if it had never streamed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from armtrack.calibration.cal_json import apply_sensor
+from armtrack.calibration.saturation import RailTracker
+from armtrack.formats.mcap.chunk_stream import ALL
+from armtrack.fusion.arm import SegmentInput
+
+
+class NeedsWholeRecording(Exception):
+    """Streaming cannot give what the whole recording gives: read it whole."""
+
+
+class SegmentFeed:
+    """One segment's topics in, SegmentInput blocks out.
+
+    imu: the IMU topic fused; raw: the raw IMU topic, where ``imu`` is calibrated (for clipping);
+    mag, saturated: the field and saturation topics, or None; cal: the segment's cal.json block
+    (raw topics) or None.
+    """
+
+    def __init__(self, imu: str, raw: str | None, mag: str | None, saturated: str | None, cal: dict | None):
+        self.topics = {"imu": imu, "raw": raw, "mag": mag, "saturated": saturated}
+        self.cal = cal or {}
+        self.known = {kind: (ALL if topic is None else -1) for kind, topic in self.topics.items()}
+        self.rails = RailTracker()
+        # IMU samples calibrated, not yet handed on
+        self.t = np.zeros(0, np.int64)
+        self.gyro = np.zeros((0, 3))
+        self.acc = np.zeros((0, 3))
+        self.last_t: int | None = None
+        # field samples (finite ones): from the last at or before the last sample handed on
+        self.tm = np.zeros(0, np.int64)
+        self.field = np.zeros((0, 3))
+        self.marked_until: int | None = None  # field samples up to here have their heading update
+        self.saturated = np.zeros(0, np.int64)  # stamps flagged saturated, not yet passed
+        self.samples = 0
+
+    def push(self, pieces: dict, known: dict[str, int]) -> None:
+        """A step's pieces (topic -> TopicData) and how far each topic is known."""
+        imu = pieces.get(self.topics["imu"])
+        if imu is not None and len(imu):
+            self._imu(imu)
+        raw = pieces.get(self.topics["raw"]) if self.topics["raw"] else None
+        if raw is not None and len(raw):
+            self.rails.push(raw["angular_velocity"])
+        mag = pieces.get(self.topics["mag"]) if self.topics["mag"] else None
+        if mag is not None and len(mag):
+            self._mag(mag)
+        sat = pieces.get(self.topics["saturated"]) if self.topics["saturated"] else None
+        if sat is not None and len(sat):
+            self.saturated = np.concatenate([self.saturated, sat.t[np.asarray(sat["data"], bool)]])
+        for kind, topic in self.topics.items():
+            if topic is not None:
+                self.known[kind] = known[topic]
+
+    def _imu(self, piece) -> None:
+        t = piece.t
+        if not np.array_equal(t, piece.log_time):
+            raise NeedsWholeRecording("header stamps differ from log times")
+        steps = np.diff(t if self.last_t is None else np.r_[self.last_t, t])
+        if (steps <= 0).any():
+            raise NeedsWholeRecording("stamps out of order")
+        self.last_t = int(t[-1])
+        gyro = piece["angular_velocity"]
+        if not self.topics["raw"]:
+            self.rails.push(gyro)
+        gyro = apply_sensor(gyro, self.cal.get("gyroscope"), "gyroscope")
+        if not np.isfinite(gyro).all():
+            raise NeedsWholeRecording("NaN rates")
+        acc = apply_sensor(piece["linear_acceleration"], self.cal.get("accelerometer"), "accelerometer")
+        self.t = np.concatenate([self.t, t])
+        self.gyro = np.concatenate([self.gyro, gyro])
+        self.acc = np.concatenate([self.acc, acc])
+
+    def _mag(self, piece) -> None:
+        values = piece["magnetic_field"]
+        if self.topics["mag"].endswith("/mag"):  # the raw topic: corrected here
+            values = apply_sensor(values, self.cal.get("magnetometer"), "magnetometer")
+        good = np.isfinite(values).all(axis=1)
+        tm = piece.t[good]
+        if len(tm) and len(self.tm) and tm[0] <= self.tm[-1]:
+            raise NeedsWholeRecording("field stamps out of order")
+        self.tm = np.concatenate([self.tm, tm])
+        self.field = np.concatenate([self.field, values[good]])
+
+    @property
+    def imu_done(self) -> bool:
+        return self.known["imu"] == ALL
+
+    def take(self, at_least: int = 1) -> SegmentInput | None:
+        """The IMU samples that every topic now covers, once there are ``at_least`` of them or
+        the IMU topic has ended (None: not yet)."""
+        n = len(self.t)
+        if not n or (n < at_least and not self.imu_done):
+            return None
+        limit = np.iinfo(np.int64).max
+        mag_done = self.known["mag"] == ALL
+        if self.topics["mag"] and not mag_done:
+            limit = int(self.tm[-1]) if len(self.tm) else -1  # a field sample after each
+        if self.known["saturated"] != ALL:
+            limit = min(limit, self.known["saturated"])
+        k = int(np.searchsorted(self.t, limit, side="right"))
+        last = self.imu_done and k == n
+        if last and self.topics["mag"] and not mag_done:  # later field samples land on the last one
+            k, last = k - 1, False
+        if k <= 0 or (k < at_least and not last and not self.imu_done):
+            return None
+        return self._block(k, last)
+
+    def _block(self, k: int, last: bool) -> SegmentInput:
+        t, gyro, acc = self.t[:k], self.gyro[:k], self.acc[:k]
+        self.t, self.gyro, self.acc = self.t[k:], self.gyro[k:], self.acc[k:]
+        acc_ok = np.isfinite(acc).all(axis=1)
+        acc = np.where(acc_ok[:, None], acc, 0.0)
+        if len(self.saturated):
+            acc_ok &= ~np.isin(t, self.saturated)
+            self.saturated = self.saturated[self.saturated > t[-1]]
+        mag = mag_ok = None
+        if self.topics["mag"]:
+            if not len(self.tm):
+                raise NeedsWholeRecording("no finite field sample")
+            mag = np.stack([np.interp(t, self.tm, self.field[:, i]) for i in range(3)], axis=1)
+            after = self.tm > self.marked_until if self.marked_until is not None else np.ones(len(self.tm), bool)
+            marks = self.tm[after if last else after & (self.tm <= t[-1])]
+            mag_ok = np.zeros(k, bool)
+            mag_ok[np.clip(np.searchsorted(t, marks), 0, k - 1)] = True
+            self.marked_until = int(t[-1])
+            j = max(0, int(np.searchsorted(self.tm, t[-1], side="right")) - 1)
+            self.tm, self.field = self.tm[j:], self.field[j:]
+        self.samples += k
+        return SegmentInput(t / 1e9, gyro, acc, mag, acc_ok, mag_ok, None)
+
+    def finish(self) -> SegmentInput | None:
+        """What is left once every topic has ended."""
+        if self.samples + len(self.t) < 2:
+            raise NeedsWholeRecording("too few samples")
+        if self.rails.clipped():  # the whole recording's rail flags the rates it fused
+            raise NeedsWholeRecording("clipped rates")
+        return self.take() if len(self.t) else None

@@ -1,0 +1,199 @@
+"""``armtrack fuse`` in bounded memory: read, fuse and write a recording a few chunks at a time.
+
+On an indexed MCAP file in armtrack's own layout (what ``simulate``, ``capture``, ``import`` and
+``calibrate`` write), the sensor topics' chunks are read in time order
+(:class:`~armtrack.formats.mcap.chunk_stream.ChunkStream`), each segment's inputs assembled
+(:class:`~armtrack.pipeline.fuse_feed.SegmentFeed`), the forward filters fed
+(:class:`~armtrack.fusion.arm_stream.ArmStream`, :class:`~armtrack.fusion.arm_stream.SegmentStream`),
+and their output written as it comes, while the input's chunks are copied through as byte
+ranges. Memory holds a few chunks of each topic, whatever the recording's length.
+
+The filters of one block run on both cores: each free IMU, each uncompensated segment, and
+the compensated arm's two halves (the forearm's half of a block beside the upper arm's half of
+the next).
+
+Everything else (a bag, stdin, a file without a summary, the smoother, and what
+:class:`~armtrack.pipeline.fuse_feed.NeedsWholeRecording` names) is fused from the whole
+recording by :func:`armtrack.pipeline.fuse.fuse_file`, with the same result.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from armtrack.arm import ArmGeometry
+from armtrack.formats.errors import FormatError
+from armtrack.formats.mcap.chunk_stream import ChunkStream, NotIndexedError
+from armtrack.formats.mcap.reader import _defs_for, read_mcap
+from armtrack.formats.mcap.reader import _hash_in_background as hash_in_background
+from armtrack.formats.mcap.summary import ChunkRange
+from armtrack.formats.sources import is_bag_path
+from armtrack.fusion.arm import SegmentInput
+from armtrack.fusion.arm_stream import ArmStream, SegmentStream, StreamOutput, samples
+from armtrack.fusion.settings import FusionSettings
+from armtrack.pipeline.fuse_feed import NeedsWholeRecording, SegmentFeed
+from armtrack.pipeline.segments import own_layout, resolve_segments
+from armtrack.pipeline.stage_io import is_stdin
+
+#: new messages the writer holds before it writes them as chunks (about 20 MB of them)
+FLUSH_MESSAGES = 200_000
+#: samples of a segment handed to the filters at a time (about 5 min at 200 Hz): per-block costs
+#: vanish beside the samples', and a block's arrays stay a few MB
+BLOCK_SAMPLES = 1 << 16
+
+
+@dataclass
+class FuseJob:
+    """What fuse_file settled before reading the data: which filters, with which settings."""
+
+    modes: tuple[str, ...]  # "on", "off"
+    settings: FusionSettings
+    free_settings: FusionSettings
+    geometry: ArmGeometry | None
+
+
+def read_structure(source, segment_map, smoother: bool):
+    """The recording's channels, metadata, attachments and chunk ranges, with no message
+    decoded, and its segments; raises NeedsWholeRecording where streaming does not apply.
+
+    Returns the recording and a future of its SHA-256, which another core computes meanwhile.
+    """
+    if smoother or segment_map or is_stdin(source) or is_bag_path(source):
+        raise NeedsWholeRecording("not a plain indexed MCAP file")
+    try:
+        rec = read_mcap(source, (), keep_chunks=True)
+    except (FormatError, OSError):  # the whole read names it, or reads it another way
+        raise NeedsWholeRecording("not readable by chunks") from None
+    if rec.loose_messages or not rec.kept_chunks or not all(isinstance(c, ChunkRange) for c in rec.kept_chunks):
+        raise NeedsWholeRecording("no chunk index")
+    try:
+        mapping = resolve_segments(rec, {}, required=True)
+    except Exception:  # noqa: BLE001 - the whole read gives the error, or maps from the data
+        raise NeedsWholeRecording("segments mapped from the data") from None
+    if not own_layout(mapping):
+        raise NeedsWholeRecording("segments under other names")
+    rec.segments = mapping
+    return rec, hash_in_background(os.fspath(source))
+
+
+def segment_topics(rec, seg: str, cal: dict | None) -> tuple[SegmentFeed, bool]:
+    """A segment's feed, and whether it has a field (as fuse_file's whole read decides)."""
+    channels, counts = rec.channels, rec.message_counts
+    calibrated = f"/{seg}/imu/calibrated" in channels
+    imu = f"/{seg}/imu/calibrated" if calibrated else f"/{seg}/imu"
+    if counts.get(imu, 0) < 2:
+        raise NeedsWholeRecording("too few samples")
+    raw = f"/{seg}/imu" if calibrated and f"/{seg}/imu" in channels else None
+    mag = f"/{seg}/mag/calibrated" if f"/{seg}/mag/calibrated" in channels else f"/{seg}/mag"
+    mag = mag if counts.get(mag, 0) >= 2 else None
+    sat = f"/{seg}/imu/saturated" if f"/{seg}/imu/saturated" in channels else None
+    seg_cal = None if calibrated or cal is None else cal.get("segments", {}).get(seg)
+    return SegmentFeed(imu, raw, mag, sat, seg_cal), mag is not None
+
+
+def _rows(x: SegmentInput):
+    return samples(x.t_s, x.gyro, x.acc, x.mag, x.acc_ok, x.mag_ok, x.gyro_saturated)
+
+
+class FilterBank:
+    """Every forward filter of the stage, fed a block of each segment at a time.
+
+    Outputs are keyed (segment, kind), kind ``free``, ``compensated`` or ``uncompensated``.
+    """
+
+    def __init__(self, segments: list[str], has_mag: dict[str, bool], job: FuseJob):
+        arm = job.geometry is not None and {"upper_arm", "forearm"} <= set(segments)
+        self.free = {seg: SegmentStream(job.free_settings, has_mag=has_mag[seg]) for seg in segments
+                     if not (arm and seg in ("upper_arm", "forearm"))}
+        self.arm = (ArmStream(job.geometry, job.settings, upper_mag=has_mag["upper_arm"],
+                              forearm_mag=has_mag["forearm"]) if arm and "on" in job.modes else None)
+        self.off = ({seg: SegmentStream(job.settings, has_mag=has_mag[seg]) for seg in ("upper_arm", "forearm")}
+                    if arm and "off" in job.modes else {})
+        self.upper_out: StreamOutput | None = None  # the upper arm's half done, the forearm's not
+        self.forearm_rows = None
+        self.running: dict = {}  # the filters' futures of the last push
+        self.pool = ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1))
+
+    def kinds(self) -> dict[str, list[str]]:
+        out: dict[str, list[str]] = {}
+        for seg in self.free:
+            out.setdefault(seg, []).append("free")
+        if self.arm is not None:
+            for seg in ("upper_arm", "forearm"):
+                out.setdefault(seg, []).append("compensated")
+        for seg in self.off:
+            out.setdefault(seg, []).append("uncompensated")
+        return out
+
+    def push(self, blocks: dict[str, SegmentInput | None]) -> dict[tuple[str, str], StreamOutput]:
+        """Start filtering a block of each segment; returns what the filters finished of the
+        blocks before (they run on while the caller reads and writes)."""
+        done = self._collect()
+        rows = {seg: _rows(b) for seg, b in blocks.items() if b is not None}
+        tasks = {}
+        if self.arm is not None:
+            if self.upper_out is not None or self.forearm_rows is not None:
+                tasks["forearm", "compensated"] = self.pool.submit(self.arm.push_forearm, self.upper_out,
+                                                                   self.forearm_rows)
+            if "upper_arm" in rows:
+                tasks["upper_arm", "compensated"] = self.pool.submit(self.arm.push_upper, rows["upper_arm"])
+            self.upper_out, self.forearm_rows = None, rows.get("forearm")
+        for seg, stream in self.free.items():
+            if seg in rows:
+                tasks[seg, "free"] = self.pool.submit(stream.push, rows[seg])
+        for seg, stream in self.off.items():
+            if seg in rows:
+                tasks[seg, "uncompensated"] = self.pool.submit(stream.push, rows[seg])
+        self.running = tasks
+        return done
+
+    def _collect(self) -> dict[tuple[str, str], StreamOutput]:
+        done = {key: future.result() for key, future in self.running.items()}
+        self.running = {}
+        if ("upper_arm", "compensated") in done:
+            self.upper_out = done["upper_arm", "compensated"]  # for the forearm's half, next
+        return done
+
+    def finish(self) -> list[dict[tuple[str, str], StreamOutput]]:
+        """What every filter still holds: a list of outputs dicts, in order."""
+        out = [self._collect()]
+        if self.arm is not None and (self.upper_out is not None or self.forearm_rows is not None):
+            out.append({("forearm", "compensated"): self.arm.push_forearm(self.upper_out, self.forearm_rows)})
+        last = {}
+        tasks = {(seg, "free"): self.pool.submit(s.finish) for seg, s in self.free.items()}
+        tasks.update({(seg, "uncompensated"): self.pool.submit(s.finish) for seg, s in self.off.items()})
+        if self.arm is not None:
+            up = self.arm.finish_upper()
+            last["upper_arm", "compensated"] = up
+            last["forearm", "compensated"] = self.arm.finish_forearm(up)
+        last.update({key: future.result() for key, future in tasks.items()})
+        self.pool.shutdown()
+        return out + [last]
+
+
+def read_blocks(rec, feeds: dict[str, SegmentFeed]):
+    """Per chunk read, each segment's block of inputs that every topic now covers."""
+    topics = [t for feed in feeds.values() for t in feed.topics.values() if t is not None]
+    path = rec.kept_chunks[0].path
+    try:
+        f = open(path, "rb")
+    except OSError as e:
+        raise FormatError(f"cannot read {path}: {e.strerror}") from None
+    with f:
+        stream = ChunkStream(f, rec.source, rec.kept_chunks, rec.channels, topics, _defs_for)
+        try:
+            for step in stream.steps():
+                for feed in feeds.values():
+                    feed.push(step.pieces, step.known)
+                blocks = {seg: feed.take(BLOCK_SAMPLES) for seg, feed in feeds.items()}
+                if any(b is not None for b in blocks.values()):
+                    yield blocks
+        except NotIndexedError as e:
+            raise NeedsWholeRecording(str(e)) from None
+    last = {seg: feed.finish() for seg, feed in feeds.items()}
+    if any(b is not None for b in last.values()):
+        yield last

@@ -1,0 +1,282 @@
+"""fuse, streamed a few chunks at a time, against the same fuse on the whole recording.
+
+The truth here is the whole-recording path (``fuse_file(..., stream=False)``, which the accuracy
+tests check against the simulator's truth): the streamed path must give the same messages, to
+the bit, in blocks of any size, and fall back to the whole path wherever it cannot.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from armtrack.calibration.saturation import RailTracker, rail_axes
+from armtrack.cli.main import cli
+from armtrack.formats.mcap.chunk_stream import ALL, ChunkStream
+from armtrack.formats.mcap.reader import _defs_for, read_mcap
+from armtrack.formats.mcap.writer import McapWriter, WriterSettings, _merge_order
+from armtrack.pipeline import fuse as fuse_module
+from armtrack.pipeline import fuse_stream
+from armtrack.pipeline.fuse import fuse_file
+from conftest import SAMPLE
+
+
+def _rechunk(src, dst, chunk_size=16 * 1024):
+    """The same recording in small chunks (so that a short file streams in many steps)."""
+    rec = read_mcap(src, (), raw=True)
+    with open(dst, "wb") as f:
+        w = McapWriter(f, WriterSettings(chunk_size=chunk_size))
+        w.copy_recording(rec)
+        w.finish()
+
+
+@pytest.fixture(scope="module")
+def arm(tmp_path_factory):
+    d = tmp_path_factory.mktemp("stream")
+    sim = d / "sim.mcap"
+    r = CliRunner().invoke(cli, ["simulate", "--motion", "fast", "--duration", "30", "--seed", "2",
+                                 "--profile", "modern", "-q", "-o", str(sim)])
+    assert r.exit_code == 0, r.output
+    small = d / "small.mcap"
+    _rechunk(sim, small)
+    cal = d / "cal.json"
+    cal.write_bytes(read_mcap(sim, ()).attachment("truth_calibration.json").data)
+    return d, small, cal
+
+
+@pytest.fixture
+def small_blocks(monkeypatch):
+    """Blocks of 257 samples and a flush every 1000 messages; counts the blocks streamed."""
+    monkeypatch.setattr(fuse_stream, "BLOCK_SAMPLES", 257)
+    monkeypatch.setattr(fuse_stream, "FLUSH_MESSAGES", 1000)
+    seen = {"blocks": 0, "whole": 0}
+    real_blocks, real_whole = fuse_module.read_blocks, fuse_module.read_stage_input
+
+    def blocks(*args):
+        for b in real_blocks(*args):
+            seen["blocks"] += 1
+            yield b
+
+    def whole(*args, **kwargs):
+        seen["whole"] += 1
+        return real_whole(*args, **kwargs)
+
+    monkeypatch.setattr(fuse_module, "read_blocks", blocks)
+    monkeypatch.setattr(fuse_module, "read_stage_input", whole)
+    return seen
+
+
+def assert_same_messages(a, b):
+    ra, rb = read_mcap(a, None), read_mcap(b, None)
+    assert sorted(ra.topics) == sorted(rb.topics)
+    for topic in ra.topics:
+        da, db = ra.topics[topic], rb.topics[topic]
+        assert len(da) == len(db), topic
+        assert np.array_equal(da.log_time, db.log_time), topic
+        for name in da.columns:
+            assert np.array_equal(da[name], db[name], equal_nan=True), f"{topic} {name}"
+        assert da.strings == db.strings, topic
+    assert [a.name for a in ra.attachments] == [b.name for b in rb.attachments]
+    strip = lambda rec: [(n, {k: v for k, v in m.items() if k != "created_utc"}) for n, m in rec.metadata]  # noqa: E731
+    assert strip(ra) == strip(rb)
+
+
+@pytest.mark.parametrize("compensation", ["on", "off", "both"])
+def test_streamed_equals_whole(arm, tmp_path, small_blocks, compensation):
+    d, small, cal = arm
+    streamed, whole = tmp_path / "s.mcap", tmp_path / "w.mcap"
+    report = fuse_file(small, streamed, compensation=compensation, cal_file=str(cal))
+    assert small_blocks["blocks"] > 20 and small_blocks["whole"] == 0  # it streamed, in many blocks
+    expected = fuse_file(small, whole, compensation=compensation, cal_file=str(cal), stream=False)
+    assert_same_messages(streamed, whole)
+    assert report.to_text() == expected.to_text()
+
+
+def test_streamed_calibrated_topics(arm, tmp_path, small_blocks):
+    d, small, cal = arm
+    calibrated = tmp_path / "calibrated.mcap"
+    r = CliRunner().invoke(cli, ["calibrate", "apply", str(small), "--cal", str(cal), "-o", str(calibrated), "-q"])
+    assert r.exit_code == 0, r.output
+    rechunked = tmp_path / "c.mcap"
+    _rechunk(calibrated, rechunked)
+    streamed, whole = tmp_path / "s.mcap", tmp_path / "w.mcap"
+    fuse_file(rechunked, streamed, compensation="both")
+    assert small_blocks["blocks"] > 20 and small_blocks["whole"] == 0
+    fuse_file(rechunked, whole, compensation="both", stream=False)
+    assert_same_messages(streamed, whole)
+
+
+def test_streamed_free_imu_on_real_data(tmp_path, small_blocks):
+    """BROAD's hand-held IMU (no arm geometry): fused on its own, streamed as whole."""
+    rechunked = tmp_path / "broad.mcap"
+    _rechunk(SAMPLE, rechunked)
+    streamed, whole = tmp_path / "s.mcap", tmp_path / "w.mcap"
+    fuse_file(rechunked, streamed, compensation="off")
+    assert small_blocks["blocks"] > 20 and small_blocks["whole"] == 0
+    fuse_file(rechunked, whole, compensation="off", stream=False)
+    assert_same_messages(streamed, whole)
+
+
+def _write_arm(path, gyro_edit=None, stamp_edit=None, chunk_size=8 * 1024):
+    """A 2000-sample arm recording (both segments, field at half rate) for the fallbacks."""
+    rng = np.random.default_rng(7)
+    n = 2000
+    t = 1_000_000_000 + np.arange(n, dtype=np.int64) * 5_000_000
+    with open(path, "wb") as f:
+        w = McapWriter(f, WriterSettings(chunk_size=chunk_size))
+        for seg in ("upper_arm", "forearm"):
+            gyro = np.round(rng.normal(0, 0.3, (n, 3)), 3)
+            acc = rng.normal(0, 0.05, (n, 3)) + [0, 0, 9.81]
+            ts = t.copy()
+            if gyro_edit is not None:
+                gyro_edit(gyro)
+            if stamp_edit is not None:
+                ts, gyro, acc = stamp_edit(ts, gyro, acc)
+            w.write_topic(f"/{seg}/imu", "sensor_msgs/msg/Imu",
+                          {"t": ts, "angular_velocity": gyro, "linear_acceleration": acc}, frame_id=seg)
+            tm = t[::2] + 1_000_000
+            w.write_topic(f"/{seg}/mag", "sensor_msgs/msg/MagneticField",
+                          {"t": tm, "magnetic_field": rng.normal(0, 1e-7, (len(tm), 3)) + [2e-5, 0, -4e-5]},
+                          frame_id=seg)
+        w.finish()
+
+
+def test_clipped_rates_fall_back_to_the_whole_recording(tmp_path, small_blocks):
+    def clip(gyro):  # the rail held for 5 samples, late in the recording
+        gyro[1500:1505, 0] = 4.0
+
+    src = tmp_path / "clipped.mcap"
+    _write_arm(src, gyro_edit=clip)
+    assert rail_axes(read_mcap(src, ["/upper_arm/imu"]).topic("/upper_arm/imu")["angular_velocity"])[:, 0].sum() == 5
+    streamed, whole = tmp_path / "s.mcap", tmp_path / "w.mcap"
+    fuse_file(src, streamed, compensation="off")
+    assert small_blocks["blocks"] > 0 and small_blocks["whole"] == 1  # began streaming, then read it whole
+    fuse_file(src, whole, compensation="off", stream=False)
+    assert_same_messages(streamed, whole)
+
+
+def test_repeated_stamps_fall_back_and_are_logged(tmp_path, small_blocks):
+    def repeat(t, gyro, acc):  # sample 1200 recorded twice
+        i = np.r_[np.arange(1201), np.arange(1200, len(t))]
+        return t[i], gyro[i], acc[i]
+
+    src = tmp_path / "repeat.mcap"
+    _write_arm(src, stamp_edit=repeat)
+    out = tmp_path / "s.mcap"
+    fuse_file(src, out, compensation="off")
+    assert small_blocks["whole"] == 1
+    rec = read_mcap(out, ["/armtrack/log", "/upper_arm/orientation"])
+    assert len(rec.topic("/upper_arm/orientation")) == 2000
+    assert len(rec.topic("/armtrack/log")) >= 1
+
+
+def test_chunk_stream_gives_every_message_once_in_order(arm):
+    _, small, _ = arm
+    topics = ["/upper_arm/imu", "/upper_arm/mag", "/forearm/imu"]
+    rec = read_mcap(small, (), keep_chunks=True)
+    whole = read_mcap(small, topics)
+    with open(small, "rb") as f:
+        stream = ChunkStream(f, str(small), rec.kept_chunks, rec.channels, topics, _defs_for)
+        got = {t: [] for t in topics}
+        for step in stream.steps():
+            for topic, piece in step.pieces.items():
+                # nothing comes at or before a time the topic was already known whole to
+                assert not got[topic] or piece.log_time[0] > known[topic]
+                got[topic].append(piece.log_time)
+            known = step.known
+    assert all(v == ALL for v in known.values())
+    for topic in topics:
+        assert np.array_equal(np.concatenate(got[topic]), whole.topic(topic).log_time)
+        assert len(got[topic]) > 3
+
+
+def test_rail_tracker_asks_what_rail_axes_answers():
+    rng = np.random.default_rng(11)
+    for _ in range(500):
+        n = int(rng.integers(3, 80))
+        v = rng.integers(-5, 6, size=(n, 3)).astype(float)
+        if rng.random() < 0.4:
+            v[int(rng.integers(0, n - 2)):][:3, int(rng.integers(0, 3))] = 5.0  # a run at the extreme
+        tracker = RailTracker()
+        for part in np.split(v, np.sort(rng.integers(0, n, size=int(rng.integers(0, 6))))):
+            tracker.push(part)
+        assert tracker.clipped() == bool(rail_axes(v).any())
+
+
+def test_a_quantized_peak_repeated_apart_is_no_rail():
+    v = np.zeros((100, 3))
+    v[[10, 40, 70], 0] = 0.5  # the peak three times, never twice in a row
+    v[50:53, 1] = -2.0  # held: clipped
+    flags = rail_axes(v)
+    assert not flags[:, 0].any() and flags[:, 1].sum() == 3
+
+
+def test_merge_order_is_the_stable_sort_by_group_and_time():
+    rng = np.random.default_rng(5)
+
+    class Plan:
+        pass
+
+    for _ in range(500):
+        counts = [int(rng.integers(0, 7)) for _ in range(int(rng.integers(1, 5)))]
+        times, groups = [], []
+        for n in counts:
+            x = rng.integers(0, 10, n)
+            times.append(np.sort(x) if rng.random() < 0.8 else x)
+            groups.append(np.full(n, rng.integers(-1, 3)))
+        plan = Plan()
+        plan.log_time = np.concatenate(times).astype(np.int64)
+        group = np.concatenate(groups).astype(np.int64)
+        order = _merge_order(plan, group, counts)
+        expected = np.lexsort((plan.log_time, group))
+        assert np.array_equal(np.arange(len(expected)) if order is None else order, expected)
+
+
+def test_the_copy_behind_writes_the_bytes_a_copy_in_line_writes(arm, tmp_path):
+    _, small, _ = arm
+    rec = read_mcap(small, (), keep_chunks=True)
+    behind, in_line = tmp_path / "behind.mcap", tmp_path / "in_line.mcap"
+
+    class Unseekable:  # a stream the writer cannot copy behind (it writes in line)
+        def __init__(self, f):
+            self.f = f
+
+        def write(self, b):
+            return self.f.write(b)
+
+        def flush(self):
+            self.f.flush()
+
+        def fileno(self):
+            return self.f.fileno()
+
+        def seekable(self):
+            return False
+
+        def tell(self):
+            return self.f.tell()
+
+    for path, wrap in ((behind, lambda f: f), (in_line, Unseekable)):
+        with open(path, "wb") as f:
+            w = McapWriter(wrap(f))
+            w.copy_recording(rec)
+            w.write_topic("/extra", "geometry_msgs/msg/QuaternionStamped",
+                          {"t": np.arange(10), "quaternion": np.tile([1.0, 0, 0, 0], (10, 1))})
+            w.finish()
+    assert behind.read_bytes() == in_line.read_bytes()
+
+
+def test_memory_holds_blocks_not_the_recording(arm, monkeypatch):
+    """The feeds hold a few chunks' samples at a time, however long the recording."""
+    _, small, _ = arm
+    monkeypatch.setattr(fuse_stream, "BLOCK_SAMPLES", 257)
+    rec, hashing = fuse_stream.read_structure(small, (), False)
+    hashing.result()
+    feeds = {seg: fuse_stream.segment_topics(rec, seg, None)[0] for seg in sorted(rec.segments)}
+    total = rec.message_counts["/upper_arm/imu"]
+    most = 0
+    for blocks in fuse_stream.read_blocks(rec, feeds):
+        most = max(most, max(len(f.t) for f in feeds.values()))
+        assert all(b is None or len(b.t_s) < total // 4 for b in blocks.values())
+    assert most < total // 4
