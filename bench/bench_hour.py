@@ -7,7 +7,8 @@ modern --seed 3`` (two IMUs, 11 topics), made once in ``--work`` and kept. Each 
 every command once, in turn, so that the machine's noise falls on all alike; the figures are
 medians over the rounds of the wall time, the user and system CPU time, and the peak RSS
 (``wait4``'s ru_maxrss of the child). Outputs are removed before each run (replacing a large
-file costs its unlink). ``--only`` picks commands by name.
+file costs its unlink), and the disk synced (the last run's writes would slow this one's).
+``--only`` picks commands by name.
 
 The floor beside them: the disk (``dd`` of the input, and of a file of the output's size), the
 input's SHA-256, and lz4 decompression of the chunks that fuse reads.
@@ -71,14 +72,101 @@ def main(argv=None) -> int:
             for out in (w("out.mcap"), w("imu.parquet")):
                 if os.path.exists(out):
                     os.unlink(out)
+            os.sync()  # the last run's writes on the disk, not in the way of this one's
             results[name].append(run(cmd))
+    floor = measure_floor(src, w("floor.bin"), fused, args.repeat)
     print(f"\n| command | wall s | user s | sys s | peak RSS MB |  (medians of {args.repeat})")
     print("| --- | ---: | ---: | ---: | ---: |")
     for name, rows in results.items():
         med = [statistics.median(col) for col in zip(*rows)]
         print(f"| `{shlex.join(commands[name][:2])} ...` {name} | {med[0]:.2f} | {med[1]:.2f} | {med[2]:.2f} | "
               f"{med[3]:.0f} |")
+    print("\n| floor | s | |")
+    print("| --- | ---: | --- |")
+    for name, (seconds, note) in floor.items():
+        print(f"| {name} | {seconds:.2f} | {note} |")
     return 0
+
+
+def measure_floor(src: str, scratch: str, fused: str, repeat: int) -> dict[str, tuple[float, str]]:
+    """What the machine needs for fuse's bytes and work, each a median of ``repeat``."""
+    import hashlib
+
+    import lz4.frame
+    import numpy as np
+
+    from armtrack.formats.mcap.reader import read_mcap
+    from armtrack.pipeline.fuse import _job
+    from armtrack.pipeline.fuse_stream import FilterBank, read_blocks, read_structure, segment_topics
+
+    size_in, size_out = os.path.getsize(src), os.path.getsize(fused)
+    out: dict[str, list] = {}
+
+    def timed(name, fn):
+        t0 = time.perf_counter()
+        fn()
+        out.setdefault(name, []).append(time.perf_counter() - t0)
+
+    def dd_write():
+        subprocess.run(["dd", "if=/dev/zero", f"of={scratch}", "bs=4M", f"count={size_out >> 22}", "conv=fsync"],
+                       check=True, capture_output=True)
+
+    def dd_read():
+        subprocess.run(["dd", f"if={src}", "of=/dev/null", "bs=4M"], check=True, capture_output=True)
+
+    def sha():
+        h = hashlib.sha256()
+        with open(src, "rb", buffering=0) as f:
+            buf = bytearray(1 << 22)
+            while n := f.readinto(buf):
+                h.update(memoryview(buf)[:n])
+
+    rec = read_mcap(src, (), keep_chunks=True)
+    needed = {rec.channels[t].id for t in ("/upper_arm/imu", "/upper_arm/mag", "/forearm/imu", "/forearm/mag")}
+    chunks = [c for c in rec.kept_chunks if set(c.ref.index_offsets) & needed]
+
+    def decompress():
+        with open(src, "rb") as f:
+            for c in chunks:
+                f.seek(c.ref.start)
+                record = f.read(c.ref.length)
+                head = 9 + 8 + 8 + 8 + 4
+                n = int.from_bytes(record[head:head + 4], "little")
+                lz4.frame.decompress(record[head + 4 + n + 8:])
+
+    structure, _ = read_structure(src, (), False)
+    feeds, has_mag = {}, {}
+    for seg in sorted(structure.segments):
+        feeds[seg], has_mag[seg] = segment_topics(structure, seg, None)
+    blocks = list(read_blocks(structure, feeds))
+    for _ in range(repeat):
+        timed("dd write", dd_write)
+        os.unlink(scratch)
+        timed("dd read (page cache)", dd_read)
+        timed("sha256", sha)
+        timed("lz4", decompress)
+        for mode in ("on", "both"):
+            job = _job(structure, mode, None, "armtrack", "auto")
+
+            def filters():
+                bank = FilterBank(sorted(structure.segments), has_mag, job)
+                for b in blocks:
+                    bank.push(b)
+                bank.finish()
+
+            timed(f"filters {mode}", filters)
+    mb_out, mb_in = size_out / 1e6, size_in / 1e6
+    med = {k: float(np.median(v)) for k, v in out.items()}
+    unpacked = sum(c.ref.uncompressed_size for c in chunks) / 1e6
+    return {
+        f"write {mb_out:.0f} MB (dd, fsync)": (med["dd write"], f"{mb_out / med['dd write']:.0f} MB/s"),
+        f"read {mb_in:.0f} MB (dd, page cache)": (med["dd read (page cache)"],
+                                                   f"{mb_in / med['dd read (page cache)']:.0f} MB/s"),
+        f"SHA-256 of {mb_in:.0f} MB (provenance)": (med["sha256"], "another core, beside the rest"),
+        f"lz4 of fuse's {len(chunks)} chunks ({unpacked:.0f} MB out)": (med["lz4"], "with the frames' checksums"),
+        "filters, --compensation on (both cores)": (med["filters on"], "inputs in memory"),
+        "filters, --compensation both (both cores)": (med["filters both"], "inputs in memory"),
+    }
 
 
 if __name__ == "__main__":

@@ -12,6 +12,10 @@ import signal
 import sys
 import traceback
 
+from armtrack.cli.runtime import imports_done, tune_process
+
+tune_process()  # before numpy loads
+
 import click
 
 from armtrack import __version__
@@ -19,8 +23,29 @@ from armtrack.errors import ArmtrackError
 from armtrack.formats.io_faults import io_fault, is_broken_pipe
 
 
+#: the subcommands, in the order help lists them, and their modules (each imported when used,
+#: so that ``armtrack --version`` or one stage does not load every stage's dependencies)
+COMMANDS = {
+    "info": "info", "import": "import_", "export": "export", "recover": "recover", "capture": "capture",
+    "emulate": "emulate", "simulate": "simulate", "calibrate": "calibrate", "fuse": "fuse",
+    "kinematics": "kinematics", "evaluate": "evaluate", "report": "report", "demo": "demo",
+}
+
+
 class ArmtrackGroup(click.Group):
     """Runs a subcommand and maps errors to one clear line and an exit status."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return list(COMMANDS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name not in COMMANDS:
+            return None
+        import importlib
+
+        command = importlib.import_module(f"armtrack.cli.{COMMANDS[name]}").command
+        imports_done()
+        return command
 
     def invoke(self, ctx: click.Context):
         try:
@@ -73,18 +98,6 @@ def _quiet_exit_on_broken_pipe() -> None:
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, sys.stdout.fileno())
     raise SystemExit(128 + signal.SIGPIPE)
-
-
-def _register() -> None:
-    from armtrack.cli import (calibrate, capture, demo, emulate, evaluate, export, fuse, import_, info, kinematics,
-                              recover, report, simulate)
-
-    for module in (info, import_, export, recover, capture, emulate, simulate, calibrate, fuse, kinematics, evaluate,
-                   report, demo):
-        cli.add_command(module.command)
-
-
-_register()
 
 
 def main() -> None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from armtrack.formats.errors import FormatError
 from armtrack.formats.sources import read_recording
-from armtrack.formats.tables.export import FORMATS, table_of, write_table
+from armtrack.formats.tables.export import FORMATS, write_topic_table
 from armtrack.pipeline.stage_io import is_stdin, read_input
 
 
@@ -21,7 +21,7 @@ def export_file(source, topic: str, fmt: str, output, segment_map=()) -> int:
     if not segment_map:
         rec = read_recording(source, [topic], require=False)
         if topic in rec.topics or is_stdin(source):  # stdin has no second pass
-            return write_table(table_of(rec.topic(topic)), fmt, output)
+            return write_topic_table(rec.topic(topic), fmt, output)
     # not a topic of the file: a segment's sensors, under armtrack's names
     rec = read_input(source, lambda t: t == topic, segment_map, required=False)
-    return write_table(table_of(rec.topic(topic)), fmt, output)
+    return write_topic_table(rec.topic(topic), fmt, output)

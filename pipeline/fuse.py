@@ -232,6 +232,7 @@ def _fuse_streamed(rec, hashing, source, output, job: FuseJob, cal, cal_text, op
 
     with stage_writer(output, source, rec, written,
                       skip_attachments={CALIBRATION_ATTACHMENT} if cal_text else ()) as w:
+        w.flush()  # the input's chunks start copying now, beside the reading and filtering
         held = 0
         for blocks in read_blocks(rec, feeds):
             held += write(w, bank.push(blocks))

@@ -106,6 +106,19 @@ def test_export_parquet(recording, runner, cli, tmp_path):
                                   written["/forearm/mag"]["magnetic_field"][:, 2])
 
 
+def test_export_parquet_holds_the_csv_table(recording, runner, cli, tmp_path):
+    """Parquet, written from the columns without pandas, is the table that CSV export writes."""
+    path, _ = recording
+    for fmt in ("csv", "parquet"):
+        r = runner.invoke(cli, ["export", str(path), "--topic", "/upper_arm/imu", "--format", fmt,
+                                "-o", str(tmp_path / f"imu.{fmt}")])
+        assert r.exit_code == 0, r.output
+    from_csv = pd.read_csv(tmp_path / "imu.csv")
+    from_parquet = pd.read_parquet(tmp_path / "imu.parquet")
+    assert list(from_parquet.columns) == list(from_csv.columns)
+    pd.testing.assert_frame_equal(from_parquet, from_csv, check_dtype=False)
+
+
 def test_pipe_stdin_to_stdout(recording, tmp_path):
     """recover - -o - | export - : both ends of a shell pipeline."""
     path, written = recording

@@ -674,7 +674,11 @@ def test_writer_message_indexes_point_at_their_messages(compression):
             continue
         n_chunks += 1
         raw = _decompress(r)
-        assert len(raw) == r.uncompressed_size and zlib.crc32(raw) == r.uncompressed_crc
+        assert len(raw) == r.uncompressed_size
+        if compression == "lz4":  # the frame's own xxHash32 checks it; the CRC is 0, "not computed"
+            assert r.uncompressed_crc == 0 and r.data[4] & 0x04
+        else:
+            assert zlib.crc32(raw) == r.uncompressed_crc
         # the messages inside the chunk, by offset
         inner, off = {}, 0
         while off < len(raw):

@@ -193,23 +193,30 @@ def test_chunk_stream_gives_every_message_once_in_order(arm):
 
 def test_rail_tracker_asks_what_rail_axes_answers():
     rng = np.random.default_rng(11)
-    for _ in range(500):
+    outcomes = set()
+    for _ in range(600):
         n = int(rng.integers(3, 80))
-        v = rng.integers(-5, 6, size=(n, 3)).astype(float)
-        if rng.random() < 0.4:
-            v[int(rng.integers(0, n - 2)):][:3, int(rng.integers(0, 3))] = 5.0  # a run at the extreme
+        v = rng.integers(-5, 6, size=(n, 3)).astype(float) * 0.01  # quantized: a step of 0.01
+        for _ in range(int(rng.integers(0, 3))):  # runs and spikes, at a rail (+-50 = 5000 steps) or not
+            axis, start, length = int(rng.integers(0, 3)), int(rng.integers(0, n)), int(rng.integers(1, 5))
+            v[start:start + length, axis] = rng.choice([50.0, -50.0, 0.05, -0.05])
         tracker = RailTracker()
         for part in np.split(v, np.sort(rng.integers(0, n, size=int(rng.integers(0, 6))))):
             tracker.push(part)
-        assert tracker.clipped() == bool(rail_axes(v).any())
+        whole = bool(rail_axes(v).any())
+        assert tracker.clipped() == whole
+        outcomes.add(whole)
+    assert outcomes == {True, False}
 
 
-def test_a_quantized_peak_repeated_apart_is_no_rail():
-    v = np.zeros((100, 3))
-    v[[10, 40, 70], 0] = 0.5  # the peak three times, never twice in a row
-    v[50:53, 1] = -2.0  # held: clipped
+def test_a_quantized_peak_is_no_rail():
+    step = 0.001
+    v = np.round(np.random.default_rng(3).normal(0, 0.01, (400, 3)) / step) * step
+    v[[10, 40, 70], 0] = 0.5  # the peak three times, apart
+    v[100:103, 1] = 0.536  # a slow peak held three samples, 536 steps from zero
+    v[200:204, 2] = -32.768  # held at 32768 steps: clipped
     flags = rail_axes(v)
-    assert not flags[:, 0].any() and flags[:, 1].sum() == 3
+    assert not flags[:, 0].any() and not flags[:, 1].any() and flags[:, 2].sum() == 4
 
 
 def test_merge_order_is_the_stable_sort_by_group_and_time():

@@ -1,9 +1,13 @@
-"""Clipped samples: a sensor at its rail stays at its extreme value, exactly, sample after sample.
+"""Clipped samples: a sensor at its rail stays at its extreme value, exactly, sample after sample,
+and the rail is the converter's full scale, thousands of its steps from zero.
 
 A clipped stretch holds the rail for as long as the motion exceeds the range, so the extreme
-comes as a run of equal samples. A quantized sensor's peak within its range may repeat its
-extreme too (a 16-bit gyro in slow motion has a few hundred distinct values), but apart, not as
-a run: repeats alone read such peaks as clipping.
+comes as a run of equal samples. A quantized sensor's peak within its range may be held too: a
+16-bit gyro in 10 h of slow motion held its peak, 536 steps from zero, for three samples in a
+row. So the extreme must also lie :data:`RAIL_MIN_STEPS` steps from zero at least (a 12-bit
+converter's half range: every IMU's converter has that many), the step being the smallest change
+between two consecutive samples of the axis (for samples that are not quantized it is tiny, and
+the run alone decides).
 """
 
 from __future__ import annotations
@@ -12,6 +16,8 @@ import numpy as np
 
 #: an axis's extreme held this many samples in a row is a rail, not a peak
 MIN_RAIL_RUN = 3
+#: ... where it lies this many of the axis's steps from zero at least
+RAIL_MIN_STEPS = 2048
 
 
 def rail_axes(values: np.ndarray) -> np.ndarray:
@@ -23,13 +29,25 @@ def rail_axes(values: np.ndarray) -> np.ndarray:
     values = np.asarray(values)
     out = np.zeros(values.shape, bool)
     finite = np.where(np.isfinite(values), values, 0.0)
+    steps = _smallest_steps(finite)
     for i in range(values.shape[1]):
         v = finite[:, i]
         for extreme in (v.max(initial=0.0), v.min(initial=0.0)):
             at = v == extreme
-            if extreme != 0.0 and _longest_run(at) >= MIN_RAIL_RUN:
+            if _is_rail(extreme, steps[i]) and _longest_run(at) >= MIN_RAIL_RUN:
                 out[:, i] |= at
     return out
+
+
+def _smallest_steps(v: np.ndarray) -> np.ndarray:
+    """Per axis, the smallest nonzero change between consecutive samples (inf: none)."""
+    d = np.abs(np.diff(v, axis=0))
+    return np.where(d > 0, d, np.inf).min(axis=0, initial=np.inf)
+
+
+def _is_rail(extreme: float, step: float) -> bool:
+    """A nonzero extreme far enough from zero in steps (an axis that never changed: by its run alone)."""
+    return extreme != 0.0 and (np.isinf(step) or abs(extreme) >= RAIL_MIN_STEPS * step)
 
 
 def rail_samples(values: np.ndarray) -> np.ndarray:
@@ -55,6 +73,7 @@ class RailTracker:
         self.low = np.zeros(axes)
         self.high_run = np.zeros(axes, bool)
         self.low_run = np.zeros(axes, bool)
+        self.step = np.full(axes, np.inf)  # the smallest change between consecutive samples
         self.tail = np.zeros((0, axes))
 
     def push(self, values: np.ndarray) -> None:
@@ -62,6 +81,7 @@ class RailTracker:
         if not len(v):
             return
         x = np.concatenate([self.tail, v])
+        self.step = np.minimum(self.step, _smallest_steps(x))
         k = MIN_RAIL_RUN
         held = np.ones((len(x) - k + 1, x.shape[1]), bool) if len(x) >= k else np.zeros((0, x.shape[1]), bool)
         for j in range(1, k):
@@ -77,4 +97,6 @@ class RailTracker:
         self.tail = x[-(k - 1):]
 
     def clipped(self) -> bool:
-        return bool(((self.high != 0) & self.high_run).any() or ((self.low != 0) & self.low_run).any())
+        return any((run and _is_rail(float(e), float(step)))
+                   for extremes, runs in ((self.high, self.high_run), (self.low, self.low_run))
+                   for e, run, step in zip(extremes, runs, self.step))

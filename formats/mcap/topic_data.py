@@ -47,14 +47,14 @@ class TopicData:
             if col.ndim == 1:
                 flat[name] = col
                 continue
-            labels = _component_labels(name, col.shape[1])
+            labels = component_labels(name, col.shape[1])
             for i, label in enumerate(labels):
                 flat[label] = col[:, i]
         index = pd.DatetimeIndex(self.t.astype("datetime64[ns]"), name="time")
         return pd.DataFrame(flat, index=index)
 
 
-def _component_labels(name: str, k: int) -> list[str]:
+def component_labels(name: str, k: int) -> list[str]:
     if k == 3:
         return [f"{name}.{c}" for c in "xyz"]
     if k == 4:

@@ -688,9 +688,13 @@ class McapWriter:
         bounds.sort(key=lambda ab: (int(log_time[ab[0]]), ab[0]))
         compressor = _compressor(self.settings)
 
+        # An lz4 frame carries the xxHash32 of its content, which every lz4 decoder checks: the
+        # chunk's CRC (0: "not computed", as the MCAP spec allows) would check the same bytes again.
+        self_checked = self.settings.compression == "lz4"
+
         def seal(raw: np.ndarray) -> tuple[bytes, int]:
             # runs in a worker thread: zstd, lz4 and zlib release the GIL
-            return (compressor(raw) if compressor else raw.tobytes()), zlib.crc32(raw)
+            return (compressor(raw) if compressor else raw.tobytes()), 0 if self_checked else zlib.crc32(raw)
 
         # Pack chunk k+1 (numba, no GIL) while chunk k is compressed on the other core.
         with ThreadPoolExecutor(max_workers=1) as pool:

@@ -5,23 +5,38 @@ from __future__ import annotations
 import numpy as np
 
 from armtrack.formats.errors import FormatError
+from armtrack.formats.mcap.topic_data import component_labels
 from armtrack.formats.output import atomic_output
 from armtrack.formats.sources import read_recording
 
 FORMATS = ("csv", "parquet")
 
 
-def table_of(data):
-    """A decoded topic (TopicData) as a flat pandas DataFrame: t_ns, t_s, then one column per scalar field."""
-    df = data.to_dataframe()
-    t_ns = df.index.asi8
-    df = df.reset_index(drop=True)
-    df.insert(0, "t_s", t_ns * 1e-9)
-    df.insert(0, "t_ns", t_ns)
+def flat_columns(data) -> dict[str, np.ndarray]:
+    """A decoded topic (TopicData) as flat columns: t_ns, t_s, log_time_ns, then one per scalar
+    field (vectors as ``.x .y .z``, quaternions ``.w .x .y .z``, others ``[i]``), then the
+    strings that vary per message."""
+    t_ns = np.asarray(data.t, np.int64)
+    flat: dict[str, np.ndarray] = {"t_ns": t_ns, "t_s": t_ns * 1e-9, "log_time_ns": data.log_time}
+    for name, col in data.columns.items():
+        if name == "t":
+            continue
+        if col.ndim == 1:
+            flat[name] = col
+            continue
+        for i, label in enumerate(component_labels(name, col.shape[1])):
+            flat[label] = col[:, i]
     for key, value in data.strings.items():
         if isinstance(value, np.ndarray):  # varies per message: keep it as a column
-            df[key] = value
-    return df
+            flat[key] = value
+    return flat
+
+
+def table_of(data):
+    """A decoded topic (TopicData) as a flat pandas DataFrame (:func:`flat_columns`)."""
+    import pandas as pd
+
+    return pd.DataFrame(flat_columns(data))
 
 
 def topic_table(source, topic: str):
@@ -29,17 +44,42 @@ def topic_table(source, topic: str):
     return table_of(read_recording(source, [topic]).topic(topic))
 
 
+def write_topic_table(data, fmt: str, output) -> int:
+    """Write a decoded topic as CSV or Parquet (atomically); returns the number of rows.
+
+    Parquet goes straight from the columns to pyarrow, without a DataFrame between (pandas
+    is not even imported): the table costs what its column copies cost.
+    """
+    if fmt not in FORMATS:
+        raise FormatError(f"format {fmt!r} is not one of {', '.join(FORMATS)}")
+    if fmt != "parquet":
+        return write_table(table_of(data), fmt, output)
+    pa, pq = _pyarrow()
+    columns = flat_columns(data)
+    table = pa.table({name: pa.array(np.ascontiguousarray(col)) if col.dtype != object else pa.array(col.tolist())
+                      for name, col in columns.items()})
+    with atomic_output(output) as f:
+        pq.write_table(table, f)
+    return table.num_rows
+
+
+def _pyarrow():
+    try:
+        import pyarrow
+        import pyarrow.parquet
+    except ImportError:
+        raise FormatError(
+            "Parquet export needs pyarrow: pip install 'armtrack[parquet]' (or use --format csv)"
+        ) from None
+    return pyarrow, pyarrow.parquet
+
+
 def write_table(df, fmt: str, output) -> int:
     """Write a table as CSV or Parquet (atomically); returns the number of rows."""
     if fmt not in FORMATS:
         raise FormatError(f"format {fmt!r} is not one of {', '.join(FORMATS)}")
     if fmt == "parquet":
-        try:
-            import pyarrow  # noqa: F401
-        except ImportError:
-            raise FormatError(
-                "Parquet export needs pyarrow: pip install 'armtrack[parquet]' (or use --format csv)"
-            ) from None
+        _pyarrow()
     with atomic_output(output) as f:
         if fmt == "csv":
             df.to_csv(f, index=False, lineterminator="\n")  # shortest round-trip floats
@@ -52,4 +92,4 @@ def export_topic(source, topic: str, fmt: str, output) -> int:
     """Write one topic as CSV or Parquet; returns the number of rows."""
     if fmt not in FORMATS:
         raise FormatError(f"format {fmt!r} is not one of {', '.join(FORMATS)}")
-    return write_table(topic_table(source, topic), fmt, output)
+    return write_topic_table(read_recording(source, [topic]).topic(topic), fmt, output)
