@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import os
 import shlex
+import shutil
 import statistics
 import subprocess
 import sys
@@ -42,6 +43,7 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--work", default="bench_hour")
     p.add_argument("--only", nargs="*", default=None)
+    p.add_argument("--no-floor", action="store_true", help="skip the floor's measurements")
     args = p.parse_args(argv)
     os.makedirs(args.work, exist_ok=True)
     w = lambda name: os.path.join(args.work, name)  # noqa: E731
@@ -55,13 +57,22 @@ def main(argv=None) -> int:
     fused = w("fused.mcap")
     if not os.path.exists(fused):
         run(["armtrack", "fuse", src, "-o", fused, "--compensation", "on", "-q"])
+    cal = w("cal.json")
+    if not os.path.exists(cal):
+        from armtrack.formats.mcap.reader import read_mcap
+
+        with open(cal, "wb") as f:
+            f.write(read_mcap(src, ()).attachment("truth_calibration.json").data)
     commands = {
         "version": ["armtrack", "--version"],
         "fuse on": ["armtrack", "fuse", src, "-o", w("out.mcap"), "--compensation", "on", "-q"],
         "fuse both": ["armtrack", "fuse", src, "-o", w("out.mcap"), "--compensation", "both", "-q"],
         "fuse off": ["armtrack", "fuse", src, "-o", w("out.mcap"), "--compensation", "off", "-q"],
+        "fuse smoother": ["armtrack", "fuse", src, "-o", w("out.mcap"), "--compensation", "on", "--smoother", "-q"],
+        "calibrate apply": ["armtrack", "calibrate", "apply", src, "--cal", cal, "-o", w("out.mcap"), "-q"],
         "kinematics": ["armtrack", "kinematics", fused, "-o", w("out.mcap"), "-q"],
-        "export imu": ["armtrack", "export", src, "--topic", "/upper_arm/imu", "-o", w("imu.parquet"), "-q"],
+        "report": ["armtrack", "report", fused, "-o", w("report"), "-q"],
+        "export imu": ["armtrack", "export", src, "--topic", "/upper_arm/imu", "--format", "parquet", "-o", w("imu.parquet")],
     }
     if args.only:
         commands = {k: v for k, v in commands.items() if any(o in k for o in args.only)}
@@ -72,17 +83,19 @@ def main(argv=None) -> int:
             for out in (w("out.mcap"), w("imu.parquet")):
                 if os.path.exists(out):
                     os.unlink(out)
+            shutil.rmtree(w("report"), ignore_errors=True)
             os.sync()  # the last run's writes on the disk, not in the way of this one's
             results[name].append(run(cmd))
-    floor = measure_floor(src, w("floor.bin"), fused, args.repeat)
+    floor = {} if args.no_floor else measure_floor(src, w("floor.bin"), fused, args.repeat)
     print(f"\n| command | wall s | user s | sys s | peak RSS MB |  (medians of {args.repeat})")
     print("| --- | ---: | ---: | ---: | ---: |")
     for name, rows in results.items():
         med = [statistics.median(col) for col in zip(*rows)]
         print(f"| `{shlex.join(commands[name][:2])} ...` {name} | {med[0]:.2f} | {med[1]:.2f} | {med[2]:.2f} | "
               f"{med[3]:.0f} |")
-    print("\n| floor | s | |")
-    print("| --- | ---: | --- |")
+    if floor:
+        print("\n| floor | s | |")
+        print("| --- | ---: | --- |")
     for name, (seconds, note) in floor.items():
         print(f"| {name} | {seconds:.2f} | {note} |")
     return 0

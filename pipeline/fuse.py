@@ -28,7 +28,8 @@ from armtrack.calibration.saturation import rail_axes
 from armtrack.formats.io_faults import io_fault
 from armtrack.formats.mcap.provenance import PROVENANCE, provenance
 from armtrack.pipeline.fuse_feed import NeedsWholeRecording
-from armtrack.pipeline.fuse_stream import FLUSH_MESSAGES, FilterBank, FuseJob, read_blocks, read_structure, segment_topics
+from armtrack.pipeline.fuse_stream import (FLUSH_MESSAGES, FilterBank, FuseJob, read_ahead, read_blocks, read_structure,
+                                           segment_topics)
 from armtrack.pipeline.stage_io import read_stage_input, stage_writer
 
 COMPENSATION = ("on", "off", "both")
@@ -234,7 +235,7 @@ def _fuse_streamed(rec, hashing, source, output, job: FuseJob, cal, cal_text, op
                       skip_attachments={CALIBRATION_ATTACHMENT} if cal_text else ()) as w:
         w.flush()  # the input's chunks start copying now, beside the reading and filtering
         held = 0
-        for blocks in read_blocks(rec, feeds):
+        for blocks in read_ahead(read_blocks(rec, feeds)):
             held += write(w, bank.push(blocks))
             if held >= FLUSH_MESSAGES:
                 w.flush()

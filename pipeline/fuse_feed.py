@@ -44,14 +44,13 @@ class SegmentFeed:
         self.cal = cal or {}
         self.known = {kind: (ALL if topic is None else -1) for kind, topic in self.topics.items()}
         self.rails = RailTracker()
-        # IMU samples calibrated, not yet handed on
-        self.t = np.zeros(0, np.int64)
-        self.gyro = np.zeros((0, 3))
-        self.acc = np.zeros((0, 3))
+        # IMU samples calibrated, not yet handed on: (t, gyro, acc) pieces, joined when taken
+        self.imu_parts: list[tuple] = []
+        self.pending = 0
         self.last_t: int | None = None
         # field samples (finite ones): from the last at or before the last sample handed on
-        self.tm = np.zeros(0, np.int64)
-        self.field = np.zeros((0, 3))
+        self.field_parts: list[tuple] = [(np.zeros(0, np.int64), np.zeros((0, 3)))]
+        self.last_tm: int | None = None  # the last field sample's stamp
         self.marked_until: int | None = None  # field samples up to here have their heading update
         self.saturated = np.zeros(0, np.int64)  # stamps flagged saturated, not yet passed
         self.samples = 0
@@ -89,9 +88,8 @@ class SegmentFeed:
         if not np.isfinite(gyro).all():
             raise NeedsWholeRecording("NaN rates")
         acc = apply_sensor(piece["linear_acceleration"], self.cal.get("accelerometer"), "accelerometer")
-        self.t = np.concatenate([self.t, t])
-        self.gyro = np.concatenate([self.gyro, gyro])
-        self.acc = np.concatenate([self.acc, acc])
+        self.imu_parts.append((t, gyro, acc))
+        self.pending += len(t)
 
     def _mag(self, piece) -> None:
         values = piece["magnetic_field"]
@@ -99,10 +97,11 @@ class SegmentFeed:
             values = apply_sensor(values, self.cal.get("magnetometer"), "magnetometer")
         good = np.isfinite(values).all(axis=1)
         tm = piece.t[good]
-        if len(tm) and len(self.tm) and tm[0] <= self.tm[-1]:
+        if len(tm) and self.last_tm is not None and tm[0] <= self.last_tm:
             raise NeedsWholeRecording("field stamps out of order")
-        self.tm = np.concatenate([self.tm, tm])
-        self.field = np.concatenate([self.field, values[good]])
+        if len(tm):
+            self.last_tm = int(tm[-1])
+            self.field_parts.append((tm, values[good]))
 
     @property
     def imu_done(self) -> bool:
@@ -111,16 +110,17 @@ class SegmentFeed:
     def take(self, at_least: int = 1) -> SegmentInput | None:
         """The IMU samples that every topic now covers, once there are ``at_least`` of them or
         the IMU topic has ended (None: not yet)."""
-        n = len(self.t)
+        n = self.pending
         if not n or (n < at_least and not self.imu_done):
             return None
         limit = np.iinfo(np.int64).max
         mag_done = self.known["mag"] == ALL
         if self.topics["mag"] and not mag_done:
-            limit = int(self.tm[-1]) if len(self.tm) else -1  # a field sample after each
+            limit = self.last_tm if self.last_tm is not None else -1  # a field sample after each
         if self.known["saturated"] != ALL:
             limit = min(limit, self.known["saturated"])
-        k = int(np.searchsorted(self.t, limit, side="right"))
+        t = _joined(self.imu_parts)[0]
+        k = int(np.searchsorted(t, limit, side="right"))
         last = self.imu_done and k == n
         if last and self.topics["mag"] and not mag_done:  # later field samples land on the last one
             k, last = k - 1, False
@@ -129,8 +129,10 @@ class SegmentFeed:
         return self._block(k, last)
 
     def _block(self, k: int, last: bool) -> SegmentInput:
-        t, gyro, acc = self.t[:k], self.gyro[:k], self.acc[:k]
-        self.t, self.gyro, self.acc = self.t[k:], self.gyro[k:], self.acc[k:]
+        t_all, gyro_all, acc_all = _joined(self.imu_parts)
+        t, gyro, acc = t_all[:k], gyro_all[:k], acc_all[:k]
+        self.imu_parts = [(t_all[k:], gyro_all[k:], acc_all[k:])] if k < len(t_all) else []
+        self.pending -= k
         acc_ok = np.isfinite(acc).all(axis=1)
         acc = np.where(acc_ok[:, None], acc, 0.0)
         if len(self.saturated):
@@ -138,23 +140,32 @@ class SegmentFeed:
             self.saturated = self.saturated[self.saturated > t[-1]]
         mag = mag_ok = None
         if self.topics["mag"]:
-            if not len(self.tm):
+            tm, field = _joined(self.field_parts)
+            if not len(tm):
                 raise NeedsWholeRecording("no finite field sample")
-            mag = np.stack([np.interp(t, self.tm, self.field[:, i]) for i in range(3)], axis=1)
-            after = self.tm > self.marked_until if self.marked_until is not None else np.ones(len(self.tm), bool)
-            marks = self.tm[after if last else after & (self.tm <= t[-1])]
+            mag = np.stack([np.interp(t, tm, field[:, i]) for i in range(3)], axis=1)
+            after = tm > self.marked_until if self.marked_until is not None else np.ones(len(tm), bool)
+            marks = tm[after if last else after & (tm <= t[-1])]
             mag_ok = np.zeros(k, bool)
             mag_ok[np.clip(np.searchsorted(t, marks), 0, k - 1)] = True
             self.marked_until = int(t[-1])
-            j = max(0, int(np.searchsorted(self.tm, t[-1], side="right")) - 1)
-            self.tm, self.field = self.tm[j:], self.field[j:]
+            j = max(0, int(np.searchsorted(tm, t[-1], side="right")) - 1)
+            self.field_parts = [(tm[j:], field[j:])]
         self.samples += k
         return SegmentInput(t / 1e9, gyro, acc, mag, acc_ok, mag_ok, None)
 
     def finish(self) -> SegmentInput | None:
         """What is left once every topic has ended."""
-        if self.samples + len(self.t) < 2:
+        if self.samples + self.pending < 2:
             raise NeedsWholeRecording("too few samples")
         if self.rails.clipped():  # the whole recording's rail flags the rates it fused
             raise NeedsWholeRecording("clipped rates")
-        return self.take() if len(self.t) else None
+        return self.take() if self.pending else None
+
+
+def _joined(parts: list[tuple]) -> tuple:
+    """The pieces' columns as one array each (the list then holds that one piece): joined
+    when read, not at every piece, so a block's samples are copied once."""
+    if len(parts) > 1:
+        parts[:] = [tuple(np.concatenate(column) for column in zip(*parts))]
+    return parts[0]

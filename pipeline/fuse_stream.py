@@ -175,6 +175,47 @@ class FilterBank:
         return out + [last]
 
 
+def read_ahead(blocks, depth: int = 2):
+    """The items of the iterator ``blocks``, made on another thread up to ``depth`` ahead (lz4 and
+    the decoding kernels release the GIL), so that reading overlaps filtering and writing; an
+    exception there is raised here, in order; stopping early stops the thread."""
+    import queue
+    import threading
+
+    items: queue.Queue = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+    end = object()
+
+    def produce():
+        try:
+            for item in blocks:
+                while not stop.is_set():
+                    try:
+                        items.put((item, None), timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if stop.is_set():
+                    return
+            items.put((end, None))
+        except BaseException as e:  # noqa: BLE001 - handed to the consumer, which raises it
+            items.put((end, e))
+
+    thread = threading.Thread(target=produce, name="armtrack-read", daemon=True)
+    thread.start()
+    try:
+        while True:
+            item, error = items.get()
+            if error is not None:
+                raise error
+            if item is end:
+                return
+            yield item
+    finally:
+        stop.set()
+        thread.join()
+
+
 def read_blocks(rec, feeds: dict[str, SegmentFeed]):
     """Per chunk read, each segment's block of inputs that every topic now covers."""
     topics = [t for feed in feeds.values() for t in feed.topics.values() if t is not None]

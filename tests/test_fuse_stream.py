@@ -284,6 +284,6 @@ def test_memory_holds_blocks_not_the_recording(arm, monkeypatch):
     total = rec.message_counts["/upper_arm/imu"]
     most = 0
     for blocks in fuse_stream.read_blocks(rec, feeds):
-        most = max(most, max(len(f.t) for f in feeds.values()))
+        most = max(most, max(f.pending for f in feeds.values()))
         assert all(b is None or len(b.t_s) < total // 4 for b in blocks.values())
     assert most < total // 4

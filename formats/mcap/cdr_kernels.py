@@ -15,7 +15,7 @@ from numba import njit
 from armtrack.formats.mcap.memcpy import copy_bytes
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def gather_segments(template, n, seg_src, seg_col, seg_dst, seg_len, ins, out):
     """Fill an (n, itemsize) block: each row is the template with the columns copied in."""
     for k in range(n):
@@ -26,7 +26,7 @@ def gather_segments(template, n, seg_src, seg_col, seg_dst, seg_len, ins, out):
             copy_bytes(out, row + seg_src[j], src, k * src.strides[0] + seg_dst[j], seg_len[j])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def match_constants(buf, starts, const_index, const_bytes):
     """For each message at ``starts``, whether its constant bytes equal ``const_bytes``."""
     ok = np.ones(starts.size, np.bool_)
@@ -39,7 +39,7 @@ def match_constants(buf, starts, const_index, const_bytes):
     return ok
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def decode_checked(buf, starts, rows_a, rows_b, const_index, const_bytes,
                    seg_src, seg_col, seg_dst, seg_len, seg_to_b, outs):
     """Check each message's constants, and copy its segments into the output columns.

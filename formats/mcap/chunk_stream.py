@@ -90,7 +90,7 @@ class ChunkStream:
         opcode, length = struct.unpack_from("<BQ", record, 0)
         if opcode != R.OP_CHUNK or length != ref.length - R.RECORD_PREFIX_SIZE:
             raise CorruptFileError(f"{self.name}: the summary points at byte {ref.start}, where no chunk is")
-        buf = _decompress_chunk(record[R.RECORD_PREFIX_SIZE:], self.name, ref.start)
+        buf = _decompress_chunk(memoryview(record)[R.RECORD_PREFIX_SIZE:], self.name, ref.start)  # no copy
         offs, lens, chan, log_time, stop = R.index_messages(buf)
         if stop != -1:
             raise NotIndexedError(f"the chunk at byte {ref.start} holds records other than messages")

@@ -154,7 +154,7 @@ def index_records(buf):
     return ops, offs, lens, i
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def index_messages(buf):
     """One pass over a run of records that are (almost) all messages.
 
