@@ -93,12 +93,49 @@ def main(argv=None) -> int:
         med = [statistics.median(col) for col in zip(*rows)]
         print(f"| `{shlex.join(commands[name][:2])} ...` {name} | {med[0]:.2f} | {med[1]:.2f} | {med[2]:.2f} | "
               f"{med[3]:.0f} |")
+    if "export imu" in results:
+        rate, n = export_reference(src, w("reference.parquet"))
+        ours = 720_000 * args.hours / statistics.median(r[0] for r in results["export imu"])
+        print(f"\nexport reference: the mcap library's per-message path (make_reader, mcap_ros2's decoder, a "
+              f"row per message, pandas, Parquet) on the first {n:,} messages, in this process: {rate:,.0f} msg/s; "
+              f"armtrack export from a cold shell: {ours:,.0f} msg/s = {ours / rate:.1f}x")
     if floor:
         print("\n| floor | s | |")
         print("| --- | ---: | --- |")
     for name, (seconds, note) in floor.items():
         print(f"| {name} | {seconds:.2f} | {note} |")
     return 0
+
+
+def export_reference(src: str, out: str, limit: int = 72_000) -> tuple[float, int]:
+    """The mcap library's per-message path for what ``armtrack export`` does, on the first
+    ``limit`` messages of /upper_arm/imu: messages/s (imports not counted)."""
+    import pandas as pd
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    t0 = time.perf_counter()
+    rows = []
+    with open(src, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, _, message, m in reader.iter_decoded_messages(topics=["/upper_arm/imu"]):
+            rows.append({
+                "t_ns": m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, "log_time_ns": message.log_time,
+                "orientation.w": m.orientation.w, "orientation.x": m.orientation.x,
+                "orientation.y": m.orientation.y, "orientation.z": m.orientation.z,
+                **{f"orientation_covariance[{i}]": v for i, v in enumerate(m.orientation_covariance)},
+                "angular_velocity.x": m.angular_velocity.x, "angular_velocity.y": m.angular_velocity.y,
+                "angular_velocity.z": m.angular_velocity.z,
+                **{f"angular_velocity_covariance[{i}]": v for i, v in enumerate(m.angular_velocity_covariance)},
+                "linear_acceleration.x": m.linear_acceleration.x, "linear_acceleration.y": m.linear_acceleration.y,
+                "linear_acceleration.z": m.linear_acceleration.z,
+                **{f"linear_acceleration_covariance[{i}]": v for i, v in enumerate(m.linear_acceleration_covariance)},
+            })
+            if len(rows) == limit:
+                break
+    pd.DataFrame(rows).to_parquet(out, index=False)
+    os.unlink(out)
+    return len(rows) / (time.perf_counter() - t0), len(rows)
 
 
 def measure_floor(src: str, scratch: str, fused: str, repeat: int) -> dict[str, tuple[float, str]]:

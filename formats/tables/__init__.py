@@ -1,8 +1,23 @@
 """Tables: CSV recordings imported (with presets), topics exported as CSV or Parquet, OpenSim's .sto and .trc.
+
+The names below are loaded when first used: exporting a topic to Parquet needs neither the CSV
+importer nor pandas (a third of ``armtrack export``'s start-up).
 """
 
-from armtrack.formats.tables.csv_import import import_csv
-from armtrack.formats.tables.export import export_topic, topic_table
-from armtrack.formats.tables.opensim import write_sto, write_trc
+import importlib
 
-__all__ = ["import_csv", "export_topic", "topic_table", "write_sto", "write_trc"]
+_HOMES = {
+    "import_csv": "armtrack.formats.tables.csv_import",
+    "export_topic": "armtrack.formats.tables.export",
+    "topic_table": "armtrack.formats.tables.export",
+    "write_sto": "armtrack.formats.tables.opensim",
+    "write_trc": "armtrack.formats.tables.opensim",
+}
+
+__all__ = list(_HOMES)
+
+
+def __getattr__(name: str):
+    if name not in _HOMES:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(_HOMES[name]), name)
