@@ -55,6 +55,14 @@ class SegmentFeed:
         self.saturated = np.zeros(0, np.int64)  # stamps flagged saturated, not yet passed
         self.samples = 0
 
+    #: the columns of each topic kind that the fusion reads (the rest is not decoded)
+    FIELDS = {"imu": {"angular_velocity", "linear_acceleration"}, "raw": {"angular_velocity"},
+              "mag": {"magnetic_field"}, "saturated": {"data"}}
+
+    def fields(self) -> dict[str, set[str]]:
+        """Topic -> the columns this feed reads of it."""
+        return {topic: self.FIELDS[kind] for kind, topic in self.topics.items() if topic is not None}
+
     def push(self, pieces: dict, known: dict[str, int]) -> None:
         """A step's pieces (topic -> TopicData) and how far each topic is known."""
         imu = pieces.get(self.topics["imu"])

@@ -225,7 +225,11 @@ def read_blocks(rec, feeds: dict[str, SegmentFeed]):
     except OSError as e:
         raise FormatError(f"cannot read {path}: {e.strerror}") from None
     with f:
-        stream = ChunkStream(f, rec.source, rec.kept_chunks, rec.channels, topics, _defs_for)
+        fields: dict[str, set[str]] = {}
+        for feed in feeds.values():
+            for topic, names in feed.fields().items():
+                fields.setdefault(topic, set()).update(names)
+        stream = ChunkStream(f, rec.source, rec.kept_chunks, rec.channels, topics, _defs_for, fields)
         try:
             for step in stream.steps():
                 for feed in feeds.values():

@@ -82,6 +82,18 @@ class Layout:
         return K.match_constants(buf, starts, self._const_index, self._const_bytes)
 
     # Segments: per column, the byte runs (wire offset, offset in the column's row, length).
+    def segments_without(self, skip: frozenset):
+        """:meth:`segments` less those of the columns in ``skip`` (cached per set)."""
+        if not skip:
+            return self.segments()
+        cache = self.__dict__.setdefault("_segs_without", {})
+        if skip not in cache:
+            src, col, dst, length = self.segments()
+            dropped = [i for i, c in enumerate(self.columns) if c.name in skip]
+            keep = ~np.isin(col, dropped)
+            cache[skip] = (src[keep], col[keep], dst[keep], length[keep])
+        return cache[skip]
+
     def segments(self):
         if self._segs is None:
             src, col, dst, length = [], [], [], []
@@ -125,18 +137,20 @@ class Layout:
         return out
 
     def decode_checked(self, buf, starts, out_a, rows_a, out_b, rows_b, names_b=(),
-                       convert_stamps=True) -> np.ndarray:
+                       convert_stamps=True, skip=frozenset()) -> np.ndarray:
         """Decode the messages at ``starts`` that have this shape, in one pass.
 
         Columns in ``names_b`` go to ``out_b`` at ``rows_b``, the others to ``out_a`` at
-        ``rows_a``. Returns which messages matched this layout's constants; the rows of the
-        others hold garbage until they are decoded with their own layout.
+        ``rows_a``; columns in ``skip`` are not decoded (the messages are still checked whole).
+        Returns which messages matched this layout's constants; the rows of the others hold
+        garbage until they are decoded with their own layout.
         """
         if not self.columns:
             return self.matches_at(buf, starts)
-        src, col, dst, length = self.segments()
+        src, col, dst, length = self.segments_without(skip)
         in_b = np.array([c.name in names_b for c in self.columns], np.bool_)
-        views = tuple(_bytes_view((out_b if b else out_a)[c.name]) for c, b in zip(self.columns, in_b))
+        views = tuple(_SKIPPED if c.name in skip else _bytes_view((out_b if b else out_a)[c.name])
+                      for c, b in zip(self.columns, in_b))
         ok = K.decode_checked(buf, starts, rows_a, rows_b, self._const_index, self._const_bytes,
                               src, col, dst, length, in_b[col], views)
         if convert_stamps:
@@ -239,6 +253,10 @@ class Layout:
         if inputs:
             K.gather_segments(template, n, *segments, tuple(inputs), out)
         return out
+
+
+#: the view a skipped column's place in the kernel's tuple holds (never written)
+_SKIPPED = np.zeros((1, 1), np.uint8)
 
 
 def _bytes_view(a: np.ndarray) -> np.ndarray:

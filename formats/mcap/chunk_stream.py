@@ -23,7 +23,7 @@ from armtrack.formats.errors import CorruptFileError, TruncatedFileError
 from armtrack.formats.mcap import records as R
 from armtrack.formats.mcap.summary import ChunkRange, ChunkRef
 from armtrack.formats.mcap.topic_data import TopicData
-from armtrack.formats.mcap.topic_decoder import TopicDecoder, decode_messages
+from armtrack.formats.mcap.topic_decoder import MESSAGE_HEADER, TopicDecoder, decode_messages
 
 #: ``known`` of a topic with no chunk left: every message has been given
 ALL = np.iinfo(np.int64).max
@@ -46,10 +46,13 @@ class ChunkStream:
     """The topics ``topics`` of ``channels`` (topic -> reader Channel), from the chunks ``chunks``
     (ChunkRange, as :func:`read_mcap` keeps them with ``keep_chunks``) of the file ``f``.
 
-    defs_for: channel -> message definitions (the reader's ``_defs_for``).
+    defs_for: channel -> message definitions (the reader's ``_defs_for``); fields: topic -> the
+    columns a stage needs of it (the header stamp ``t`` always; the others are not decoded), or
+    None for all.
     """
 
-    def __init__(self, f, name: str, chunks: list[ChunkRange], channels: dict, topics, defs_for):
+    def __init__(self, f, name: str, chunks: list[ChunkRange], channels: dict, topics, defs_for,
+                 fields: dict[str, set[str]] | None = None):
         self.f = f
         self.name = name
         wanted = {channels[t].id: channels[t] for t in topics if t in channels}
@@ -58,6 +61,9 @@ class ChunkStream:
         self.chunks = sorted((c for c in chunks if set(c.ref.index_offsets) & set(wanted)),
                              key=lambda c: (c.ref.start_time, c.ref.start))
         self.layouts: dict[int, list] = {cid: [] for cid in wanted}
+        self.fields = {cid: None if fields is None or ch.topic not in fields else {"t", *fields[ch.topic]}
+                       for cid, ch in wanted.items()}
+        self.skip: dict[int, frozenset] = {}  # per channel, once its layout is known
         # per channel, the start times of its chunks not yet read (in reading order)
         self.starts = {cid: [c.ref.start_time for c in self.chunks if cid in c.ref.index_offsets]
                        for cid in wanted}
@@ -99,7 +105,8 @@ class ChunkStream:
             count = chunk.counts.get(cid, 0)
             if not count:
                 continue
-            d = TopicDecoder(ch.topic, ch.schema.name if ch.schema else "", self.defs[cid], count)
+            d = TopicDecoder(ch.topic, ch.schema.name if ch.schema else "", self.defs[cid], count,
+                             self.skip.get(cid, frozenset()))
             d.layouts = self.layouts[cid]  # shared: a shape compiled once serves every chunk
             decoders[cid] = d
         if decoders:
@@ -108,5 +115,12 @@ class ChunkStream:
                 if cid in self.channels and cid not in decoders:
                     raise CorruptFileError(f"{self.name}: the chunk at byte {ref.start} holds messages "
                                            f"its message index does not count")
+            for cid, d in decoders.items():
+                if cid not in self.skip and self.fields[cid] is not None:  # known from the first message
+                    sel = np.flatnonzero(chan == cid)[:1]
+                    if len(sel):
+                        start = int(offs[sel[0]]) + MESSAGE_HEADER
+                        layout = d.layouts[d.layout_for(buf[start:int(offs[sel[0]] + lens[sel[0]])].tobytes())]
+                        d.skip = self.skip[cid] = frozenset(c.name for c in layout.columns) - self.fields[cid]
             decode_messages(buf, offs, lens, chan, log_time, decoders)
         return {self.channels[cid].topic: d.finish() for cid, d in decoders.items()}

@@ -28,8 +28,10 @@ MESSAGE_HEADER = 22  # channel id, sequence, log time, publish time
 class TopicDecoder:
     """One channel's layouts and decoded columns."""
 
-    def __init__(self, topic: str, type_name: str, defs: dict[str, MessageDef], capacity: int | None):
+    def __init__(self, topic: str, type_name: str, defs: dict[str, MessageDef], capacity: int | None,
+                 skip: frozenset = frozenset()):
         self.topic = topic
+        self.skip = skip  # columns not decoded (a stage that needs only some of a type's fields)
         self.type_name = normalize_type_name(type_name)
         self.defs = defs
         self.capacity = capacity  # from the file's statistics; None: grow in parts
@@ -78,14 +80,14 @@ class TopicDecoder:
         layout = self.layouts[self.current]
         first = layout.decode(np.frombuffer(payload, np.uint8)[None, :])
         for c in layout.columns:
-            if c.kind != "time":  # stamps always change
+            if c.kind != "time" and c.name not in self.skip:  # stamps always change
                 self.constant[c.name] = np.array(first[c.name][0])  # a copy; 0-d for scalars
         self.constant_first = dict(self.constant)
         if self.capacity is not None:
             self.log_time = np.empty(self.capacity, np.int64)
             self.columns = {
                 name: col for name, col in layout.empty_columns(self.capacity).items()
-                if name not in self.constant
+                if name not in self.constant and name not in self.skip
             }
 
     # --- one run --------------------------------------------------------------------------
@@ -101,7 +103,7 @@ class TopicDecoder:
             self._target, self._lt, self._base = self.columns, self.log_time, self.n
         else:
             self._target = {name: col for name, col in layout.empty_columns(k).items()
-                            if name not in self.constant}
+                            if name not in self.constant and name not in self.skip}
             self._lt = np.empty(k, np.int64)
             self._base = 0
             self.parts.append((self._lt, self._target))
@@ -129,7 +131,7 @@ class TopicDecoder:
         fit = lengths == layout.itemsize  # others would be read past their end: exceptions
         local = np.arange(k, dtype=np.int64) if fit.all() else np.flatnonzero(fit)
         ok = layout.decode_checked(buf, starts[local], self._target, self._base + local, self.scratch,
-                                   local, tuple(self.constant), convert_stamps=False)
+                                   local, tuple(self.constant), convert_stamps=False, skip=self.skip)
         bad = np.union1d(np.flatnonzero(~fit), local[~ok])
         self.finish_run(buf, k, starts[bad], lengths[bad], bad)
 
@@ -145,13 +147,14 @@ class TopicDecoder:
                 ok = self.layouts[lid].decode_checked(
                     buf, np.array([start], np.int64), self._target, np.array([self._base + i], np.int64),
                     self.scratch, np.array([i], np.int64), tuple(self.constant), convert_stamps=False,
+                    skip=self.skip,
                 )
                 if not ok[0]:
                     raise CorruptFileError(f"topic {self.topic}: a message does not match its own layout")
                 ids[i] = lid
                 self.current = lid  # the newest shape is the likeliest next
         for c in self.layouts[0].columns:  # the kernel copied raw (sec, nanosec) pairs
-            if c.kind == "time" and c.name not in self.constant:
+            if c.kind == "time" and c.name not in self.constant and c.name not in self.skip:
                 Layout.stamps_to_ns(self._target[c.name], rows_final)
         self._check_constants(k)
         if len(self.layouts) > 1:
@@ -186,7 +189,7 @@ class TopicDecoder:
         else:
             log_time = np.concatenate([lt for lt, _ in self.parts]) if self.parts else np.zeros(0, np.int64)
         columns: dict[str, np.ndarray] = {}
-        order = [c.name for c in self.layouts[0].columns] if self.layouts else []
+        order = [c.name for c in self.layouts[0].columns if c.name not in self.skip] if self.layouts else []
         for name in order:
             if name in self.constant:
                 # one value for every message: a read-only view, not n copies
