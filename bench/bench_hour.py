@@ -94,10 +94,12 @@ def main(argv=None) -> int:
         print(f"| `{shlex.join(commands[name][:2])} ...` {name} | {med[0]:.2f} | {med[1]:.2f} | {med[2]:.2f} | "
               f"{med[3]:.0f} |")
     if "export imu" in results:
-        rate, n = export_reference(src, w("reference.parquet"))
+        runs = [export_reference(src, w("reference.parquet")) for _ in range(3)]
+        rate, n = statistics.median(r[0] for r in runs), runs[0][1]
         ours = 720_000 * args.hours / statistics.median(r[0] for r in results["export imu"])
         print(f"\nexport reference: the mcap library's per-message path (make_reader, mcap_ros2's decoder, a "
-              f"row per message, pandas, Parquet) on the first {n:,} messages, in this process: {rate:,.0f} msg/s; "
+              f"row per message, pandas, Parquet) on the first {n:,} messages, in this process, median of 3: "
+              f"{rate:,.0f} msg/s; "
               f"armtrack export from a cold shell: {ours:,.0f} msg/s = {ours / rate:.1f}x")
     if floor:
         print("\n| floor | s | |")

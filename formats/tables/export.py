@@ -12,30 +12,21 @@ from armtrack.formats.sources import read_recording
 FORMATS = ("csv", "parquet")
 
 
-def flat_columns(data, contiguous: bool = False) -> dict[str, np.ndarray]:
+def flat_columns(data) -> dict[str, np.ndarray]:
     """A decoded topic (TopicData) as flat columns: t_ns, t_s, log_time_ns, then one per scalar
     field (vectors as ``.x .y .z``, quaternions ``.w .x .y .z``, others ``[i]``), then the
-    strings that vary per message.
-
-    contiguous: each column its own contiguous array (Arrow needs them): a field's components
-    are transposed in one pass, not gathered one by one, and a constant field's are filled.
-    """
+    strings that vary per message. Views where they can be: a constant field's components
+    have stride 0."""
     t_ns = np.asarray(data.t, np.int64)
     flat: dict[str, np.ndarray] = {"t_ns": t_ns, "t_s": t_ns * 1e-9, "log_time_ns": data.log_time}
     for name, col in data.columns.items():
         if name == "t":
             continue
         if col.ndim == 1:
-            flat[name] = np.ascontiguousarray(col) if contiguous else col
+            flat[name] = col
             continue
-        if contiguous and len(col) and col.strides[0] == 0:  # one value for every message
-            parts = [np.full(len(col), v, col.dtype) for v in col[0]]
-        elif contiguous:
-            parts = list(np.ascontiguousarray(col.T))
-        else:
-            parts = [col[:, i] for i in range(col.shape[1])]
-        for label, part in zip(component_labels(name, col.shape[1]), parts):
-            flat[label] = part
+        for i, label in enumerate(component_labels(name, col.shape[1])):
+            flat[label] = col[:, i]
     for key, value in data.strings.items():
         if isinstance(value, np.ndarray):  # varies per message: keep it as a column
             flat[key] = value
@@ -65,15 +56,25 @@ def write_topic_table(data, fmt: str, output) -> int:
     if fmt != "parquet":
         return write_table(table_of(data), fmt, output)
     pa, pq = _pyarrow()
-    columns = flat_columns(data, contiguous=True)
-    table = pa.table({name: pa.array(col) if col.dtype != object else pa.array(col.tolist())
-                      for name, col in columns.items()})
-    # dictionaries only where they pay: columns of one value (covariances, mostly); Parquet's
-    # dictionary attempt on every float column of unique values was a quarter of the write
-    constant = [name for name, col in columns.items() if col.dtype != object and len(col) and (col == col[0]).all()]
+    arrays, constant = {}, []
+    zeros = None
+    for name, col in flat_columns(data).items():
+        if col.dtype == object:
+            arrays[name] = pa.array(col.tolist())
+        elif len(col) and col.strides == (0,):  # one value for every message (a covariance, mostly)
+            # a dictionary of that one value: nothing the size of the column is made but its indices,
+            # one array shared by all such columns
+            zeros = np.zeros(len(col), np.int8) if zeros is None else zeros
+            arrays[name] = pa.DictionaryArray.from_arrays(pa.array(zeros), pa.array(col[:1]))
+            constant.append(name)
+        else:
+            arrays[name] = pa.array(np.ascontiguousarray(col))
+    # Dictionaries only where they pay (Parquet's attempt on every float column of unique values
+    # was a quarter of the write); the Arrow schema is not stored, so readers see the columns as
+    # plain numbers, dictionary-encoded or not.
     with atomic_output(output) as f:
-        pq.write_table(table, f, use_dictionary=constant)
-    return table.num_rows
+        pq.write_table(pa.table(arrays), f, use_dictionary=constant, store_schema=False)
+    return len(data)
 
 
 def _pyarrow():
