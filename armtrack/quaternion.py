@@ -70,14 +70,28 @@ def quaternion_from_matrix(r: np.ndarray) -> np.ndarray:
     return q * np.where(q[..., :1] < 0, -1.0, 1.0)
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of vectors (..., 3), broadcast: np.cross's products and differences, to the bit,
+    without its per-call axis handling (which costs more than the arithmetic on a block)."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
+
+
 def quaternion_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """q (x) v (x) q*: vectors (..., 3) rotated by unit quaternions (..., 4)."""
     q = np.asarray(q, float)
     v = np.asarray(v, float)
     w = q[..., :1]
     u = q[..., 1:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    t = 2.0 * cross(u, v)
+    return v + w * t + cross(u, t)
 
 
 def quaternion_from_rotation_vector(rv: np.ndarray) -> np.ndarray:

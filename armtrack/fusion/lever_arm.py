@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from armtrack.quaternion import quaternion_rotate
+from armtrack.quaternion import cross, quaternion_rotate
 
 #: Savitzky-Golay window (s) and polynomial order for w'. Measured on the simulator's `fast`
 #: motion, paper profile at 100 Hz, seeds 1-3, peak tilt error of the compensated accelerometer
@@ -45,18 +45,6 @@ def lever_acceleration(w: np.ndarray, w_dot: np.ndarray, r) -> np.ndarray:
     """d(w, r) = w' x r + w x (w x r), (n, 3), in the segment frame (eq. 9)."""
     r = np.asarray(r, float)
     return cross(w_dot, r) + cross(w, cross(w, r))
-
-
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b of rows (n, 3) by rows or one vector (3,): np.cross's products and differences, to the
-    bit, without its per-call axis handling (which dominates for blocks of samples)."""
-    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
-    b0, b1, b2 = (b[0], b[1], b[2]) if b.ndim == 1 else (b[:, 0], b[:, 1], b[:, 2])
-    out = np.empty(a.shape)
-    out[:, 0] = a1 * b2 - a2 * b1
-    out[:, 1] = a2 * b0 - a0 * b2
-    out[:, 2] = a0 * b1 - a1 * b0
-    return out
 
 
 def compensate(acc: np.ndarray, w: np.ndarray, w_dot: np.ndarray, r) -> np.ndarray:
