@@ -23,7 +23,6 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
-import numpy as np
 
 from armtrack.arm import ArmGeometry
 from armtrack.formats.errors import FormatError

@@ -179,6 +179,7 @@ def test_chunk_stream_gives_every_message_once_in_order(arm):
     with open(small, "rb") as f:
         stream = ChunkStream(f, str(small), rec.kept_chunks, rec.channels, topics, _defs_for)
         got = {t: [] for t in topics}
+        known: dict[str, int] = {}
         for step in stream.steps():
             for topic, piece in step.pieces.items():
                 # nothing comes at or before a time the topic was already known whole to
