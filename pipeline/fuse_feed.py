@@ -3,7 +3,7 @@
 :class:`SegmentFeed` takes pieces of a segment's IMU topic (calibrated, or raw corrected with
 cal.json), its field topic and its saturation topic, as :class:`~armtrack.formats.mcap.chunk_stream.ChunkStream`
 gives them, and hands on :class:`~armtrack.fusion.arm.SegmentInput` blocks of the IMU samples
-that every topic now covers. They are what :func:`armtrack.pipeline.fuse.segment_input` makes of
+that every topic now covers. They are what ``armtrack.pipeline.fuse._segment_input`` makes of
 the whole recording, sample for sample:
 
 - the field linearly interpolated at the IMU's times (a sample waits for the field sample after it);
@@ -13,8 +13,8 @@ the whole recording, sample for sample:
 
 What the whole recording decides better is not guessed here: stamps out of order or repeated
 (which the whole read repairs and logs), NaN rates, too few samples, and clipped rates (whose
-rail is the extreme of the whole recording, known at its end) raise :class:`NeedsWholeRecording`, and the stage
-starts again on the whole recording, as if it had never streamed.
+rail is the extreme of the whole recording, known at its end) raise :class:`NeedsWholeRecording`,
+and the stage starts again on the whole recording, as if it had never streamed.
 """
 
 from __future__ import annotations
