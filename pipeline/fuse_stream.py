@@ -63,6 +63,8 @@ def read_structure(source, segment_map, smoother: bool):
     """
     if smoother or segment_map or is_stdin(source) or is_bag_path(source):
         raise NeedsWholeRecording("not a plain indexed MCAP file")
+    # the hash first: it runs on another core while the structure is read and numba loads
+    hashing = hash_in_background(os.fspath(source))
     try:
         rec = read_mcap(source, (), keep_chunks=True)
     except (FormatError, OSError):  # the whole read names it, or reads it another way
@@ -76,7 +78,7 @@ def read_structure(source, segment_map, smoother: bool):
     if not own_layout(mapping):
         raise NeedsWholeRecording("segments under other names")
     rec.segments = mapping
-    return rec, hash_in_background(os.fspath(source))
+    return rec, hashing
 
 
 def segment_topics(rec, seg: str, cal: dict | None) -> tuple[SegmentFeed, bool]:

@@ -12,8 +12,6 @@ import os
 import struct
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from armtrack.formats.mcap import records as R
 
 FOOTER_SIZE = 29  # opcode, length, summary start, summary offset start, crc
@@ -90,11 +88,22 @@ def read_summary(f) -> Summary | None:
         return None
 
 
+def _records(data: bytes):
+    """(opcode, content) of each whole record of a summary section, in plain Python: the
+    summary is a few hundred small records, and a stage that streams reads it before it needs
+    numba, so that the hash and the copy of the input start while numba loads."""
+    pos, end = 0, len(data)
+    while pos + 9 <= end:
+        op, n = struct.unpack_from("<BQ", data, pos)
+        if pos + 9 + n > end:
+            break
+        yield op, data[pos + 9:pos + 9 + n]
+        pos += 9 + n
+
+
 def _parse(data: bytes) -> Summary:
     s = Summary()
-    ops, offs, lens, _ = R.index_records(np.frombuffer(data, np.uint8))
-    for op, o, n in zip(ops.tolist(), offs.tolist(), lens.tolist()):
-        content = data[o:o + n]
+    for op, content in _records(data):
         if op == R.OP_SCHEMA:
             s.schemas.append(content)
         elif op == R.OP_CHANNEL:
