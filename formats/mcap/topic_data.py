@@ -36,25 +36,29 @@ class TopicData:
             raise KeyError(f"topic {self.topic} ({self.type_name}) has no column {name!r}; "
                            f"it has {sorted(self.columns)}") from None
 
-    def to_dataframe(self):
-        """A pandas DataFrame indexed by time (the header stamp), one column per scalar."""
-        import pandas as pd
-
-        flat: dict[str, np.ndarray] = {"log_time_ns": self.log_time}
+    def scalar_columns(self) -> dict[str, np.ndarray]:
+        """One column per scalar field, the header stamp left out: vectors as ``.x .y .z``,
+        quaternions ``.w .x .y .z``, others ``[i]``; views (a constant field's have stride 0)."""
+        flat: dict[str, np.ndarray] = {}
         for name, col in self.columns.items():
             if name == "t":
                 continue
             if col.ndim == 1:
                 flat[name] = col
                 continue
-            labels = component_labels(name, col.shape[1])
-            for i, label in enumerate(labels):
+            for i, label in enumerate(_component_labels(name, col.shape[1])):
                 flat[label] = col[:, i]
+        return flat
+
+    def to_dataframe(self):
+        """A pandas DataFrame indexed by time (the header stamp), one column per scalar."""
+        import pandas as pd
+
         index = pd.DatetimeIndex(self.t.astype("datetime64[ns]"), name="time")
-        return pd.DataFrame(flat, index=index)
+        return pd.DataFrame({"log_time_ns": self.log_time, **self.scalar_columns()}, index=index)
 
 
-def component_labels(name: str, k: int) -> list[str]:
+def _component_labels(name: str, k: int) -> list[str]:
     if k == 3:
         return [f"{name}.{c}" for c in "xyz"]
     if k == 4:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 
 from armtrack.formats.errors import FormatError
-from armtrack.formats.mcap.topic_data import component_labels
 from armtrack.formats.output import atomic_output
 from armtrack.formats.sources import read_recording
 
@@ -14,19 +13,10 @@ FORMATS = ("csv", "parquet")
 
 def flat_columns(data) -> dict[str, np.ndarray]:
     """A decoded topic (TopicData) as flat columns: t_ns, t_s, log_time_ns, then one per scalar
-    field (vectors as ``.x .y .z``, quaternions ``.w .x .y .z``, others ``[i]``), then the
-    strings that vary per message. Views where they can be: a constant field's components
-    have stride 0."""
+    field (:meth:`TopicData.scalar_columns`), then the strings that vary per message."""
     t_ns = np.asarray(data.t, np.int64)
-    flat: dict[str, np.ndarray] = {"t_ns": t_ns, "t_s": t_ns * 1e-9, "log_time_ns": data.log_time}
-    for name, col in data.columns.items():
-        if name == "t":
-            continue
-        if col.ndim == 1:
-            flat[name] = col
-            continue
-        for i, label in enumerate(component_labels(name, col.shape[1])):
-            flat[label] = col[:, i]
+    flat: dict[str, np.ndarray] = {"t_ns": t_ns, "t_s": t_ns * 1e-9, "log_time_ns": data.log_time,
+                                   **data.scalar_columns()}
     for key, value in data.strings.items():
         if isinstance(value, np.ndarray):  # varies per message: keep it as a column
             flat[key] = value
