@@ -27,7 +27,7 @@ from armtrack.fusion.settings import FusionSettings
 from armtrack.calibration.saturation import rail_axes
 from armtrack.formats.io_faults import io_fault
 from armtrack.formats.mcap.provenance import PROVENANCE, provenance
-from armtrack.pipeline.fuse_feed import NeedsWholeRecording
+from armtrack.pipeline.fuse_feed import NeedsWholeRecording, sensor_topics
 from armtrack.pipeline.fuse_stream import (FLUSH_MESSAGES, FilterBank, FuseJob, read_ahead, read_blocks, read_structure,
                                            segment_topics)
 from armtrack.pipeline.stage_io import read_stage_input, stage_writer
@@ -70,8 +70,9 @@ class FuseReport:
 
 
 def _segment_input(rec, seg: str, cal: dict | None) -> SegmentInput:
-    calibrated = f"/{seg}/imu/calibrated" in rec.topics
-    imu = rec.topic(f"/{seg}/imu/calibrated" if calibrated else f"/{seg}/imu")
+    imu_name, raw_name, mag_name, sat_topic = sensor_topics(rec.topics, seg)
+    calibrated = imu_name != f"/{seg}/imu"
+    imu = rec.topic(imu_name)
     t_ns = imu.t
     if len(t_ns) < 2:
         raise ArmtrackError(f"/{seg}/imu has {len(t_ns)} samples; fusion needs at least 2")
@@ -89,12 +90,10 @@ def _segment_input(rec, seg: str, cal: dict | None) -> SegmentInput:
                             f"the strapdown integration needs every rate sample")
     acc_ok = np.isfinite(acc).all(axis=1)
     acc = np.where(acc_ok[:, None], acc, 0.0)
-    sat_topic = f"/{seg}/imu/saturated"
-    if sat_topic in rec.topics:
+    if sat_topic is not None:
         sat = rec.topic(sat_topic)
         acc_ok &= ~np.isin(t_ns, sat.t[sat["data"]])
     mag = mag_ok = None
-    mag_name = f"/{seg}/mag/calibrated" if f"/{seg}/mag/calibrated" in rec.topics else f"/{seg}/mag"
     if mag_name in rec.topics and len(rec.topic(mag_name)) >= 2:
         m = rec.topic(mag_name)
         values = apply_sensor(m["magnetic_field"], None if mag_name.endswith("calibrated") else
@@ -107,7 +106,7 @@ def _segment_input(rec, seg: str, cal: dict | None) -> SegmentInput:
         mag_ok = np.zeros(len(t_ns), bool)
         mag_ok[nearest] = True
     # clipped rates, found on the raw samples (calibration mixes the axes)
-    raw = rec.topic(f"/{seg}/imu") if f"/{seg}/imu" in rec.topics else imu
+    raw = rec.topic(raw_name)
     gyro_sat = rail_axes(raw["angular_velocity"]) if len(raw.t) == len(t_ns) else None
     return SegmentInput(t_ns / 1e9, gyro, acc, mag, acc_ok, mag_ok, gyro_sat)
 

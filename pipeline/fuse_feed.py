@@ -27,6 +27,17 @@ from armtrack.formats.mcap.chunk_stream import ALL
 from armtrack.fusion.arm import SegmentInput
 
 
+def sensor_topics(names, seg: str) -> tuple[str, str, str, str | None]:
+    """The topics fuse reads for ``seg``, among ``names``: the IMU (calibrated where there is
+    one), the raw IMU (where clipping shows; the IMU itself without a raw one), the field
+    (calibrated where there is one; it may be absent) and the saturation flags (or None)."""
+    imu = f"/{seg}/imu/calibrated" if f"/{seg}/imu/calibrated" in names else f"/{seg}/imu"
+    raw = f"/{seg}/imu" if f"/{seg}/imu" in names else imu
+    mag = f"/{seg}/mag/calibrated" if f"/{seg}/mag/calibrated" in names else f"/{seg}/mag"
+    saturated = f"/{seg}/imu/saturated" if f"/{seg}/imu/saturated" in names else None
+    return imu, raw, mag, saturated
+
+
 class NeedsWholeRecording(Exception):
     """Streaming cannot give what the whole recording gives: read it whole."""
 

@@ -34,7 +34,7 @@ from armtrack.formats.sources import is_bag_path
 from armtrack.fusion.arm import SegmentInput
 from armtrack.fusion.arm_stream import ArmStream, SegmentStream, StreamOutput, samples
 from armtrack.fusion.settings import FusionSettings
-from armtrack.pipeline.fuse_feed import NeedsWholeRecording, SegmentFeed
+from armtrack.pipeline.fuse_feed import NeedsWholeRecording, SegmentFeed, sensor_topics
 from armtrack.pipeline.segments import own_layout, resolve_segments
 from armtrack.pipeline.stage_io import is_stdin
 
@@ -83,17 +83,14 @@ def read_structure(source, segment_map, smoother: bool):
 
 def segment_topics(rec, seg: str, cal: dict | None) -> tuple[SegmentFeed, bool]:
     """A segment's feed, and whether it has a field (as fuse_file's whole read decides)."""
-    channels, counts = rec.channels, rec.message_counts
-    calibrated = f"/{seg}/imu/calibrated" in channels
-    imu = f"/{seg}/imu/calibrated" if calibrated else f"/{seg}/imu"
+    counts = rec.message_counts
+    imu, raw, mag, sat = sensor_topics(rec.channels, seg)
     if counts.get(imu, 0) < 2:
         raise NeedsWholeRecording("too few samples")
-    raw = f"/{seg}/imu" if calibrated and f"/{seg}/imu" in channels else None
-    mag = f"/{seg}/mag/calibrated" if f"/{seg}/mag/calibrated" in channels else f"/{seg}/mag"
+    calibrated = imu != f"/{seg}/imu"
     mag = mag if counts.get(mag, 0) >= 2 else None
-    sat = f"/{seg}/imu/saturated" if f"/{seg}/imu/saturated" in channels else None
     seg_cal = None if calibrated or cal is None else cal.get("segments", {}).get(seg)
-    return SegmentFeed(imu, raw, mag, sat, seg_cal), mag is not None
+    return SegmentFeed(imu, raw if raw != imu else None, mag, sat, seg_cal), mag is not None
 
 
 def _rows(x: SegmentInput):

@@ -82,15 +82,20 @@ def assert_same_messages(a, b):
     assert strip(ra) == strip(rb)
 
 
+def assert_streams_as_whole(src, tmp_path, seen, **options):
+    """fuse streams ``src`` in many blocks, and gives what the whole path gives."""
+    streamed, whole = tmp_path / "s.mcap", tmp_path / "w.mcap"
+    report = fuse_file(src, streamed, **options)
+    assert seen["blocks"] > 20 and seen["whole"] == 0  # it streamed, in many blocks
+    expected = fuse_file(src, whole, stream=False, **options)
+    assert_same_messages(streamed, whole)
+    assert report.to_text() == expected.to_text()
+
+
 @pytest.mark.parametrize("compensation", ["on", "off", "both"])
 def test_streamed_equals_whole(arm, tmp_path, small_blocks, compensation):
     d, small, cal = arm
-    streamed, whole = tmp_path / "s.mcap", tmp_path / "w.mcap"
-    report = fuse_file(small, streamed, compensation=compensation, cal_file=str(cal))
-    assert small_blocks["blocks"] > 20 and small_blocks["whole"] == 0  # it streamed, in many blocks
-    expected = fuse_file(small, whole, compensation=compensation, cal_file=str(cal), stream=False)
-    assert_same_messages(streamed, whole)
-    assert report.to_text() == expected.to_text()
+    assert_streams_as_whole(small, tmp_path, small_blocks, compensation=compensation, cal_file=str(cal))
 
 
 def test_streamed_calibrated_topics(arm, tmp_path, small_blocks):
@@ -100,22 +105,14 @@ def test_streamed_calibrated_topics(arm, tmp_path, small_blocks):
     assert r.exit_code == 0, r.output
     rechunked = tmp_path / "c.mcap"
     _rechunk(calibrated, rechunked)
-    streamed, whole = tmp_path / "s.mcap", tmp_path / "w.mcap"
-    fuse_file(rechunked, streamed, compensation="both")
-    assert small_blocks["blocks"] > 20 and small_blocks["whole"] == 0
-    fuse_file(rechunked, whole, compensation="both", stream=False)
-    assert_same_messages(streamed, whole)
+    assert_streams_as_whole(rechunked, tmp_path, small_blocks, compensation="both")
 
 
 def test_streamed_free_imu_on_real_data(tmp_path, small_blocks):
     """BROAD's hand-held IMU (no arm geometry): fused on its own, streamed as whole."""
     rechunked = tmp_path / "broad.mcap"
     _rechunk(SAMPLE, rechunked)
-    streamed, whole = tmp_path / "s.mcap", tmp_path / "w.mcap"
-    fuse_file(rechunked, streamed, compensation="off")
-    assert small_blocks["blocks"] > 20 and small_blocks["whole"] == 0
-    fuse_file(rechunked, whole, compensation="off", stream=False)
-    assert_same_messages(streamed, whole)
+    assert_streams_as_whole(rechunked, tmp_path, small_blocks, compensation="off")
 
 
 def _write_arm(path, gyro_edit=None, stamp_edit=None, chunk_size=8 * 1024):
