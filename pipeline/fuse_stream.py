@@ -40,9 +40,9 @@ from armtrack.pipeline.stage_io import is_stdin
 
 #: new messages the writer holds before it writes them as chunks (about 20 MB of them)
 FLUSH_MESSAGES = 200_000
-#: samples of a segment handed to the filters at a time (about 5 min at 200 Hz): per-block costs
+#: samples of a segment handed to the filters at a time (about 2.7 min at 200 Hz): per-block costs
 #: vanish beside the samples', and a block's arrays stay a few MB
-BLOCK_SAMPLES = 1 << 16
+BLOCK_SAMPLES = 1 << 15
 
 
 @dataclass
