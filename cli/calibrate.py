@@ -5,6 +5,7 @@ import click
 from armtrack.calibration.fit import CalibrationSettings
 from armtrack.cli.options import RECORDING, segment_option
 from armtrack.pipeline.allan import allan_file
+from armtrack.cli.batch import batch_options, run_files
 from armtrack.pipeline.calibrate import apply_file, fit_file
 from armtrack.calibration.magnetometer import MODELS
 
@@ -54,17 +55,23 @@ def fit(file, output, gyro, accel, mag, mag_model, field_strength, gravity, no_g
 
 
 @command.command("apply")
-@click.argument("file", type=RECORDING)
+@click.argument("files", nargs=-1, required=True, type=RECORDING)
 @click.option("--cal", "cal_file", required=True, type=click.Path(dir_okay=False), help="cal.json from calibrate fit.")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
-              help="Output MCAP file (- for stdout).")
+@click.option("-o", "--output", required=True, type=click.Path(allow_dash=True),
+              help="Output MCAP file (- for stdout); a folder for several inputs.")
+@batch_options("Files")
 @segment_option
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
-def apply(file, cal_file, output, segment_map, quiet) -> None:
-    """Add /<segment>/imu/calibrated and /<segment>/mag/calibrated to FILE's topics."""
-    counts = apply_file(file, output, cal_file, segment_map)
-    if not quiet:
-        click.echo("\n".join(f"{topic}: {n} messages" for topic, n in counts.items()), err=True)
+def apply(files, cal_file, output, jobs, scheduler, skip_existing, segment_map, quiet) -> None:
+    """Add /<segment>/imu/calibrated and /<segment>/mag/calibrated to the topics of FILES."""
+    options = dict(cal_file=cal_file, segment_map=segment_map)
+
+    def single(source, target):
+        counts = apply_file(source, target, **options)
+        return "\n".join(f"{topic}: {n} messages" for topic, n in counts.items())
+
+    run_files("calibrate apply", files, output, options, jobs=jobs, scheduler=scheduler,
+              skip_existing=skip_existing, quiet=quiet, single=single)
 
 
 @command.command("allan")

@@ -2,16 +2,21 @@
 
 import click
 
+from armtrack.cli.batch import batch_options, run_files
 from armtrack.cli.options import RECORDING, segment_option, truth_option
 from armtrack.pipeline.evaluate import evaluate_file
 
 
 @click.command("evaluate")
-@click.argument("file", type=RECORDING)
+@click.argument("files", nargs=-1, required=True, type=RECORDING)
 @truth_option
 @segment_option
 @click.option("--json", "as_json", is_flag=True, help="Print JSON instead of a table.")
-def command(file: str, truth, segment_map, as_json: bool) -> None:
+@click.option("-o", "--output", type=click.Path(allow_dash=False),
+              help="Also write the figures as JSON: a file for one input; a folder for several (one <name>.json "
+                   "each, and batch.csv / batch.json).")
+@batch_options("Files")
+def command(files, truth, segment_map, as_json: bool, output, jobs, scheduler, skip_existing) -> None:
     """Total, heading and inclination RMSE (BROAD metric) of every orientation topic.
 
     The error is e = q_est (x) q_true^-1 in the world frame; RMSE over the movement samples
@@ -24,5 +29,17 @@ def command(file: str, truth, segment_map, as_json: bool) -> None:
       armtrack fuse trial.mcap -o fused.mcap && armtrack evaluate fused.mcap
       armtrack fuse bag/ -o fused.mcap && armtrack evaluate fused.mcap --truth imu=/mocap/imu_pose
     """
-    ev = evaluate_file(file, truth, segment_map)
-    click.echo(ev.to_json() if as_json else ev.to_text())
+    options = dict(truth=truth, segment_map=segment_map)
+
+    def single(source, target):
+        ev = evaluate_file(source, truth, segment_map)
+        if target:
+            from armtrack.formats.output import atomic_output
+
+            with atomic_output(target) as f:
+                f.write(ev.to_json().encode())
+        click.echo(ev.to_json() if as_json else ev.to_text())
+        return ""
+
+    run_files("evaluate", files, output, {**options, "as_json": as_json}, jobs=jobs, scheduler=scheduler, skip_existing=skip_existing,
+              quiet=False, single=single, text_to_stdout=True)

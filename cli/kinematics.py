@@ -2,14 +2,16 @@
 
 import click
 
+from armtrack.cli.batch import batch_options, run_files
 from armtrack.cli.options import RECORDING, segment_option
 from armtrack.pipeline.kinematics import ALIGN, kinematics_file
 
 
 @click.command("kinematics")
-@click.argument("file", type=RECORDING)
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
-              help="Output MCAP file (- for stdout).")
+@click.argument("files", nargs=-1, required=True, type=RECORDING)
+@click.option("-o", "--output", required=True, type=click.Path(allow_dash=True),
+              help="Output MCAP file (- for stdout); a folder for several inputs.")
+@batch_options("Files")
 @click.option("--arm", "arm_file", type=click.Path(dir_okay=False), help="arm.json (default: the file's attachment).")
 @click.option("--upper-arm-length", type=float, help="Shoulder to elbow, m (overrides arm.json).")
 @click.option("--forearm-length", type=float, help="Elbow to wrist, m (overrides arm.json).")
@@ -26,8 +28,8 @@ from armtrack.pipeline.kinematics import ALIGN, kinematics_file
 @click.option("--trc", "trc_file", type=click.Path(dir_okay=False), help="Also write shoulder, elbow and wrist as .trc.")
 @segment_option
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
-def command(file, output, arm_file, upper_arm_length, forearm_length, align_pose, pose_at, no_axes, heading,
-            elbow_constraint, arm_out, csv_file, sto_file, trc_file, segment_map, quiet) -> None:
+def command(files, output, jobs, scheduler, skip_existing, arm_file, upper_arm_length, forearm_length, align_pose,
+            pose_at, no_axes, heading, elbow_constraint, arm_out, csv_file, sto_file, trc_file, segment_map, quiet) -> None:
     """Elbow and wrist positions, joint angles and /tf from the fused orientations (paper eqs 3-4).
 
     \b
@@ -36,10 +38,14 @@ def command(file, output, arm_file, upper_arm_length, forearm_length, align_pose
       armtrack fuse sim.mcap --cal truth_calibration.json -o fused.mcap
       armtrack kinematics fused.mcap --align npose --arm-out arm.json -o arm.mcap
     """
-    report = kinematics_file(file, output, arm_file=arm_file, upper_arm_length=upper_arm_length,
-                             forearm_length=forearm_length, align_pose=align_pose, pose_at=pose_at,
-                             fit_axes=not no_axes, heading_deg=heading, arm_out=arm_out,
-                             elbow_constraint=elbow_constraint,
-                             exports={"csv": csv_file, "sto": sto_file, "trc": trc_file}, segment_map=segment_map)
-    if not quiet:
-        click.echo(report.to_text(), err=True)
+    exports = {"csv": csv_file, "sto": sto_file, "trc": trc_file}
+    one_file = [f"--{name}" for name, path in {"arm-out": arm_out, **exports}.items() if path]
+    options = dict(arm_file=arm_file, upper_arm_length=upper_arm_length, forearm_length=forearm_length,
+                   align_pose=align_pose, pose_at=pose_at, fit_axes=not no_axes, heading_deg=heading,
+                   elbow_constraint=elbow_constraint, segment_map=segment_map)
+
+    def single(source, target):
+        return kinematics_file(source, target, arm_out=arm_out, exports=exports, **options).to_text()
+
+    run_files("kinematics", files, output, options, jobs=jobs, scheduler=scheduler, skip_existing=skip_existing,
+              quiet=quiet, single=single, single_only=one_file)

@@ -141,17 +141,19 @@ def test_fuse_and_report_several_files_in_parallel(kinematics_file, tmp_path, ru
     for name in ("a", "b"):
         (inputs / f"{name}.mcap").write_bytes((d / "sim.mcap").read_bytes())
     r = _run(runner, cli, "fuse", inputs, "--cal", d / "cal.json", "--jobs", "2", "-o", tmp_path / "fused")
-    assert sorted(p.name for p in (tmp_path / "fused").iterdir()) == ["a.mcap", "b.mcap"]
+    assert sorted(p.name for p in (tmp_path / "fused").iterdir()) == ["a.mcap", "b.mcap", "batch.csv", "batch.json"]
     assert r.stderr.startswith(f"{inputs / 'a.mcap'}:\nforearm: 2000 samples, compensated")
     single = read_mcap(d / "fused.mcap", ["/forearm/orientation"]).topic("/forearm/orientation")["quaternion"]
     batch = read_mcap(tmp_path / "fused" / "b.mcap", ["/forearm/orientation"]).topic("/forearm/orientation")["quaternion"]
     np.testing.assert_array_equal(batch, single)
     _run(runner, cli, "report", tmp_path / "fused", "-j", "2", "-q", "-o", tmp_path / "reports")
-    assert sorted(p.name for p in (tmp_path / "reports").iterdir()) == ["a", "b"]
+    assert sorted(p.name for p in (tmp_path / "reports").iterdir()) == ["a", "b", "batch.csv", "batch.json",
+                                                                        "index.html"]
     assert (tmp_path / "reports" / "b" / "index.html").exists()
     r = runner.invoke(cli, ["fuse", str(inputs / "a.mcap"), str(tmp_path / "missing.mcap"), "--cal", str(d / "cal.json"),
                             "-q", "-o", str(tmp_path / "f2")])
-    assert r.exit_code == 1 and r.stderr.startswith("Error: 1 of 2 files failed (")
+    assert r.exit_code == 1 and r.stderr.endswith(
+        f"Error: 1 of 2 files failed, the others are done; per file in {tmp_path / 'f2' / 'batch.csv'}\n")
     assert (tmp_path / "f2" / "a.mcap").exists()  # the good one is not lost
 
 

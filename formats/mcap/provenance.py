@@ -9,6 +9,7 @@ import os
 import platform
 
 from armtrack import __version__
+from armtrack.formats.remote import display_name
 
 PROVENANCE = "armtrack.provenance"
 
@@ -31,7 +32,7 @@ def provenance(stage: str, arguments: dict, inputs: dict[str, str], *, dated: bo
         "stage": stage,
         "armtrack_version": __version__,
         "arguments": json.dumps(arguments, sort_keys=True, default=str),
-        "inputs": json.dumps(inputs, sort_keys=True),
+        "inputs": json.dumps({display_name(k): v for k, v in inputs.items()}, sort_keys=True),
         "python": platform.python_version(),
     }
     if dated:

@@ -16,6 +16,7 @@ import numpy as np
 from armtrack.fusion.arm import interpolate_rows
 from armtrack.calibration.cal_json import apply_sensor, segment_block, validate_calibration
 from armtrack.errors import ArmtrackError
+from armtrack.formats.remote import display_name
 from armtrack.quaternion import quaternion_interpolate
 from armtrack.metrics import observation_tilt_error
 from armtrack.pipeline.evaluate import Evaluation, evaluate_recording
@@ -178,7 +179,7 @@ def _specific_force(rec, seg: str, fusion, cal) -> np.ndarray | None:
 
 def summarize(data: ReportData) -> dict:
     """The summary table: epsilon, observation and orientation errors per segment; arm errors."""
-    out: dict = {"source": str(data.source), "segments": {}}
+    out: dict = {"source": display_name(data.source), "segments": {}}
     for seg, s in data.segments.items():
         row: dict = {}
         row["epsilon_raw_peak_g"], row["epsilon_raw_rms_g"] = (v / G for v in _peak_rms(s.epsilon_raw))

@@ -20,6 +20,13 @@ def summary_rows(summary: dict) -> list[tuple[str, str, float]]:
     return rows
 
 
+#: the style of armtrack's pages (a recording's report, a study's)
+PAGE_STYLE = ("<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}"
+              "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px;font-size:90%}"
+              "th{background:#eee}img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}code{background:#f4f4f4}"
+              ".failed{color:#a00}</style>")
+
+
 def _fmt(v) -> str:
     return "-" if v is None else (f"{v:.4g}" if isinstance(v, float) else html.escape(str(v)))
 
@@ -28,9 +35,7 @@ def report_page(data: ReportData, figures: dict[str, bytes]) -> str:
     s = data.summary
     parts = [
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>armtrack report</title>",
-        "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}"
-        "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px;font-size:90%}"
-        "th{background:#eee}img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}code{background:#f4f4f4}</style>",
+        PAGE_STYLE,
         "</head><body>",
         f"<h1>armtrack report</h1><p>Source: <code>{html.escape(str(data.source))}</code></p>",
         "<h2>Summary</h2>",

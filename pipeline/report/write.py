@@ -20,8 +20,8 @@ from armtrack.formats.io_faults import io_fault
 from armtrack.pipeline.report.data import read_report_data
 from armtrack.pipeline.report.figures import all_figures
 from armtrack.pipeline.report.page import report_page, summary_rows
+from armtrack.pipeline.stages import REPORT_MARKER as MARKER
 
-MARKER = ".armtrack-report"
 PAPER = {  # Zhang et al. 2010, section 5 (Figs. 6-7): the published headline
     "epsilon_raw_peak_g": "about 0.7 g",
     "epsilon_compensated_peak_g": "within 0.1 g",
@@ -116,3 +116,25 @@ def _write_pdf(path: str, figures: dict[str, bytes]) -> None:
             fig.figimage(img)
             pdf.savefig(fig)
             plt.close(fig)
+
+
+def run_report(source: str, target: str, options: dict) -> tuple[str, dict]:
+    """The report stage of a batch (armtrack.pipeline.stages): its text, and its summary's figures."""
+    result = report_file(source, target, **options)
+    return result.to_text(), summary_figures(result.summary)
+
+
+def summary_figures(summary: dict) -> dict:
+    """A report summary's error figures (against truth, where the recording has it) and peaks."""
+    figures = {}
+    for seg, row in summary.get("segments", {}).items():
+        for key, value in row.items():
+            if key.endswith(("_peak_g", "_peak_deg", "_rmse_deg")):
+                figures[f"{seg}.{key}"] = value
+    for scope in ("positions", "joints"):
+        for name, row in summary.get(scope, {}).items():
+            if isinstance(row, dict):
+                for key, value in row.items():
+                    if key.startswith(("rmse", "peak")):
+                        figures[f"{name}.{key}"] = value
+    return figures
