@@ -43,9 +43,10 @@ def atomic_output(path: str | os.PathLike) -> Iterator[BinaryIO]:
     except OSError as e:
         raise io_fault(e, target) from None
     try:
-        with os.fdopen(fd, "wb") as f:
+        with os.fdopen(fd, "wb") as f, SyncBehind(f.fileno()) as behind:
             yield f
             f.flush()
+            behind.stop()
             os.fsync(f.fileno())
             os.fchmod(f.fileno(), 0o666 & ~_umask())  # mkstemp makes 0600; be an ordinary file
         os.replace(tmp_name, target)
@@ -55,6 +56,55 @@ def atomic_output(path: str | os.PathLike) -> Iterator[BinaryIO]:
         if isinstance(e, OSError):
             raise _output_fault(e, target, tmp_name) from None
         raise
+
+
+class SyncBehind:
+    """Hands a growing file's pages to the disk as it is written, from another thread, so that
+    the closing fsync waits for the last ``STEP`` bytes rather than the whole file (the kernel
+    would hold gigabytes dirty before writing any: its background threshold is a share of RAM).
+
+    A write-back error seen here is raised by :meth:`stop` (the kernel reports it only once).
+    """
+
+    #: bytes written between two hand-overs
+    STEP = 64 << 20
+    #: how often the file's size is looked at, s
+    POLL_S = 0.05
+
+    def __init__(self, fd: int):
+        import threading
+
+        self.fd = fd
+        self.error: OSError | None = None
+        self.done = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="armtrack-sync-behind", daemon=True)
+
+    def __enter__(self) -> "SyncBehind":
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.done.set()
+        self.thread.join()
+
+    def _run(self) -> None:
+        synced = 0
+        while not self.done.wait(self.POLL_S):
+            try:
+                size = os.fstat(self.fd).st_size
+                if size - synced >= self.STEP:
+                    os.fdatasync(self.fd)
+                    synced = size
+            except OSError as e:
+                self.error = e
+                return
+
+    def stop(self) -> None:
+        """Stop handing over; raise what the hand-overs met."""
+        self.done.set()
+        self.thread.join()
+        if self.error is not None:
+            raise self.error
 
 
 def _spooled_stdout() -> Iterator[BinaryIO]:

@@ -342,3 +342,34 @@ def test_a_reader_that_goes_away_ends_the_command_quietly(session, args):
     p.wait(timeout=120)
     assert p.returncode == 141  # 128 + SIGPIPE, as a unix tool killed by it
     assert err == b""
+
+
+def test_a_write_back_error_met_behind_the_writes_is_not_lost(tmp_path, monkeypatch):
+    """The output's pages go to the disk while it is written (SyncBehind); the kernel reports a
+    write-back error only once, so the one met there must fail the output, not vanish."""
+    from armtrack.formats import output
+    from armtrack.formats.io_faults import IoFaultError
+
+    monkeypatch.setattr(output.SyncBehind, "STEP", 1 << 16)
+    monkeypatch.setattr(output.SyncBehind, "POLL_S", 0.001)
+
+    def failing(fd):
+        raise OSError(errno.EIO, "Input/output error")
+
+    monkeypatch.setattr(output.os, "fdatasync", failing)
+    target = tmp_path / "out.bin"
+    with pytest.raises(IoFaultError) as caught:
+        with output.atomic_output(target) as f:
+            f.write(b"x" * (1 << 18))
+            f.flush()
+            time.sleep(0.2)  # the hand-over meets the fault
+    assert "out.bin" in str(caught.value)
+    assert list(tmp_path.iterdir()) == []
+    # and without a fault the hand-overs happen, and the file is whole
+    calls = []
+    monkeypatch.setattr(output.os, "fdatasync", lambda fd: calls.append(fd))
+    with output.atomic_output(target) as f:
+        f.write(b"y" * (1 << 18))
+        f.flush()
+        time.sleep(0.2)
+    assert calls and target.read_bytes() == b"y" * (1 << 18)
