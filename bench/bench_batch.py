@@ -21,23 +21,13 @@ does nothing.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
 import statistics
-import subprocess
-import sys
 import time
 
-
-def run(cmd: list[str]) -> float:
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    wall = time.perf_counter() - t0
-    if proc.returncode != 0:
-        raise SystemExit(f"failed: {' '.join(cmd)}\n{proc.stderr}")
-    return wall
+from cold import run, start
 
 
 def study(folder: str, source: str, files: int) -> None:
@@ -64,18 +54,12 @@ def fuse_batch(folder: str, out: str, options: list[str]) -> tuple[float, dict]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--files", type=int, default=16)
-    p.add_argument("--hours", type=float, default=1.0)
-    p.add_argument("--repeat", type=int, default=3)
-    p.add_argument("--tiny", type=int, default=48)
-    p.add_argument("--work", default="bench_batch")
-    args = p.parse_args(argv)
-    from distributed import Client, LocalCluster
+    def more(p):
+        p.add_argument("--files", type=int, default=16)
+        p.add_argument("--tiny", type=int, default=48)
 
-    os.makedirs(args.work, exist_ok=True)
-    w = lambda name: os.path.join(args.work, name)  # noqa: E731
-    print(f"command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")
+    args, w = start(__doc__, "bench_batch", argv, 3, more)
+    from distributed import Client, LocalCluster
     source = w(f"hour{args.hours:g}.mcap")
     if not os.path.exists(source):
         run(["armtrack", "simulate", "--motion", "slow", "--duration", str(int(3600 * args.hours)), "--rate", "200",
@@ -86,9 +70,8 @@ def main(argv=None) -> int:
         run(["armtrack", "simulate", "--motion", "fast", "--duration", "10", "--seed", "1", "-o", tiny, "-q"])
     study(w("tiny_study"), tiny, args.tiny)
     os.sync()  # the copies' writes, done before anything is timed
-    shutil.rmtree(w("warm"), ignore_errors=True)
-    run(["armtrack", "fuse", source, "-o", w("warm"), "-q"])  # numba's cache filled, once
-    shutil.rmtree(w("warm"), ignore_errors=True)
+    run(["armtrack", "fuse", source, "-o", w("warm.mcap"), "-q"])  # numba's cache filled, once
+    os.remove(w("warm.mcap"))
     size = os.path.getsize(source) / 1e6
     print(f"study: {args.files} x {size:.0f} MB ({args.hours:g} h each); tiny: {args.tiny} x "
           f"{os.path.getsize(tiny) / 1e6:.1f} MB (10 s each)")

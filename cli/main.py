@@ -27,7 +27,7 @@ from armtrack.formats.io_faults import io_fault, is_broken_pipe
 #: so that ``armtrack --version`` or one stage does not load every stage's dependencies)
 COMMANDS = {
     "info": "info", "import": "import_", "export": "export", "recover": "recover", "capture": "capture",
-    "emulate": "emulate", "simulate": "simulate", "calibrate": "calibrate", "fuse": "fuse",
+    "emulate": "emulate", "simulate": "simulate", "merge": "merge", "calibrate": "calibrate", "fuse": "fuse",
     "kinematics": "kinematics", "evaluate": "evaluate", "report": "report", "demo": "demo",
 }
 

@@ -8,7 +8,7 @@ import click
 from armtrack.arm import ArmGeometry
 from armtrack.cli.progress import Progress
 from armtrack.device.profiles import PROFILES
-from armtrack.pipeline.simulate import write_simulation
+from armtrack.pipeline.simulate import TAP_MARGIN_S, add_taps, write_simulation, write_split_simulation
 from armtrack.simulation.motion import MOTIONS
 from armtrack.errors import ArmtrackError
 from armtrack.simulation.simulator import SimulationSettings, simulate
@@ -41,11 +41,20 @@ def _load_arm(path: str) -> ArmGeometry:
               help="arm.json with the geometry (lengths, sensor positions, mounting rotations).")
 @click.option("--upper-arm-length", type=float, default=ArmGeometry.upper_arm_length, show_default=True, help="m")
 @click.option("--forearm-length", type=float, default=ArmGeometry.forearm_length, show_default=True, help="m")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
-              help="Output MCAP file (- for stdout).")
+@click.option("--split-clocks", is_flag=True,
+              help="One file per sensor module, each on its own clock (-o is then a folder: upper_arm.mcap, "
+                   "forearm.mcap), as two wireless IMUs log; armtrack merge puts them together.")
+@click.option("--clock", "clocks", multiple=True, metavar="SEG=OFFSET_S,DRIFT_PPM",
+              help="A module's clock with --split-clocks: t_file = OFFSET + t (1 + DRIFT) [default: "
+                   "forearm=2.5,50; others 0,0].")
+@click.option("--sync-taps", is_flag=True,
+              help=f"Knock the two modules together {TAP_MARGIN_S} s after the start and before the end "
+                   f"(for merge --sync tap).")
+@click.option("-o", "--output", required=True, type=click.Path(allow_dash=True),
+              help="Output MCAP file (- for stdout); a folder with --split-clocks.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
 def command(motion, duration, rate, mag_rate, profile, seed, ideal, dropouts, jitter, disturbances,
-            heading, arm_file, upper_arm_length, forearm_length, output, quiet) -> None:
+            heading, arm_file, upper_arm_length, forearm_length, split_clocks, clocks, sync_taps, output, quiet) -> None:
     """Simulate both arm IMUs, exactly, with the device's errors and full ground truth.
 
     \b
@@ -63,9 +72,44 @@ def command(motion, duration, rate, mag_rate, profile, seed, ideal, dropouts, ji
     progress = Progress("simulate", quiet)
     progress("simulating")
     sim = simulate(settings)
+    extra = {}
+    if sync_taps:
+        taps = [TAP_MARGIN_S, sim.duration_s - TAP_MARGIN_S]
+        add_taps(sim, taps, PROFILES[profile].accel.range)
+        extra["sync_taps_s"] = taps
     progress("writing")
-    counts = write_simulation(sim, output)
+    if split_clocks:
+        chosen = _clocks(clocks, list(sim.recordings))
+        paths = write_split_simulation(sim, output, chosen, {**extra, "split_clocks": chosen})
+        if not quiet:
+            for seg, path in paths.items():
+                offset, drift = chosen.get(seg, (0.0, 0.0))
+                click.echo(f"{path}: {seg}, clock offset {offset:+g} s, drift {drift:+g} ppm", err=True)
+        return
+    if clocks:
+        raise ArmtrackError("--clock sets the modules' clocks of --split-clocks; add --split-clocks")
+    counts = write_simulation(sim, output, extra)
     if not quiet:
         imu = counts["/upper_arm/imu"]
         click.echo(f"simulated {sim.duration_s:.2f} s of {motion} ({profile} profile, seed {seed}): "
                    f"{imu} IMU samples per segment, {len(counts)} topics", err=True)
+
+
+#: the clocks of --split-clocks without --clock
+DEFAULT_CLOCKS = {"forearm": (2.5, 50.0)}
+
+
+def _clocks(values, segments: list[str]) -> dict[str, tuple[float, float]]:
+    if not values:
+        return dict(DEFAULT_CLOCKS)
+    out = {}
+    for v in values:
+        seg, _, rest = v.partition("=")
+        try:
+            offset, drift = (float(x) for x in rest.split(","))
+        except ValueError:
+            raise ArmtrackError(f"--clock {v}: give SEGMENT=OFFSET_S,DRIFT_PPM, e.g. forearm=2.5,50") from None
+        if seg not in segments:
+            raise ArmtrackError(f"--clock {v}: no segment {seg!r} (the modules are {', '.join(segments)})")
+        out[seg] = (offset, drift)
+    return out

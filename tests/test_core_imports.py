@@ -128,3 +128,17 @@ def test_console_script_version():
     from armtrack import __version__
 
     assert out.stdout.strip() == f"armtrack, version {__version__}"
+
+
+def test_every_package_is_installed():
+    """A sub-package left out of pyproject.toml's list imports from the checkout and is missing
+    from a user's install: every folder with an __init__.py is listed."""
+    import tomllib
+
+    listed = set(tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = set()
+    for folder, (package, _) in FLOORS.items():
+        for init in (REPO / folder).rglob("__init__.py"):
+            parts = init.parent.relative_to(REPO / folder).parts
+            found.add(".".join((package, *parts)))
+    assert found - listed == set()
