@@ -3,14 +3,15 @@
 import click
 
 from armtrack.cli.options import RECORDING, segment_option
-from armtrack.formats.tables.export import FORMATS
+from armtrack.formats.tables.export import FORMATS, format_for
 from armtrack.pipeline.export import export_file
 
 
 @click.command("export")
 @click.argument("file", type=RECORDING)
 @click.option("--topic", required=True, help="The topic to export, e.g. /forearm/imu.")
-@click.option("--format", "fmt", type=click.Choice(FORMATS), default="csv", show_default=True)
+@click.option("--format", "fmt", type=click.Choice(FORMATS),
+              help="Table format [default: from the output's extension, .parquet or .csv; csv otherwise].")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
               help="Output file (- for stdout).")
 @segment_option
@@ -23,5 +24,5 @@ def command(file: str, topic: str, fmt: str, output: str, segment_map) -> None:
     Example:
       armtrack export trial.mcap --topic /forearm/imu --format csv -o forearm_imu.csv
     """
-    n = export_file(file, topic, fmt, output, segment_map)
+    n = export_file(file, topic, format_for(output, fmt), output, segment_map)
     click.echo(f"exported {n} rows of {topic}", err=True)

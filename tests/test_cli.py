@@ -7,10 +7,11 @@ import subprocess
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from armtrack import __version__
 from armtrack.formats.mcap.reader import read_mcap
-from conftest import SAMPLE
+from conftest import SAMPLE, write_two_imus
 
 
 def test_info_text_exact(recording, runner, cli):
@@ -243,3 +244,26 @@ def test_progress_only_on_a_terminal(monkeypatch, capsys):
     monkeypatch.setattr("sys.stderr", pipe)
     Progress("fuse", quiet=False)("reading")
     assert pipe.getvalue() == ""
+
+
+def test_export_format_follows_the_output_name(tmp_path, runner, cli):
+    """-o x.parquet writes Parquet without --format; a format that contradicts the name is refused;
+    the CSV pyarrow writes reads back to the values pandas' writer gives."""
+    pytest.importorskip("pyarrow")
+    from armtrack.formats.tables.export import table_of, write_table
+
+    path = tmp_path / "two.mcap"
+    write_two_imus(path, n=300)
+    r = runner.invoke(cli, ["export", str(path), "--topic", "/upper_arm/imu", "-o", str(tmp_path / "a.parquet")])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "a.parquet").read_bytes()[:4] == b"PAR1"
+    r = runner.invoke(cli, ["export", str(path), "--topic", "/upper_arm/imu", "--format", "csv",
+                            "-o", str(tmp_path / "b.parquet")])
+    assert r.exit_code == 1 and r.stderr == (
+        f"Error: --format csv but the output {tmp_path / 'b.parquet'} is named as parquet; change one of them\n")
+    assert not (tmp_path / "b.parquet").exists()
+    r = runner.invoke(cli, ["export", str(path), "--topic", "/upper_arm/imu", "-o", str(tmp_path / "a.csv")])
+    assert r.exit_code == 0, r.output
+    write_table(table_of(read_mcap(path, ["/upper_arm/imu"]).topic("/upper_arm/imu")), "csv", tmp_path / "pd.csv")
+    ours, theirs = pd.read_csv(tmp_path / "a.csv"), pd.read_csv(tmp_path / "pd.csv")
+    assert list(ours.columns) == list(theirs.columns) and ours.equals(theirs)

@@ -9,6 +9,21 @@ from armtrack.formats.output import atomic_output
 from armtrack.formats.sources import read_recording
 
 FORMATS = ("csv", "parquet")
+#: the format an output's extension names
+EXTENSIONS = {".csv": "csv", ".parquet": "parquet", ".pq": "parquet"}
+
+
+def format_for(output: str, fmt: str | None) -> str:
+    """The format asked for, or the one the output's name says (csv for stdout or no extension);
+    a format that contradicts the extension is refused (a .parquet file of CSV text would mislead)."""
+    import os
+
+    named = EXTENSIONS.get(os.path.splitext(str(output))[1].lower())
+    if fmt is None:
+        return named or "csv"
+    if named is not None and named != fmt:
+        raise FormatError(f"--format {fmt} but the output {output} is named as {named}; change one of them")
+    return fmt
 
 
 def flat_columns(data) -> dict[str, np.ndarray]:
@@ -44,7 +59,9 @@ def write_topic_table(data, fmt: str, output) -> int:
     if fmt not in FORMATS:
         raise FormatError(f"format {fmt!r} is not one of {', '.join(FORMATS)}")
     if fmt != "parquet":
-        return write_table(table_of(data), fmt, output)
+        if _has_pyarrow_csv() and not any(isinstance(v, np.ndarray) for v in data.strings.values()):
+            return _write_csv_arrow(data, output)  # several times faster than pandas' writer
+        return write_table(table_of(data), fmt, output)  # strings per message: pandas quotes them
     pa, pq = _pyarrow()
     arrays, constant = {}, []
     zeros = None
@@ -65,6 +82,43 @@ def write_topic_table(data, fmt: str, output) -> int:
     with atomic_output(output) as f:
         pq.write_table(pa.table(arrays), f, use_dictionary=constant, store_schema=False)
     return len(data)
+
+
+def _write_csv_arrow(data, output) -> int:
+    """The CSV that pandas writes (the same header, shortest round-trip floats), by pyarrow's
+    writer, from the columns."""
+    import pyarrow as pa
+    import pyarrow.csv as pcsv
+
+    columns = flat_columns(data)
+    arrays, zeros = [], None
+    for col in columns.values():
+        if len(col) and col.strides == (0,):
+            # one value for every message (a covariance, mostly): its text once, as pandas writes
+            # it (0.0, not 0), and nothing formatted per row
+            zeros = np.zeros(len(col), np.int8) if zeros is None else zeros
+            arrays.append(pa.DictionaryArray.from_arrays(pa.array(zeros), pa.array([_text(col[0])])))
+        else:
+            arrays.append(pa.array(np.ascontiguousarray(col)))
+    table = pa.Table.from_arrays(arrays, names=list(columns))
+    with atomic_output(output) as f:
+        f.write((",".join(_csv_field(name) for name in columns) + "\n").encode())
+        pcsv.write_csv(table, f, pcsv.WriteOptions(include_header=False, quoting_style="none"))
+    return len(data)
+
+
+def _has_pyarrow_csv() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("pyarrow") is not None
+
+
+def _text(value) -> str:
+    return repr(float(value)) if isinstance(value, (float, np.floating)) else str(value)
+
+
+def _csv_field(text: str) -> str:
+    return f'"{text}"' if any(c in text for c in ',"\n') else text
 
 
 def _pyarrow():
