@@ -4,8 +4,6 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-
 import click
 from click.core import ParameterSource
 
@@ -44,32 +42,33 @@ def chosen_engine(jobs: int | None, scheduler: str | None):
 
 
 def run_files(command: str, files, output: str | None, options: dict, *, jobs: int | None, scheduler: str | None,
-              skip_existing: bool, quiet: bool, single: Callable[[str, str], str] | None = None,
-              single_only: list[str] = (), text_to_stdout: bool = False) -> None:
-    """``command`` (a stage of pipeline.stages) over FILES.
+              skip_existing: bool, quiet: bool, here: dict | None = None, text_to_stdout: bool = False) -> None:
+    """``command`` (a stage of pipeline.stages) over FILES, with the stage's ``options``.
 
-    One local input and no cluster: ``single(source, target)`` runs it here and returns the text
-    to print, as the command always did (``single_only``: the options given that only that path
-    takes). Otherwise a batch: a task per input on the engine
-    asked for, a progress line, one ``Error:`` line per failed input, and batch.csv/json beside
-    the outputs.
+    One local input and no cluster: the stage runs here, as the command always did, with
+    ``here`` added to its options (what only this path takes: a progress callback, extra
+    outputs; those given are refused otherwise). Else a batch: a task per input on the engine
+    asked for, a progress line, one ``Error:`` line per failed input, and batch.csv/json (and
+    the stage's summary page) beside the outputs.
     """
     spec = stage(command)
     inputs = expand_inputs(list(files))
     outputs = output_paths(inputs, output, spec.suffix) if output is not None else [None] * len(inputs)
     several = len(inputs) > 1
     local = not any(remote.is_url(p) for p in [*inputs, *(o for o in outputs if o)])
-    if not several and local and not scheduler and single is not None:
+    here = here or {}
+    if not several and local and not scheduler:
         if skip_existing and outputs[0] and remote.is_complete(outputs[0], mcap=spec.mcap, marker=spec.marker):
             if not quiet:
                 click.echo(f"{outputs[0]} is already there; skipped", err=True)
             return
-        text = single(inputs[0], outputs[0])
+        text, _ = spec.call(inputs[0], outputs[0], {**options, **here})
         if not quiet and text:
-            click.echo(text, err=True)
+            click.echo(text, err=not text_to_stdout)
         return
-    if single_only:
-        raise ArmtrackError(f"{single_only[0]} is for one local recording run here; leave it out for "
+    given = [name for name, value in here.items() if value and name in spec.local_options]
+    if given:
+        raise ArmtrackError(f"{spec.local_options[given[0]]} is for one local recording run here; leave it out for "
                             f"{'several' if several else 'a remote'} input{'s' if several else ''} or a cluster")
     engine = chosen_engine(jobs, scheduler)
     progress = BatchProgress(command, len(inputs), quiet or not several)
@@ -91,10 +90,8 @@ def run_files(command: str, files, output: str | None, options: dict, *, jobs: i
     summary = None
     if output is not None:
         summary = write_summary(output, command, outcomes, time.perf_counter() - start, engine.name)[0]
-        if command == "report":
-            from armtrack.pipeline.report.study import write_study_page
-
-            write_study_page(output, outcomes)
+        if spec.page is not None:
+            spec.page_writer()(output, outcomes)
     if not quiet:
         for o in outcomes:
             if o.status == "done" and o.text:

@@ -6,7 +6,7 @@ from armtrack.calibration.fit import CalibrationSettings
 from armtrack.cli.options import RECORDING, segment_option
 from armtrack.pipeline.allan import allan_file
 from armtrack.cli.batch import batch_options, run_files
-from armtrack.pipeline.calibrate import apply_file, fit_file
+from armtrack.pipeline.calibrate import fit_file
 from armtrack.calibration.magnetometer import MODELS
 
 
@@ -64,14 +64,8 @@ def fit(file, output, gyro, accel, mag, mag_model, field_strength, gravity, no_g
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
 def apply(files, cal_file, output, jobs, scheduler, skip_existing, segment_map, quiet) -> None:
     """Add /<segment>/imu/calibrated and /<segment>/mag/calibrated to the topics of FILES."""
-    options = dict(cal_file=cal_file, segment_map=segment_map)
-
-    def single(source, target):
-        counts = apply_file(source, target, **options)
-        return "\n".join(f"{topic}: {n} messages" for topic, n in counts.items())
-
-    run_files("calibrate apply", files, output, options, jobs=jobs, scheduler=scheduler,
-              skip_existing=skip_existing, quiet=quiet, single=single)
+    run_files("calibrate apply", files, output, dict(cal_file=cal_file, segment_map=segment_map), jobs=jobs,
+              scheduler=scheduler, skip_existing=skip_existing, quiet=quiet)
 
 
 @command.command("allan")

@@ -4,7 +4,6 @@ import click
 
 from armtrack.cli.batch import batch_options, run_files
 from armtrack.cli.options import RECORDING, segment_option, truth_option
-from armtrack.pipeline.evaluate import evaluate_file
 
 
 @click.command("evaluate")
@@ -29,17 +28,5 @@ def command(files, truth, segment_map, as_json: bool, output, jobs, scheduler, s
       armtrack fuse trial.mcap -o fused.mcap && armtrack evaluate fused.mcap
       armtrack fuse bag/ -o fused.mcap && armtrack evaluate fused.mcap --truth imu=/mocap/imu_pose
     """
-    options = dict(truth=truth, segment_map=segment_map)
-
-    def single(source, target):
-        ev = evaluate_file(source, truth, segment_map)
-        if target:
-            from armtrack.formats.output import atomic_output
-
-            with atomic_output(target) as f:
-                f.write(ev.to_json().encode())
-        click.echo(ev.to_json() if as_json else ev.to_text())
-        return ""
-
-    run_files("evaluate", files, output, {**options, "as_json": as_json}, jobs=jobs, scheduler=scheduler, skip_existing=skip_existing,
-              quiet=False, single=single, text_to_stdout=True)
+    run_files("evaluate", files, output, dict(truth=truth, segment_map=segment_map, as_json=as_json), jobs=jobs,
+              scheduler=scheduler, skip_existing=skip_existing, quiet=False, text_to_stdout=True)

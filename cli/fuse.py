@@ -5,7 +5,7 @@ import click
 from armtrack.cli.batch import batch_options, run_files
 from armtrack.cli.options import RECORDING, segment_option
 from armtrack.cli.progress import Progress
-from armtrack.pipeline.fuse import COMPENSATION, FILTERS, GYRO_SAMPLING, fuse_file
+from armtrack.pipeline.fuse import COMPENSATION, FILTERS, GYRO_SAMPLING
 
 
 @click.command("fuse")
@@ -44,9 +44,5 @@ def command(files, output, jobs, scheduler, skip_existing, compensation, cal_fil
     """
     options = dict(compensation=compensation, cal_file=cal_file, arm_file=arm_file, smoother=smoother,
                    filter_kind=filter_kind, gyro_sampling=gyro_sampling, segment_map=segment_map)
-
-    def single(source, target):
-        return fuse_file(source, target, progress=Progress("fuse", quiet), **options).to_text()
-
     run_files("fuse", files, output, options, jobs=jobs, scheduler=scheduler, skip_existing=skip_existing,
-              quiet=quiet, single=single)
+              quiet=quiet, here={"progress": Progress("fuse", quiet)})

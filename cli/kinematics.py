@@ -4,7 +4,7 @@ import click
 
 from armtrack.cli.batch import batch_options, run_files
 from armtrack.cli.options import RECORDING, segment_option
-from armtrack.pipeline.kinematics import ALIGN, kinematics_file
+from armtrack.pipeline.kinematics import ALIGN
 
 
 @click.command("kinematics")
@@ -38,14 +38,8 @@ def command(files, output, jobs, scheduler, skip_existing, arm_file, upper_arm_l
       armtrack fuse sim.mcap --cal truth_calibration.json -o fused.mcap
       armtrack kinematics fused.mcap --align npose --arm-out arm.json -o arm.mcap
     """
-    exports = {"csv": csv_file, "sto": sto_file, "trc": trc_file}
-    one_file = [f"--{name}" for name, path in {"arm-out": arm_out, **exports}.items() if path]
     options = dict(arm_file=arm_file, upper_arm_length=upper_arm_length, forearm_length=forearm_length,
                    align_pose=align_pose, pose_at=pose_at, fit_axes=not no_axes, heading_deg=heading,
                    elbow_constraint=elbow_constraint, segment_map=segment_map)
-
-    def single(source, target):
-        return kinematics_file(source, target, arm_out=arm_out, exports=exports, **options).to_text()
-
     run_files("kinematics", files, output, options, jobs=jobs, scheduler=scheduler, skip_existing=skip_existing,
-              quiet=quiet, single=single, single_only=one_file)
+              quiet=quiet, here={"arm_out": arm_out, "csv": csv_file, "sto": sto_file, "trc": trc_file})

@@ -24,12 +24,5 @@ def command(files, output, jobs, scheduler, skip_existing, pdf, truth, segment_m
     Example:
       armtrack fuse sim.mcap -o fused.mcap && armtrack report fused.mcap -o report
     """
-    options = dict(pdf=pdf, truth=truth, segment_map=segment_map)
-
-    def single(source, target):
-        from armtrack.pipeline.report.write import report_file
-
-        return report_file(source, target, **options).to_text()
-
-    run_files("report", files, output, options, jobs=jobs, scheduler=scheduler, skip_existing=skip_existing,
-              quiet=quiet, single=single)
+    run_files("report", files, output, dict(pdf=pdf, truth=truth, segment_map=segment_map), jobs=jobs,
+              scheduler=scheduler, skip_existing=skip_existing, quiet=quiet)

@@ -115,7 +115,7 @@ def run_task(task: Task) -> Outcome:
     start = time.perf_counter()
     try:
         with contextlib.ExitStack() as stack:
-            source = stack.enter_context(remote.staged_input(task.source)) if task.source != "-" else "-"
+            source = stack.enter_context(remote.staged_input(task.source))
             options = dict(task.options)
             for name in spec.inputs:
                 if options.get(name) and remote.is_url(options[name]):

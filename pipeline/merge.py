@@ -178,7 +178,7 @@ def _align(source, sync, ref_source, ref_imu, ref_topics, imu, topics, epoch, of
     t_file = (imu.t - epoch) / 1e9
     if sync in (None, "none"):
         clock = ClockMap(offset or 0.0, drift or 0.0, epoch)
-        return MergedFile(source, [], [], clock, "given" if sync is None else "none")
+        return MergedFile(source, [], [], clock, "given" if offset is not None or drift is not None else "none")
     if sync == "tap":
         acc_ref = ref_imu["linear_acceleration"] * ref_topics.accel_scale
         acc = imu["linear_acceleration"] * topics.accel_scale

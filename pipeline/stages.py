@@ -10,7 +10,7 @@ from __future__ import annotations
 import importlib
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from armtrack.errors import ArmtrackError
 
@@ -22,7 +22,10 @@ class Stage:
     name: the command (``calibrate apply`` too); suffix: the output's name after the input's stem
     (``""``: a folder); mcap: the output is an MCAP file; marker: the file a complete output folder
     holds (written last); inputs: the option names that are files the stage reads (staged on the
-    worker when they are URLs); runner: ``module:function`` of the call below.
+    worker when they are URLs); runner: ``module:function`` of the call below; local_options: the
+    options only a run here takes (extra outputs), refused in a batch, and the command-line names
+    they go by (a run here may also take ``progress``, which a batch leaves out); page:
+    ``module:function`` writing a page for the batch's folder (the study page), or None.
     """
 
     name: str
@@ -31,17 +34,27 @@ class Stage:
     mcap: bool = False
     marker: str | None = None
     inputs: tuple[str, ...] = ()
+    local_options: dict = field(default_factory=dict)
+    page: str | None = None
 
     def call(self, source: str, target: str, options: dict) -> tuple[str, dict]:
         """Run the stage on local paths: (the text it prints, its figures)."""
-        module, function = self.runner.split(":")
-        return getattr(importlib.import_module(module), function)(source, target, options)
+        return _resolve(self.runner)(source, target, options)
+
+    def page_writer(self):
+        """``page(folder, outcomes)``: the batch's page."""
+        return _resolve(self.page)
+
+
+def _resolve(reference: str):
+    module, function = reference.split(":")
+    return getattr(importlib.import_module(module), function)
 
 
 def run_fuse(source: str, target: str, options: dict) -> tuple[str, dict]:
     from armtrack.pipeline.fuse import fuse_file
 
-    report = fuse_file(source, target, **options)
+    report = fuse_file(source, target, **options)  # a run here may add progress=
     figures = {}
     for seg, d in report.segments.items():
         figures[f"{seg}.samples"] = d["samples"]
@@ -54,7 +67,9 @@ def run_fuse(source: str, target: str, options: dict) -> tuple[str, dict]:
 def run_kinematics(source: str, target: str, options: dict) -> tuple[str, dict]:
     from armtrack.pipeline.kinematics import kinematics_file
 
-    report = kinematics_file(source, target, **options)
+    options = dict(options)
+    exports = {kind: options.pop(kind, None) for kind in ("csv", "sto", "trc")}
+    report = kinematics_file(source, target, exports=exports, **options)
     return report.to_text(), {"samples": report.samples}
 
 
@@ -92,9 +107,11 @@ REPORT_MARKER = ".armtrack-report"
 
 STAGES = {
     "fuse": Stage("fuse", ".mcap", "armtrack.pipeline.stages:run_fuse", mcap=True, inputs=("cal_file", "arm_file")),
-    "report": Stage("report", "", "armtrack.pipeline.report.write:run_report", marker=REPORT_MARKER),
+    "report": Stage("report", "", "armtrack.pipeline.report.write:run_report", marker=REPORT_MARKER,
+                    page="armtrack.pipeline.report.study:write_study_page"),
     "kinematics": Stage("kinematics", ".mcap", "armtrack.pipeline.stages:run_kinematics", mcap=True,
-                        inputs=("arm_file",)),
+                        inputs=("arm_file",), local_options={"arm_out": "--arm-out", "csv": "--csv", "sto": "--sto",
+                                                       "trc": "--trc"}),
     "calibrate apply": Stage("calibrate apply", ".mcap", "armtrack.pipeline.stages:run_apply", mcap=True,
                              inputs=("cal_file",)),
     "evaluate": Stage("evaluate", ".json", "armtrack.pipeline.stages:run_evaluate"),
