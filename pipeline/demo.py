@@ -1,8 +1,11 @@
 """``armtrack demo``: the whole pipeline on a simulated paper-like session, ending in a report.
 
 simulate (the paper's hardware, a session with a compact calibration, then fast and slow arm
-motion) -> calibrate fit and apply -> fuse --compensation both -> kinematics -> report. Every
-step is the library call its command makes; the files stay in the folder for a look afterwards.
+motion) -> calibrate fit and apply -> fuse --compensation both -> kinematics -> report. Then two
+sensors on two clocks: a short pair of files, one per module, each on its own clock and tapped
+together at the start and the end (``simulate --split-clocks --sync-taps``) -> ``merge --sync
+tap``, the clock it recovers beside the true one. Every step is the library call its command
+makes; the files stay in the folder for a look afterwards.
 """
 
 from __future__ import annotations
@@ -16,15 +19,19 @@ from armtrack.pipeline.calibrate import apply_file, fit_file
 from armtrack.pipeline.fuse import fuse_file
 from armtrack.pipeline.kinematics import kinematics_file
 from armtrack.pipeline.report.write import ReportResult, report_file
-from armtrack.pipeline.simulate import write_simulation
+from armtrack.pipeline.merge import MergeReport, merge_files
+from armtrack.pipeline.simulate import TAP_MARGIN_S, add_taps, write_simulation, write_split_simulation
 
-STEPS = ("simulate", "calibrate fit", "calibrate apply", "fuse", "kinematics", "report")
+STEPS = ("simulate", "calibrate fit", "calibrate apply", "fuse", "kinematics", "report", "merge")
+#: the forearm's clock in the two-clock part: offset s, drift ppm (the upper arm's is the reference)
+TWO_CLOCKS = {"forearm": (3.7, 60.0)}
 
 
 @dataclass
 class DemoResult:
     directory: str
     report: ReportResult
+    merge: MergeReport | None = None
 
     def to_text(self) -> str:
         s = self.report.summary["segments"]
@@ -45,6 +52,12 @@ class DemoResult:
         positions = self.report.summary.get("positions", {})
         if "/arm/wrist" in positions:
             lines.append(f"{'wrist position RMSE':34}{'-':>16}{positions['/arm/wrist']['rmse_cm']:>10.2f} cm")
+        if self.merge is not None:
+            clock = self.merge.files[1].clock
+            offset, drift = TWO_CLOCKS["forearm"]
+            lines += ["", f"Two sensors, two clocks ({os.path.join(self.directory, 'two_clocks')}), merged on the taps:",
+                      f"{'forearm clock offset':34}{'true':>16}{offset:>+11.6f} s, recovered {clock.offset_s:+.6f} s",
+                      f"{'forearm clock drift':34}{'true':>16}{drift:>+9.2f} ppm, recovered {clock.drift_ppm:+.2f} ppm"]
         return "\n".join(lines)
 
 
@@ -70,4 +83,15 @@ def run_demo(directory: str = "armtrack-demo", *, seed: int = 1, duration_s: flo
     kinematics_file(path("fused.mcap"), path("arm.mcap"))
     progress("drawing the report")
     report = report_file(path("arm.mcap"), path("report"))
-    return DemoResult(directory, report)
+    progress("two sensors on two clocks: simulating their files, merging them on the taps")
+    pair = simulate(SimulationSettings(motion="swing", duration_s=30.0, seed=seed, profile="modern"))
+    add_taps(pair, [TAP_MARGIN_S, pair.duration_s - TAP_MARGIN_S], _accel_range("modern"))
+    files = write_split_simulation(pair, path("two_clocks"), TWO_CLOCKS)
+    merged = merge_files([files["upper_arm"], files["forearm"]], path("two_clocks/merged.mcap"), sync="tap")
+    return DemoResult(directory, report, merged)
+
+
+def _accel_range(profile: str) -> float:
+    from armtrack.device.profiles import PROFILES
+
+    return PROFILES[profile].accel.range

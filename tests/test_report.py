@@ -180,8 +180,14 @@ def test_demo_runs_the_whole_pipeline(tmp_path, runner, cli):
     assert lines[0] == f"Report: {tmp_path / 'demo' / 'report' / 'index.html'}"
     assert lines[2] == "The paper's headline (Zhang et al. 2010, Figs. 6-7) beside this run:"
     assert lines[4].startswith("peak |epsilon|, raw                    about 0.7 g")
-    for name in ("raw.mcap", "cal.json", "calibrated.mcap", "fused.mcap", "arm.mcap", "report/index.html"):
+    for name in ("raw.mcap", "cal.json", "calibrated.mcap", "fused.mcap", "arm.mcap", "report/index.html",
+                 "two_clocks/upper_arm.mcap", "two_clocks/forearm.mcap", "two_clocks/merged.mcap"):
         assert (tmp_path / "demo" / name).exists(), name
+    # the two-clock part: the merge recovers the forearm's clock (true: +3.7 s, +60 ppm)
+    assert lines[-3] == f"Two sensors, two clocks ({tmp_path / 'demo' / 'two_clocks'}), merged on the taps:"
+    offset = float(lines[-2].split("recovered ")[1].rstrip(" s"))
+    drift = float(lines[-1].split("recovered ")[1].rstrip(" ppm"))
+    assert abs(offset - 3.7) < 0.005 and abs(drift - 60.0) < 5.0
     summary = json.loads((tmp_path / "demo" / "report" / "summary.json").read_text())
     for seg in ("upper_arm", "forearm"):
         assert summary["segments"][seg]["epsilon_compensated_peak_g"] <= 0.1
