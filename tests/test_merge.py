@@ -238,3 +238,14 @@ def test_two_csv_exports_to_a_report(pairs, tmp_path):
     _ok("report", tmp_path / "kin.mcap", "-q", "-o", tmp_path / "report")
     assert (tmp_path / "report" / "index.html").exists()
     assert "compensated" in json.dumps(json.loads((tmp_path / "report" / "summary.json").read_text()))
+
+
+def test_a_missing_or_cut_file(pairs, tmp_path):
+    d, _ = pairs
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes((d / "a" / "forearm.mcap").read_bytes()[:20_000])
+    r = _invoke("merge", d / "a" / "upper_arm.mcap", cut, "--sync", "tap", "-o", tmp_path / "out.mcap")
+    assert r.exit_code == 1 and r.stderr.startswith(f"Error: {cut} is truncated: it ends inside the record at byte ")
+    r = _invoke("merge", d / "a" / "upper_arm.mcap", tmp_path / "none.mcap", "--sync", "tap", "-o", tmp_path / "out.mcap")
+    assert r.exit_code == 1 and r.stderr == f"Error: {tmp_path / 'none.mcap'} does not exist\n"
+    assert _no_output(tmp_path)
