@@ -104,8 +104,14 @@ def _read(path: str):
 
 
 def merge_files(sources: list[str], output: str, *, sync: str | None = None, offsets: dict | None = None,
-                drifts: dict | None = None, reference: str | None = None, arguments: dict | None = None) -> MergeReport:
-    """Merge ``sources`` into ``output`` (see the module docstring)."""
+                drifts: dict | None = None, reference: str | None = None, arguments: dict | None = None,
+                names: list[str] | None = None) -> MergeReport:
+    """Merge ``sources`` into ``output`` (see the module docstring).
+
+    names: what to call the sources in messages and in the merge record (default: their paths;
+    ``import`` of several CSVs names the CSVs, not its temporary files; the record's SHA-256 is
+    then the imported recording's, and the import's provenance, carried along, has the CSV's).
+    """
     offsets, drifts = dict(offsets or {}), dict(drifts or {})
     if len(sources) < 2:
         raise ArmtrackError("merge takes two recordings or more")
@@ -118,6 +124,10 @@ def merge_files(sources: list[str], output: str, *, sync: str | None = None, off
     if len({os.path.abspath(s) for s in sources}) != len(sources):
         raise ArmtrackError("the same recording is given twice")
     read = [_read(s) for s in sources]
+    if names is not None:
+        for (rec, _), name in zip(read, names):
+            rec.source = name
+        sources = list(names)
     owner: dict[str, str] = {}
     for (rec, segments), source in zip(read, sources):
         for seg in segments:
@@ -391,3 +401,23 @@ def _write(output, read, maps, report: MergeReport, options: dict) -> None:
         })
         w.add_metadata("armtrack.provenance", provenance("merge", options, {e.source: e.sha256 for e in report.files}))
         w.finish()
+
+
+def import_and_merge(sources: list[list], segments: list[str], output: str, **sync) -> tuple[list, MergeReport]:
+    """Several CSV recordings, one per segment (``sources``: each one's (file, mapping) pairs, as
+    :func:`~armtrack.formats.tables.presets.export_sources` gives them), imported and merged into
+    ``output`` with ``sync`` (merge_files' keywords). Returns the import reports and the merge's."""
+    import tempfile
+
+    from armtrack.formats.tables.csv_import import import_sources
+
+    if len(sources) != len(segments):
+        raise ArmtrackError(f"{len(sources)} recordings and {len(segments)} --segment: give one --segment per "
+                            f"recording, in the same order")
+    with tempfile.TemporaryDirectory(prefix="armtrack-import-") as scratch:
+        paths, reports = [], []
+        for pairs, seg in zip(sources, segments):
+            paths.append(os.path.join(scratch, f"{seg}.mcap"))
+            reports.append(import_sources(pairs, seg, paths[-1]))
+        names = [str(pairs[0][0]) for pairs in sources]
+        return reports, merge_files(paths, output, names=names, **sync)

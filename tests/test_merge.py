@@ -233,6 +233,17 @@ def test_two_csv_exports_to_a_report(pairs, tmp_path):
     offset, drift = true_relative(cases["a"])
     got = _merged_clock(tmp_path / "arm.mcap")
     assert abs(got["offset_s"] - offset) < SAMPLE_S and abs(got["drift_ppm"] - drift) < 5.0, r.stderr
+    # the same in one call: import takes both CSVs, each with its segment, and merges them
+    one = tmp_path / "one_call.mcap"
+    r = _ok("import", tmp_path / "dot_upper_arm.csv", tmp_path / "dot_forearm.csv", "--preset", "movella-dot",
+            "--segment", "upper_arm", "--segment", "forearm", "--sync", "tap", "-o", one)
+    assert f"{tmp_path / 'dot_forearm.csv'}: forearm (" in r.stderr
+    assert _merged_clock(one)["offset_s"] == got["offset_s"] and _merged_clock(one)["drift_ppm"] == got["drift_ppm"]
+    r = _invoke("import", tmp_path / "dot_upper_arm.csv", tmp_path / "dot_forearm.csv", "--preset", "movella-dot",
+                "--segment", "upper_arm", "--sync", "tap", "-o", tmp_path / "bad.mcap")
+    assert r.exit_code == 1 and r.stderr.endswith(
+        "Error: 2 recordings and 1 --segment: give one --segment per recording, in the same order\n")
+    assert not (tmp_path / "bad.mcap").exists()
     _ok("fuse", tmp_path / "arm.mcap", "--arm", tmp_path / "arm.json", "-q", "-o", tmp_path / "fused.mcap")
     _ok("kinematics", tmp_path / "fused.mcap", "--arm", tmp_path / "arm.json", "-q", "-o", tmp_path / "kin.mcap")
     _ok("report", tmp_path / "kin.mcap", "-q", "-o", tmp_path / "report")
