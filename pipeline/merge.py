@@ -253,11 +253,11 @@ def _check_overlap(ref_source, t_ref, source, t_mapped, entry: MergedFile) -> No
     if min(a1, b1) <= max(a0, b0):
         raise ArmtrackError(
             f"{source} does not overlap {ref_source} in time once aligned (offset {entry.clock.offset_s:+.3f} s): "
-            f"{ref_source} covers {(a0 - a0) / 1e9:.1f} to {(a1 - a0) / 1e9:.1f} s, {source} {(b0 - a0) / 1e9:.1f} to "
+            f"{ref_source} covers 0.0 to {(a1 - a0) / 1e9:.1f} s, {source} {(b0 - a0) / 1e9:.1f} to "
             f"{(b1 - a0) / 1e9:.1f} s on the reference clock; check --offset, or the files")
 
 
-def _stamp_words(block: MessageBlock, topic: str, writable: bool = False) -> np.ndarray:
+def _stamp_words(block: MessageBlock, topic: str) -> np.ndarray:
     """Each payload's header stamp as (n, 2) little-endian uint32 words, sec and nanosec (bytes
     4-12, after the CDR encapsulation header): a view into ``block.data`` where the payloads are
     of one size and back to back (the usual case), else a copy (write it back with
@@ -323,7 +323,7 @@ def needed_shift(read, maps, stamps) -> int:
     return 0 if earliest >= 0 else -(earliest // 1_000_000_000) * 1_000_000_000
 
 
-STAMP_FIRST = {"std_msgs/msg/Header", "builtin_interfaces/msg/Time"}
+#: the types that hold a stamp (sec int32, nanosec uint32) where they start
 TIME_TYPES = {"std_msgs/msg/Header", "builtin_interfaces/msg/Time"}
 
 
@@ -339,7 +339,7 @@ def stamp_kind(channel) -> str:
     if main is None:
         return "none"
     types = [normalize_type_name(f.type) for f in main.fields]
-    if types and types[0] in STAMP_FIRST and main.fields[0].array_size is None:
+    if types and types[0] in TIME_TYPES and main.fields[0].array_size is None:
         return "first"
     return "nested" if any(normalize_type_name(name) in TIME_TYPES for name in defs if name != main.name) else "none"
 

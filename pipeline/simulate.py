@@ -15,6 +15,7 @@ import os
 import numpy as np
 
 from armtrack.arm import JOINTS
+from armtrack.device.profiles import STANDARD_GRAVITY
 from armtrack.errors import ArmtrackError
 from armtrack.kinematics.joint_angles import JOINT_NAMES, joint_angles
 from armtrack.formats.output import atomic_output
@@ -135,7 +136,7 @@ TAP_MARGIN_S = 0.5
 
 def add_taps(sim: Simulation, times_s: list[float], accel_range: float) -> None:
     """Knock the modules together at ``times_s`` (true time): a spike in both accelerometers."""
-    amplitude = min(TAP_G * 9.80665, 0.8 * (accel_range - 9.80665))
+    amplitude = min(TAP_G * STANDARD_GRAVITY, 0.8 * (accel_range - STANDARD_GRAVITY))
     for i, rec in enumerate(sim.recordings.values()):
         t = rec.t_ns / 1e9
         pulse = sum(np.exp(-0.5 * ((t - tap) / TAP_SIGMA_S) ** 2) for tap in times_s)

@@ -22,12 +22,17 @@ def best_lag(a: np.ndarray, b: np.ndarray, max_lag: int) -> tuple[float, float]:
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = np.where(nb > 0, dots / (na * nb), -1.0)
     k = int(np.argmax(corr))
-    frac = 0.0
-    if 0 < k < len(corr) - 1:  # a parabola through the peak and its neighbours
-        y0, y1, y2 = corr[k - 1], corr[k], corr[k + 1]
-        den = y0 - 2 * y1 + y2
-        frac = 0.5 * (y0 - y2) / den if den < 0 else 0.0
-    return k - max_lag + frac, float(corr[k])
+    return k - max_lag + peak_offset(corr, k), float(corr[k])
+
+
+def peak_offset(y: np.ndarray, k: int) -> float:
+    """Where a parabola through ``y[k]`` (a peak) and its two neighbours peaks, in steps from k
+    (within +-0.5; 0 at an end or where the three do not bend down)."""
+    if not 0 < k < len(y) - 1:
+        return 0.0
+    y0, y1, y2 = y[k - 1], y[k], y[k + 1]
+    den = y0 - 2 * y1 + y2
+    return float(np.clip(0.5 * (y0 - y2) / den, -0.5, 0.5)) if den < 0 else 0.0
 
 
 def full_lag(a: np.ndarray, b: np.ndarray) -> int:

@@ -42,10 +42,6 @@ class MotionLags:
     correlation: np.ndarray
     windows: int  # windows tried
 
-    @property
-    def span_s(self) -> float:
-        return float(self.t_s[-1] - self.t_s[0]) if len(self.t_s) > 1 else 0.0
-
 
 def _on(grid, t_s, magnitude):
     return np.interp(grid, t_s, magnitude, left=np.nan, right=np.nan)

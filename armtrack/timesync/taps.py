@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from armtrack.timesync.lag import best_lag
+from armtrack.device.profiles import STANDARD_GRAVITY as G
+from armtrack.timesync.lag import best_lag, peak_offset
 
-G = 9.80665
 #: a tap stands this far above the local level of |a|, g
 TAP_MIN_G = 2.0
 #: ... and this many times the robust spread (1.4826 MAD) of |a| about its local level
@@ -68,14 +68,11 @@ def find_taps(t_s: np.ndarray, acc: np.ndarray) -> np.ndarray:
 
 
 def _peak_time(t_s: np.ndarray, z: np.ndarray, k: int) -> float:
-    if 0 < k < len(z) - 1:
-        y0, y1, y2 = z[k - 1], z[k], z[k + 1]
-        den = y0 - 2 * y1 + y2
-        if den < 0:
-            frac = float(np.clip(0.5 * (y0 - y2) / den, -0.5, 0.5))
-            step = t_s[k + 1] - t_s[k] if frac > 0 else t_s[k] - t_s[k - 1]
-            return float(t_s[k] + frac * step)
-    return float(t_s[k])
+    frac = peak_offset(z, k)
+    if frac == 0.0:
+        return float(t_s[k])
+    step = t_s[k + 1] - t_s[k] if frac > 0 else t_s[k] - t_s[k - 1]
+    return float(t_s[k] + frac * step)
 
 
 def tap_residual(t_ref: np.ndarray, acc_ref: np.ndarray, t_file_on_ref: np.ndarray, acc_file: np.ndarray,

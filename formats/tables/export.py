@@ -59,23 +59,11 @@ def write_topic_table(data, fmt: str, output) -> int:
     if fmt not in FORMATS:
         raise FormatError(f"format {fmt!r} is not one of {', '.join(FORMATS)}")
     if fmt != "parquet":
-        if _has_pyarrow_csv() and not any(isinstance(v, np.ndarray) for v in data.strings.values()):
+        if _has_pyarrow() and not any(isinstance(v, np.ndarray) for v in data.strings.values()):
             return _write_csv_arrow(data, output)  # several times faster than pandas' writer
         return write_table(table_of(data), fmt, output)  # strings per message: pandas quotes them
     pa, pq = _pyarrow()
-    arrays, constant = {}, []
-    zeros = None
-    for name, col in flat_columns(data).items():
-        if col.dtype == object:
-            arrays[name] = pa.array(col.tolist())
-        elif len(col) and col.strides == (0,):  # one value for every message (a covariance, mostly)
-            # a dictionary of that one value: nothing the size of the column is made but its indices,
-            # one array shared by all such columns
-            zeros = np.zeros(len(col), np.int8) if zeros is None else zeros
-            arrays[name] = pa.DictionaryArray.from_arrays(pa.array(zeros), pa.array(col[:1]))
-            constant.append(name)
-        else:
-            arrays[name] = pa.array(np.ascontiguousarray(col))
+    arrays, constant = _arrow_columns(flat_columns(data), lambda value: value)
     # Dictionaries only where they pay (Parquet's attempt on every float column of unique values
     # was a quarter of the write); the Arrow schema is not stored, so readers see the columns as
     # plain numbers, dictionary-encoded or not.
@@ -91,23 +79,35 @@ def _write_csv_arrow(data, output) -> int:
     import pyarrow.csv as pcsv
 
     columns = flat_columns(data)
-    arrays, zeros = [], None
-    for col in columns.values():
-        if len(col) and col.strides == (0,):
-            # one value for every message (a covariance, mostly): its text once, as pandas writes
-            # it (0.0, not 0), and nothing formatted per row
-            zeros = np.zeros(len(col), np.int8) if zeros is None else zeros
-            arrays.append(pa.DictionaryArray.from_arrays(pa.array(zeros), pa.array([_text(col[0])])))
-        else:
-            arrays.append(pa.array(np.ascontiguousarray(col)))
-    table = pa.Table.from_arrays(arrays, names=list(columns))
+    # a constant column's text once, as pandas writes it (0.0, not 0): nothing formatted per row
+    arrays, _ = _arrow_columns(columns, _text)
+    table = pa.table(arrays)
     with atomic_output(output) as f:
         f.write((",".join(_csv_field(name) for name in columns) + "\n").encode())
         pcsv.write_csv(table, f, pcsv.WriteOptions(include_header=False, quoting_style="none"))
     return len(data)
 
 
-def _has_pyarrow_csv() -> bool:
+def _arrow_columns(columns: dict[str, np.ndarray], constant_value) -> tuple[dict, list[str]]:
+    """pyarrow arrays of the columns, and the names of those that hold one value for every
+    message (a covariance, mostly): each of those a dictionary of ``constant_value(value)``, so
+    that nothing the size of the column is made but its indices, one array shared by all."""
+    import pyarrow as pa
+
+    arrays, constant, zeros = {}, [], None
+    for name, col in columns.items():
+        if col.dtype == object:
+            arrays[name] = pa.array(col.tolist())
+        elif len(col) and col.strides == (0,):
+            zeros = np.zeros(len(col), np.int8) if zeros is None else zeros
+            arrays[name] = pa.DictionaryArray.from_arrays(pa.array(zeros), pa.array([constant_value(col[0])]))
+            constant.append(name)
+        else:
+            arrays[name] = pa.array(np.ascontiguousarray(col))
+    return arrays, constant
+
+
+def _has_pyarrow() -> bool:
     import importlib.util
 
     return importlib.util.find_spec("pyarrow") is not None
