@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -129,16 +131,58 @@ def test_kernel_matches_a_numpy_reference():
     np.testing.assert_allclose(b_s, b_ref, atol=1e-9)
 
 
+def test_kernel_matches_a_numpy_reference_for_an_arm_segment_without_lever_arms():
+    """FusionSettings.free_arm in the kernel against the numpy reference: the low-pass turned with
+    the corrections, the tilt noise as a density that grows with the rate, the gyro's scale error
+    correlated over a movement, the bias read from the mean rate since the sensor became still."""
+    import armtrack.fusion.filter as F
+    from armtrack.fusion.coefficients import NO_FIELD, coefficients
+
+    sim = simulate(SimulationSettings(motion="static+fast", duration_s=4, seed=2, rate_hz=100))
+    t, gyro, acc, _ = _inputs(sim, "forearm", compensated=False)
+    s = replace(FusionSettings.free_arm(), gyro_sampling="instant")
+    c = coefficients(s, NO_FIELD, False, float(np.median(np.diff(t))))
+    assert c.tilt_var_per_rate > 0 and c.rest_mean and c.acc_lp_strapdown
+    x = F._Inputs.of(t, gyro, acc, None, None, None, None, None)
+    fwd, _, _ = F._run_kernel(x, None, None, 0.0, c, s, None, store=False)
+    ref = _reference_forward(t, gyro, acc, None, s, c)
+    np.testing.assert_allclose(fwd.q, ref["q"], atol=1e-9)
+    np.testing.assert_allclose(fwd.bias, ref["b"], atol=1e-12)
+    np.testing.assert_array_equal(fwd.flags, ref["flags"])
+    assert (fwd.flags & 32).any()  # the rest was found
+
+
+def test_correlated_noise_is_its_white_equivalent_per_sample():
+    """A noise correlated over tau (tilt, the gyro's scale error, a clipped rate) weighs each
+    sample as sigma^2 2 tau / dt: the same information per second at every rate."""
+    from armtrack.fusion.coefficients import NO_FIELD, coefficients
+
+    s = FusionSettings.free_arm()
+    for dt in (1 / 40, 1 / 100, 1 / 200):
+        c = coefficients(s, NO_FIELD, True, dt)
+        assert np.isclose(c.tilt_var, s.tilt_sigma**2 * 2 * s.tilt_tau_s / dt)
+        assert np.isclose(c.scale_var, s.gyro_scale_sigma**2 * 2 * s.gyro_scale_tau_s / dt)
+        assert np.isclose(c.sat_rate_var, s.saturated_rate_sigma**2 * 2 * s.saturated_rate_tau_s / dt)
+        # the low-pass errs by |w| r / (tau g): for 1 rad/s, 0.5 m and 2 s, 1.46 deg
+        assert np.isclose(np.sqrt(c.tilt_var_per_rate * dt / (2 * s.tilt_tau_s)),
+                          s.motion_lever_m / (s.acc_lowpass_tau_s * s.gravity))
+    # the hand-held and compensated settings keep each sample's noise as they were
+    for s in (FusionSettings(), FusionSettings.free_imu()):
+        c = coefficients(s, NO_FIELD, True, 0.01)
+        assert (c.tilt_var, c.scale_var, c.tilt_var_per_rate, c.rest_mean) == (s.tilt_sigma**2,
+                                                                                s.gyro_scale_sigma**2, 0.0, False)
+
+
 def _skew(v):
     return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
 
 
-def _transition(w, dt, s: FusionSettings):
+def _transition(w, dt, s: FusionSettings, c):
     A = np.zeros((6, 6))
     A[:3, :3] = -_skew(w)
     A[:3, 3:] = -np.eye(3)
     Q = np.diag([s.gyro_noise_density**2] * 3 + [s.bias_random_walk**2] * 3) * dt
-    Q[:3, :3] += np.eye(3) * (s.gyro_scale_sigma * np.linalg.norm(w) * dt) ** 2
+    Q[:3, :3] += np.eye(3) * c.scale_var * (np.linalg.norm(w) * dt) ** 2
     return np.eye(6) + A * dt, Q
 
 
@@ -151,25 +195,27 @@ def _scalar(P, dx, h, z, r):
 
 
 def _reference_forward(t, gyro, acc, mag, s: FusionSettings, c):
-    """The forward filter as written in the docs, one matrix at a time (no world-frame low-pass)."""
+    """The forward filter as written in the docs, one matrix at a time (a low-pass of the specific
+    force only in the frame the gyro integrates; mag None: 6-axis)."""
     from armtrack.fusion.filter import initial_attitude
     from armtrack.quaternion import matrix_from_quaternion
 
-    assert s.acc_lowpass_tau_s == 0
+    assert s.acc_lowpass_tau_s == 0 or (s.acc_lowpass_frame == "strapdown" and mag is None)
     n = len(t)
     phi = rotation_increments(t, gyro, "three_sample")
     P = np.diag([(s.init_attitude_sigma_deg * DEG) ** 2] * 3 + [s.init_bias_sigma**2] * 3)
     init = t < t[0] + s.init_window_s
-    q, b = initial_attitude(acc[init], mag[init]), np.zeros(3)
+    q, b = initial_attitude(acc[init], None if mag is None else mag[init]), np.zeros(3)
     ref_norm, ref_dip = c.field_norm, c.sin_dip  # the dip as its sine, its gate dip_tol cos(dip)
     inside_s, disturbed_s = s.mag_settle_s, 0.0
     w_lp, a_lp, still = gyro[0].copy(), acc[0].copy(), 0.0
+    w_still, low = np.zeros(3), None  # the mean rate while still; the low-pass of the specific force
     out = {"q": np.empty((n, 4)), "b": np.empty((n, 3)), "flags": np.zeros(n, np.uint8), "P": [], "Pp": [],
            "F": [], "qp": [], "bp": []}
     for k in range(n):
         dt = t[k] - t[k - 1] if k else 0.0
         if k:
-            F, Q = _transition(gyro[k] - b, dt, s)
+            F, Q = _transition(gyro[k] - b, dt, s, c)
             q = quaternion_multiply(q, quaternion_from_rotation_vector(phi[k - 1] - b * dt))
             P = F @ P @ F.T + Q
             out["F"].append(F)
@@ -183,19 +229,36 @@ def _reference_forward(t, gyro, acc, mag, s: FusionSettings, c):
         calm = (np.linalg.norm(w_lp) < s.rest_rate and np.linalg.norm(gyro[k] - w_lp) < c.rest_rate_spread
                 and np.linalg.norm(acc[k] - a_lp) < s.rest_acc_spread)
         still = still + dt if calm else 0.0
+        if calm and still > 0:
+            w_still += (gyro[k] - w_still) * dt / still
         if still >= s.rest_window_s:
+            z = w_still if s.rest_mean else gyro[k]
             for i in range(3):
-                P, dx = _scalar(P, dx, np.eye(6)[3 + i], gyro[k, i] - b[i], c.rest_var)
+                P, dx = _scalar(P, dx, np.eye(6)[3 + i], z[i] - b[i], c.rest_var)
             out["flags"][k] |= 32
         R = matrix_from_quaternion(q)
         g = R.T @ np.array([0, 0, 1.0])
-        r = acc[k] / np.linalg.norm(acc[k]) - g
+        a = acc[k]
+        if s.acc_lowpass_tau_s > 0:
+            low = R @ a if low is None else low + dt / (s.acc_lowpass_tau_s + dt) * (R @ a - low)
+            a = R.T @ low
+        r = a / np.linalg.norm(a) - g
         t1 = np.cross(g, [1.0, 0, 0] if abs(g[0]) < 0.8 else [0, 1.0, 0])
         t1 /= np.linalg.norm(t1)
+        var = (c.tilt_var + c.tilt_var_per_eps * (np.linalg.norm(a) - s.gravity) ** 2
+               + c.tilt_var_per_rate * np.sum((gyro[k] - b) ** 2))
         for tv in (t1, np.cross(g, t1)):  # the residual's two components normal to g
-            P, dx = _scalar(P, dx, np.concatenate([tv @ _skew(g), np.zeros(3)]), tv @ r, s.tilt_sigma**2
-                            + s.tilt_sigma_per_eps**2 * (np.linalg.norm(acc[k]) - s.gravity) ** 2)
+            P, dx = _scalar(P, dx, np.concatenate([tv @ _skew(g), np.zeros(3)]), tv @ r, var)
         out["flags"][k] |= 1
+        if mag is None:
+            if low is not None:  # the correction turns the low-pass with the attitude (to first order)
+                low = low + np.cross(R @ dx[:3], low)
+            q = quaternion_multiply(q, np.concatenate([[1.0], dx[:3] / 2]))
+            q /= np.linalg.norm(q)
+            b = b + dx[3:]
+            out["q"][k], out["b"][k] = q, b
+            out["P"].append(P.copy())
+            continue
         w = gyro[k] - b
         m = mag[k] - s.mag_delay_s * np.cross(w, mag[k]) + 0.5 * s.mag_delay_s**2 * np.cross(w, np.cross(w, mag[k]))
         mw = R @ m

@@ -20,15 +20,18 @@ def coefficients(s: FusionSettings, ref: magnetic.FieldReference, online: bool, 
     online: the field checker learns its reference and accepts new fields (the forward filter)
     or keeps it fixed (offline); dt: the nominal sample interval, s; smoother: with the
     smoother's heading noise."""
+    white_tilt = _white(s.tilt_tau_s, dt)
     return Coefficients(
-        gyro_var=s.gyro_noise_density**2, bias_rw_var=s.bias_random_walk**2, scale_var=s.gyro_scale_sigma**2,
+        gyro_var=s.gyro_noise_density**2, bias_rw_var=s.bias_random_walk**2,
+        scale_var=s.gyro_scale_sigma**2 * _white(s.gyro_scale_tau_s, dt),
         inv_bias_tau=0.0 if not np.isfinite(s.bias_tau_s) else 1.0 / s.bias_tau_s,
-        sat_rate_var=s.saturated_rate_sigma**2,
+        sat_rate_var=s.saturated_rate_sigma**2 * _white(s.saturated_rate_tau_s, dt),
         rest_var=s.gyro_noise_density**2 / dt,  # one sample's white noise
         rest_window_s=s.rest_window_s, rest_tau=s.rest_window_s / 3, rest_rate=s.rest_rate,
         rest_rate_spread=max(s.rest_rate_spread, 3 * np.sqrt(3.0 / dt) * s.gyro_noise_density),
-        rest_acc_spread=s.rest_acc_spread,
-        tilt_var=s.tilt_sigma**2, tilt_var_per_eps=s.tilt_sigma_per_eps**2, acc_lp_tau=s.acc_lowpass_tau_s,
+        rest_acc_spread=s.rest_acc_spread, rest_mean=s.rest_mean,
+        tilt_var=s.tilt_sigma**2 * white_tilt, tilt_var_per_eps=s.tilt_sigma_per_eps**2 * white_tilt,
+        tilt_var_per_rate=_lowpass_error_per_rate(s) ** 2 * white_tilt, acc_lp_tau=s.acc_lowpass_tau_s,
         acc_lp_strapdown=s.acc_lowpass_frame == "strapdown",
         gravity=s.gravity, heading_var=(s.heading_sigma * (s.smoother_heading_factor if smoother else 1.0)) ** 2,
         heading_gate=s.heading_gate, heading_gate_s=s.heading_gate_s, field_norm=ref.norm, sin_dip=np.sin(ref.dip), norm_tol=s.field_norm_tol,
@@ -37,3 +40,21 @@ def coefficients(s: FusionSettings, ref: magnetic.FieldReference, online: bool, 
         ref_tau=s.field_ref_tau_s, new_field_s=s.new_field_s, new_field_turn=s.new_field_turn_deg * DEG,
         reinit_dt=s.reinit_gap_s, average_samples=s.gyro_sampling == "average",
     )
+
+
+def _white(tau_s: float, dt: float) -> float:
+    """The factor that makes a variance correlated over tau_s (s) its white equivalent per sample
+    of interval dt (s): 2 tau / dt (the low-frequency density of a first-order Markov process,
+    2 sigma^2 tau, over dt); 1 for tau 0 (the variance is each sample's already)."""
+    return 2.0 * tau_s / dt if tau_s > 0 else 1.0
+
+
+def _lowpass_error_per_rate(s: FusionSettings) -> float:
+    """rad per rad/s: the tilt error of the specific force's low-pass per unit of the sensor's rate.
+
+    The low-pass of the motion's acceleration is (v - LP(v)) / tau: what of the sensor's velocity
+    v has not yet averaged out, over the time constant. A sensor motion_lever_m from the joint
+    that turns it moves at about |w| r, so the low-pass errs by about |w| r / (tau g) rad."""
+    if s.motion_lever_m <= 0 or s.acc_lowpass_tau_s <= 0:
+        return 0.0
+    return s.motion_lever_m / (s.acc_lowpass_tau_s * s.gravity)

@@ -29,8 +29,10 @@ class Coefficients(NamedTuple):
     rest_rate: float  # rad/s
     rest_rate_spread: float  # rad/s
     rest_acc_spread: float  # m/s^2
+    rest_mean: bool  # at rest the bias is read from the mean rate since the sensor became still (else each sample's)
     tilt_var: float  # rad^2
     tilt_var_per_eps: float  # rad^2 / (m/s^2)^2
+    tilt_var_per_rate: float  # rad^2 / (rad/s)^2: the low-pass's error grows with the sensor's speed, ~ |w| r
     acc_lp_tau: float  # s; 0: no world-frame low-pass
     acc_lp_strapdown: bool  # the low-pass turns with the attitude's corrections (else it keeps the world's)
     gravity: float  # m/s^2

@@ -94,7 +94,8 @@ STATE_LP = 43  # the specific force's world-frame low-pass (3), and whether it h
 STATE_REST = 47  # the rest detector's low-passes of rate (3) and specific force (3), the time still (1)
 STATE_GATE = 54  # the heading gate: time held out, catching up (2)
 STATE_FIELD = 56  # the field checker (_field_check): reference norm and dip sine, inside, candidate (4), disturbed
-STATE_SIZE = 64
+STATE_REST_MEAN = 64  # the mean rate since the sensor became still (3; FusionSettings.rest_mean)
+STATE_SIZE = 67
 
 
 def initial_state(q0, b0, P0, gyro0, acc0, c: Coefficients) -> np.ndarray:
@@ -155,6 +156,7 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
     wr = state[STATE_REST:STATE_REST + 3].copy()  # the rest detector's low-passes
     ar = state[STATE_REST + 3:STATE_REST + 6].copy()
     still_s = state[STATE_REST + 6]
+    wm = state[STATE_REST_MEAN:STATE_REST_MEAN + 3].copy()  # the mean rate since the sensor became still
     gated_s = state[STATE_GATE]  # how long the heading gate has held the field out
     catching_up = state[STATE_GATE + 1] != 0.0  # the gate gave up holding out: the heading follows the field
     ref_norm, ref_dip = state[STATE_FIELD], state[STATE_FIELD + 1]  # the field checker's state (_field_check)
@@ -188,12 +190,19 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
                 wl += wr[i] ** 2
             if wl < c.rest_rate**2 and dw < c.rest_rate_spread**2 and da < c.rest_acc_spread**2:
                 still_s += step
+                if c.rest_mean and still_s > 0:  # the mean rate since the sensor became still
+                    for i in range(3):
+                        wm[i] += (gyro[k, i] - wm[i]) * (step / still_s)
             else:
                 still_s = 0.0
             if still_s >= c.rest_window_s:  # at rest the gyro reads its bias: z = w - b = db
-                nis += state_update(P, dx, 3, gyro[k, 0] - bx, c.rest_var, ph, kg)
-                nis += state_update(P, dx, 4, gyro[k, 1] - by, c.rest_var, ph, kg)
-                nis += state_update(P, dx, 5, gyro[k, 2] - bz, c.rest_var, ph, kg)
+                if c.rest_mean:
+                    zx, zy, zz = wm[0], wm[1], wm[2]
+                else:
+                    zx, zy, zz = gyro[k, 0], gyro[k, 1], gyro[k, 2]
+                nis += state_update(P, dx, 3, zx - bx, c.rest_var, ph, kg)
+                nis += state_update(P, dx, 4, zy - by, c.rest_var, ph, kg)
+                nis += state_update(P, dx, 5, zz - bz, c.rest_var, ph, kg)
                 flags |= FLAG_REST
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_matrix(qw, qx, qy, qz)
         gx, gy, gz = r20, r21, r22  # g = R^T e_z: the world's up in the sensor frame
@@ -230,7 +239,8 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
         if keep_field:
             field_out[k, 0] = field_out[k, 1] = np.nan
         if acc_ok[k] and an > 0.1 * c.gravity:
-            var = c.tilt_var + c.tilt_var_per_eps * eps * eps
+            var = c.tilt_var + c.tilt_var_per_eps * eps * eps + c.tilt_var_per_rate * (
+                (gyro[k, 0] - bx) ** 2 + (gyro[k, 1] - by) ** 2 + (gyro[k, 2] - bz) ** 2)
             # residual r = a/|a| - g = [g x] dtheta lies in the plane normal to g: its two
             # components along t1, t2 (orthonormal, normal to g) carry all of it, with rows
             # h = t x g (the same information as the three rows of [g x], in two updates)
@@ -330,6 +340,8 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
         state[STATE_REST + i] = wr[i]
         state[STATE_REST + 3 + i] = ar[i]
     state[STATE_REST + 6] = still_s
+    for i in range(3):
+        state[STATE_REST_MEAN + i] = wm[i]
     state[STATE_GATE] = gated_s
     state[STATE_GATE + 1] = 1.0 if catching_up else 0.0
     state[STATE_FIELD], state[STATE_FIELD + 1], state[STATE_FIELD + 2] = ref_norm, ref_dip, inside_s

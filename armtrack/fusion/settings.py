@@ -25,14 +25,25 @@ class FusionSettings:
     gyro_noise_density: rad/s/sqrt(Hz), white rate noise (Q of the attitude error).
     bias_random_walk: rad/s/sqrt(s), drift of the gyro bias (Q of the bias error).
     gyro_scale_sigma: fraction, 1-sigma scale-factor error of the gyro: each step adds
-        (sigma |w| dt)^2 to the attitude variance, so fast rotation trusts the gyro less.
+        (sigma |w| dt)^2 to the attitude variance, so fast rotation trusts the gyro less ...
+    gyro_scale_tau_s: s, ... or, > 0, the time over which that error's angle is correlated (a
+        scale or cross-axis error is systematic: over a turn it adds up, it does not average
+        out): each step then adds its white equivalent sigma^2 |w|^2 2 tau dt.
     bias_tau_s: s, correlation time of the bias (eq. 6-b); inf: a pure random walk.
-    tilt_sigma: rad, accelerometer tilt observation noise at rest.
+    tilt_sigma: rad, accelerometer tilt observation noise at rest ...
+    tilt_tau_s: s, ... or, > 0, the time over which the tilt observation's error is correlated
+        (a low-pass's error is the motion's acceleration that has not averaged out yet, and lasts
+        about a movement): each sample's noise is then its white equivalent tilt_sigma^2 2 tau / dt,
+        so that the filter draws the same information per second from the tilt at any rate.
     tilt_sigma_per_eps: rad per m/s^2 of |epsilon|: the observation noise grows with the motion
         acceleration left in the measurement (0: the paper's fixed R).
     acc_lowpass_tau_s: s; > 0 observes the direction of the specific force low-passed in the
         world frame instead of each sample's (robust to translational acceleration); 0: the
         paper's per-sample observation.
+    motion_lever_m: m, how far the sensor sits from the joint that turns it, typically (0: not
+        used): its speed is then about |w| r, and the low-pass's error (the part of the velocity
+        that has not averaged out, over tau) about |w| r / (tau g) rad, which adds to the tilt
+        noise (as tilt_sigma does: with tilt_tau_s, its white equivalent).
     acc_lowpass_frame: where that low-pass is kept, one of LOWPASS_FRAMES. ``world``: each
         sample rotated into the world with the attitude of its time, the low-pass left as it
         is when the filter corrects the attitude (the correction reaches it only through the
@@ -57,7 +68,10 @@ class FusionSettings:
     reinit_gap_s: a sampling gap longer than this reinitialises the attitude.
     saturated_rate_sigma: rad/s, how far the true rate may lie beyond a clipped gyro sample:
         each clipped step adds (sigma dt)^2 to that axis's attitude variance, so that the observations
-        take over until the attitude is known again.
+        take over until the attitude is known again ...
+    saturated_rate_tau_s: s, ... or, > 0, the time over which that excess is correlated (the rate
+        stays beyond the rail for the rest of a fast movement): each clipped step then adds its
+        white equivalent sigma^2 2 tau dt.
 
     gyro_sampling: ``average`` (a digital gyro: each sample is the mean rate over the period
         before it) or ``instant`` (an analog gyro read by an ADC, as the paper's): how the
@@ -67,7 +81,11 @@ class FusionSettings:
     rest_window_s: s, how long the sensor must lie still (0: no rest detection);
     rest_rate: rad/s, the most the low-passed rate may be then; rest_rate_spread: rad/s, the most
     a sample may deviate from it (at least 3 sqrt(3) times one sample's noise, from
-    gyro_noise_density); rest_acc_spread: m/s^2, the same for the specific force.
+    gyro_noise_density); rest_acc_spread: m/s^2, the same for the specific force;
+    rest_mean: at rest the gyro reads its bias: each sample's rate (False), or the mean rate since
+    the sensor became still (True): the first samples of a motion that starts smoothly pass the
+    thresholds before the detector can tell them from rest, and each sample's rate, trusted to
+    its white noise, then takes the onset for bias (0.5 deg/s from a few samples).
 
     The magnetometer (:mod:`.magnetic`):
     mag_delay_s: s, how late the magnetometer reads against the gyro; None: estimated from the
@@ -87,10 +105,13 @@ class FusionSettings:
     gyro_noise_density: float = 0.035 * DEG
     bias_random_walk: float = 0.002 * DEG
     gyro_scale_sigma: float = 0.005
+    gyro_scale_tau_s: float = 0.0
     bias_tau_s: float = float("inf")
     tilt_sigma: float = 0.5 * DEG
+    tilt_tau_s: float = 0.0
     tilt_sigma_per_eps: float = 4.0 * DEG
     acc_lowpass_tau_s: float = 0.0
+    motion_lever_m: float = 0.0
     acc_lowpass_frame: str = "world"
     heading_sigma: float = 3.0 * DEG
     smoother_heading_factor: float = 1.25
@@ -104,11 +125,13 @@ class FusionSettings:
     gravity: float = STANDARD_GRAVITY
     reinit_gap_s: float = 1.0
     saturated_rate_sigma: float = 0.5
+    saturated_rate_tau_s: float = 0.0
     gyro_sampling: str = "average"
     rest_window_s: float = 1.5
     rest_rate: float = 2.0 * DEG
     rest_rate_spread: float = 2.0 * DEG
     rest_acc_spread: float = 0.5
+    rest_mean: bool = False
     mag_delay_s: float | None = None
     mag_settle_s: float = 0.5
     mag_settle_max_s: float = 10.0
@@ -163,3 +186,44 @@ class FusionSettings:
         """
         return cls(tilt_sigma=3.0 * DEG, heading_sigma=10.0 * DEG, tilt_sigma_per_eps=0.0,
                    acc_lowpass_tau_s=2.0, heading_gate=0.0)
+
+    @classmethod
+    def free_arm(cls) -> "FusionSettings":
+        """For an arm segment's IMU whose lever arms nobody measured (two sensors on an arm
+        without arm.json): :meth:`free_imu`'s low-pass and heading, with the noise an arm's
+        motion and an uncalibrated consumer gyro make. Each figure, and why:
+
+        - the low-pass kept in the frame the gyro integrates (``strapdown``; in the world frame
+          a correction is pulled back by the samples before it and, started in motion, it
+          diverged: 43 deg on the forearm);
+        - the tilt noise as a density (``tilt_tau_s``): the low-pass's error is the part of the
+          sensor's velocity that has not averaged out, (v - LP(v)) / tau, and lasts about a
+          movement (its correlation time 0.1-0.2 s on the simulated arm's joint, fast and session
+          motions, 1-3 s on swing), so each sample carries less the faster the rate; the
+          hand-held settings take 3 deg per sample at any rate, and so trust the low-pass five
+          times more at 200 Hz than at 40 Hz;
+        - that error grows with the sensor's speed, about |w| r (``motion_lever_m`` 0.5 m:
+          generous for a sensor on an arm segment, as it also covers the low-pass's blur when
+          the gyro's scale error turns the frame it is kept in), and is small at the turns of a
+          movement and while the arm holds still: a fixed noise is too loose in slow motion and
+          too tight in fast;
+        - the gyro's scale and cross-axis error (1 % of the rate, uncalibrated consumer MEMS) as
+          systematic over a movement (``gyro_scale_tau_s`` 0.5 s): at 700 deg/s it is several
+          deg/s, which the filter would otherwise read as bias;
+        - clipped rates (``saturated_rate_tau_s``): the true rate stays beyond the rail for the
+          rest of the movement, up to 2 rad/s beyond it;
+        - the bias's drift 0.01 deg/s/sqrt(s) (the paper's analog gyros; a BMI270 drifts a
+          fifth of that);
+        - rest: the bias read from the mean rate since the sensor became still (``rest_mean``),
+          and a raw gyro's bias up to 3.5 deg/s allowed (a bias of 1 deg/s 1-sigma on each axis
+          exceeds it 0.7 % of the time, and 2 deg/s a quarter of the time: such a gyro never
+          rests).
+
+        Chosen on simulated arm recordings without lever arms (bench/bench_free_arm.py, with its
+        cross-validation); docs/fusion.md has the figures. BROAD keeps :meth:`free_imu` (forward
+        2.09 against 2.85 deg mean total RMSE with these: hand-held, its translations are not
+        turns about a joint).
+        """
+        return replace(cls.free_imu(), acc_lowpass_frame="strapdown", tilt_sigma=1.0 * DEG, tilt_tau_s=0.2,
+                       motion_lever_m=0.5, gyro_scale_sigma=0.01, gyro_scale_tau_s=0.5, bias_random_walk=0.01 * DEG,
+                       saturated_rate_sigma=2.0, saturated_rate_tau_s=0.3, rest_rate=3.5 * DEG, rest_mean=True)
