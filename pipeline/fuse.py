@@ -4,8 +4,10 @@ Inputs, per segment (any ``/<segment>/imu``, or a bag's topics mapped as
 :mod:`armtrack.pipeline.segments` says): ``/<segment>/imu/calibrated`` and
 ``/<segment>/mag/calibrated`` when the file has them, else the raw topics corrected with
 ``cal.json`` when given. The arm geometry comes from ``arm.json`` (attachment, or a file).
-Both arm segments with a known geometry are lever-arm compensated; any other IMU (a single
-hand-held one, as in BROAD) is fused with :meth:`FusionSettings.free_imu`.
+Both arm segments with a known geometry are lever-arm compensated; both without one (two
+sensors on an arm, no arm.json) each with :meth:`FusionSettings.free_arm`; any other IMU (a
+single hand-held one, as in BROAD, whatever its segment's name) with
+:meth:`FusionSettings.free_imu`.
 """
 
 from __future__ import annotations
@@ -208,8 +210,9 @@ def _job(rec, compensation: str, arm_file: str | None, filter_kind: str, gyro_sa
     sampling = recorded_gyro_sampling(rec) if gyro_sampling == "auto" else gyro_sampling
     settings = replace(FusionSettings.paper() if filter_kind == "paper" else FusionSettings(), gyro_sampling=sampling)
     free_settings = replace(FusionSettings.free_imu(), gyro_sampling=sampling)
+    arm_free_settings = replace(FusionSettings.free_arm(), gyro_sampling=sampling)
     modes = {"on": ("on",), "off": ("off",), "both": ("on", "off")}[compensation]
-    return FuseJob(modes, settings, free_settings, geometry)
+    return FuseJob(modes, settings, free_settings, geometry, arm_free_settings)
 
 
 def _topic_names(kinds: dict[str, list[str]]) -> dict[str, tuple[str, dict[str, str]]]:
@@ -222,8 +225,10 @@ def _topic_names(kinds: dict[str, list[str]]) -> dict[str, tuple[str, dict[str, 
     return names
 
 
-def _mode(main_key: str) -> str:
-    return main_key if main_key != "free" else "single IMU, no lever arm known"
+def _mode(main_key: str, arm_free: bool) -> str:
+    if main_key != "free":
+        return main_key
+    return "arm segment, no lever arm known" if arm_free else "single IMU, no lever arm known"
 
 
 def _provenance(rec, job: FuseJob, options: dict, sha256: str) -> dict[str, str]:
@@ -299,7 +304,8 @@ def _fuse_streamed(rec, hashing, source, output, job: FuseJob, cal, cal_text, op
     report = FuseReport()
     for seg, (main_key, _) in names.items():
         raw, comp = (p if np.isfinite(p) else np.nan for p in peaks[seg])
-        report.segments[seg] = {"samples": counts[seg], "mode": _mode(main_key), "eps_raw_peak_g": raw / g,
+        report.segments[seg] = {"samples": counts[seg], "mode": _mode(main_key, job.arm_free(seg, segments)),
+                                "eps_raw_peak_g": raw / g,
                                 "eps_comp_peak_g": comp / g if main_key == "compensated" else None}
     _forearm_alone(report, job, has_mag)
     report.add_decisions(decisions)
@@ -322,7 +328,7 @@ def _fuse_whole(rec, source, output, job: FuseJob, cal, cal_text, options, smoot
     jobs: dict[tuple[str, str], Callable[[], SegmentOutput]] = {}
     for seg in segments:
         if not (arm and seg in ("upper_arm", "forearm")):
-            jobs[seg, "free"] = partial(fuse_segment, inputs[seg], job.free_settings, smoother=smoother)
+            jobs[seg, "free"] = partial(fuse_segment, inputs[seg], job.free_for(seg, segments), smoother=smoother)
     if arm and "on" in job.modes:
         jobs["arm", "compensated"] = partial(fuse_arm, inputs["upper_arm"], inputs["forearm"], geometry, settings,
                                              compensated=True, smoother=smoother)
@@ -358,7 +364,7 @@ def _fuse_whole(rec, source, output, job: FuseJob, cal, cal_text, options, smoot
             w.write_topic(f"/{seg}/fusion", "armtrack_msgs/msg/Fusion", fusion_columns(t_ns, main, comp), frame_id=seg)
             report.segments[seg] = {
                 "samples": len(t_ns),
-                "mode": _mode(main_key),
+                "mode": _mode(main_key, job.arm_free(seg, segments)),
                 "eps_raw_peak_g": float(np.nanmax(np.abs(main.epsilon_raw)) / settings.gravity),
                 "eps_comp_peak_g": float(np.nanmax(np.abs(comp.result.epsilon)) / settings.gravity) if comp else None,
             }

@@ -42,6 +42,8 @@ from armtrack.pipeline.stage_io import is_stdin
 
 #: new messages the writer holds before it writes them as chunks (about 20 MB of them)
 FLUSH_MESSAGES = 200_000
+#: the arm's two segments
+ARM_SEGMENTS = ("upper_arm", "forearm")
 #: samples of a segment handed to the filters at a time (about 2.7 min at 200 Hz): per-block costs
 #: vanish beside the samples', and a block's arrays stay a few MB
 BLOCK_SAMPLES = 1 << 15
@@ -55,11 +57,22 @@ class FuseJob:
     settings: FusionSettings  # the compensated arm's
     free_settings: FusionSettings  # an IMU with no lever arm known
     geometry: ArmGeometry | None
+    arm_free_settings: FusionSettings | None = None  # an arm segment's with no lever arm known (else free_settings)
 
     @property
     def off_settings(self) -> FusionSettings:
         """The arm's segments without lever-arm compensation."""
         return self.settings.uncompensated()
+
+    def arm_free(self, seg: str, segments) -> bool:
+        """Is ``seg``, fused as a free IMU among ``segments``, an arm segment: both arm segments
+        there (two sensors on an arm, no geometry known)? Else it is a hand-held IMU (one sensor,
+        whatever its name)."""
+        return self.arm_free_settings is not None and seg in ARM_SEGMENTS and set(ARM_SEGMENTS) <= set(segments)
+
+    def free_for(self, seg: str, segments) -> FusionSettings:
+        """The settings of ``seg`` fused as a free IMU among ``segments`` (:meth:`arm_free`)."""
+        return self.arm_free_settings if self.arm_free(seg, segments) else self.free_settings
 
 
 def read_structure(source, segment_map, smoother: bool):
@@ -152,8 +165,8 @@ class FilterBank:
 
     def __init__(self, segments: list[str], has_mag: dict[str, bool], job: FuseJob):
         arm = job.geometry is not None and {"upper_arm", "forearm"} <= set(segments)
-        self.free = {seg: SegmentStream(job.free_settings, has_mag=has_mag[seg]) for seg in segments
-                     if not (arm and seg in ("upper_arm", "forearm"))}
+        self.free = {seg: SegmentStream(job.free_for(seg, segments), has_mag=has_mag[seg]) for seg in segments
+                     if not (arm and seg in ARM_SEGMENTS)}
         self.arm = (ArmStream(job.geometry, job.settings, upper_mag=has_mag["upper_arm"],
                               forearm_mag=has_mag["forearm"]) if arm and "on" in job.modes else None)
         self.off = ({seg: SegmentStream(job.off_settings, has_mag=has_mag[seg]) for seg in ("upper_arm", "forearm")}

@@ -56,6 +56,39 @@ def test_fuse_a_single_broad_imu(tmp_path, runner, cli):
     assert float(line.split()[1]) < 2.6
 
 
+@pytest.mark.parametrize("rate, wobble, incl_limit, bias_limit", [(100, 0, 1.2, 0.5), (40, 8, 1.5, 1.2)])
+def test_two_arm_sensors_without_arm_json(tmp_path, runner, cli, rate, wobble, incl_limit, bias_limit):
+    """Two raw sensors on an arm, no lever arms known (FusionSettings.free_arm): the forearm's
+    inclination (up to ~700 deg/s) beats VQF 6D's on the same samples, and its gyro-bias estimate
+    does not run away in fast motion. Measured (joint, 60 s, modern, seed 1, raw, 6-axis): 100 Hz
+    forearm inclination 1.00 deg, VQF 1.47, bias error after 10 s at most 0.32 deg/s (its start
+    0.51); 40 Hz with 8 deg of wobble 1.29 against 1.99 deg, at most 0.95 deg/s. With the hand-held
+    settings (FusionSettings.free_imu) these read 2.77 and 5.17 deg, 2.96 and 4.75 deg/s."""
+    sim, _ = simulate_to(tmp_path, "--motion", "joint", "--duration", "60", "--rate", str(rate), "--profile", "modern",
+                         "--seed", "1", "--joint", "elbow", "--mounts", "random", "--geometry", "unknown",
+                         "--wobble", str(wobble), "--six-axis")
+    out = tmp_path / "fused.mcap"
+    result = runner.invoke(cli, ["fuse", str(sim), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    assert re.search(r"^forearm: \d+ samples, arm segment, no lever arm known;", result.stderr, re.M)
+    from armtrack.metrics import evaluate_orientation
+
+    rec = read_mcap(out, None)
+    truth = json.loads(rec.attachment("truth_calibration.json").data.decode())["segments"]
+    est, true = rec.topic("/forearm/orientation"), rec.topic("/truth/forearm/orientation")
+    incl = evaluate_orientation(est.t, est["quaternion"], true.t, true["quaternion"]).inclination_rmse_deg
+    assert incl < incl_limit
+    fusion = rec.topic("/forearm/fusion")
+    late = fusion.t >= fusion.t[0] + 10e9
+    bias_error = np.degrees(np.linalg.norm(fusion["gyro_bias"][late] - truth["forearm"]["gyroscope"]["bias"], axis=1))
+    assert bias_error.max() < bias_limit
+    vqf = pytest.importorskip("vqf")
+    imu = rec.topic("/forearm/imu")
+    q = vqf.VQF(float(np.median(np.diff(imu.t))) / 1e9).updateBatch(
+        np.ascontiguousarray(imu["angular_velocity"]), np.ascontiguousarray(imu["linear_acceleration"]))["quat6D"]
+    assert incl <= 1.1 * evaluate_orientation(imu.t, q, true.t, true["quaternion"]).inclination_rmse_deg
+
+
 def test_fuse_bad_inputs(tmp_path, runner, cli, recording):
     path, _ = recording
     bad_cal = tmp_path / "cal.json"
