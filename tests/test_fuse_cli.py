@@ -61,8 +61,8 @@ def test_two_arm_sensors_without_arm_json(tmp_path, runner, cli, rate, wobble, i
     """Two raw sensors on an arm, no lever arms known (FusionSettings.free_arm): the forearm's
     inclination (up to ~700 deg/s) beats VQF 6D's on the same samples, and its gyro-bias estimate
     does not run away in fast motion. Measured (joint, 60 s, modern, seed 1, raw, 6-axis): 100 Hz
-    forearm inclination 1.00 deg, VQF 1.47, bias error after 10 s at most 0.32 deg/s (its start
-    0.51); 40 Hz with 8 deg of wobble 1.29 against 1.99 deg, at most 0.95 deg/s. With the hand-held
+    forearm inclination 0.99 deg, VQF 1.47, bias error after 10 s at most 0.28 deg/s (its start
+    0.51); 40 Hz with 8 deg of wobble 1.34 against 2.00 deg, at most 0.87 deg/s. With the hand-held
     settings (FusionSettings.free_imu) these read 2.77 and 5.17 deg, 2.96 and 4.75 deg/s."""
     sim, _ = simulate_to(tmp_path, "--motion", "joint", "--duration", "60", "--rate", str(rate), "--profile", "modern",
                          "--seed", "1", "--joint", "elbow", "--mounts", "random", "--geometry", "unknown",

@@ -202,13 +202,13 @@ class FusionSettings:
           motions, 1-3 s on swing), so each sample carries less the faster the rate; the
           hand-held settings take 3 deg per sample at any rate, and so trust the low-pass five
           times more at 200 Hz than at 40 Hz;
-        - that error grows with the sensor's speed, about |w| r (``motion_lever_m`` 0.5 m:
-          generous for a sensor on an arm segment, as it also covers the low-pass's blur when
-          the gyro's scale error turns the frame it is kept in), and is small at the turns of a
+        - that error grows with the sensor's speed, about |w| r, and is small at the turns of a
           movement and while the arm holds still: a fixed noise is too loose in slow motion and
-          too tight in fast;
+          too tight in fast. ``motion_lever_m`` 0.7 m: a sensor on an arm moves at |w| times
+          0.15-0.45 m (its own segment's lever and the segments above it), and the figure also
+          covers the low-pass's blur when the gyro's scale error turns the frame it is kept in;
         - the gyro's scale and cross-axis error (1 % of the rate, uncalibrated consumer MEMS) as
-          systematic over a movement (``gyro_scale_tau_s`` 0.5 s): at 700 deg/s it is several
+          systematic over a movement (``gyro_scale_tau_s`` 0.3 s): at 700 deg/s it is several
           deg/s, which the filter would otherwise read as bias;
         - clipped rates (``saturated_rate_tau_s``): the true rate stays beyond the rail for the
           rest of the movement, up to 2 rad/s beyond it;
@@ -224,6 +224,6 @@ class FusionSettings:
         2.09 against 2.85 deg mean total RMSE with these: hand-held, its translations are not
         turns about a joint).
         """
-        return replace(cls.free_imu(), acc_lowpass_frame="strapdown", tilt_sigma=1.0 * DEG, tilt_tau_s=0.2,
-                       motion_lever_m=0.5, gyro_scale_sigma=0.01, gyro_scale_tau_s=0.5, bias_random_walk=0.01 * DEG,
+        return replace(cls.free_imu(), acc_lowpass_frame="strapdown", tilt_sigma=1.5 * DEG, tilt_tau_s=0.2,
+                       motion_lever_m=0.7, gyro_scale_sigma=0.01, gyro_scale_tau_s=0.3, bias_random_walk=0.01 * DEG,
                        saturated_rate_sigma=2.0, saturated_rate_tau_s=0.3, rest_rate=3.5 * DEG, rest_mean=True)
