@@ -6,9 +6,11 @@ dtheta the attitude error in the sensor frame (q_true = q (x) exp(dtheta)). Per 
 - predict: q <- q (x) exp(phi - b dt), phi the rotation increment of :mod:`.strapdown`;
   P <- F P F^T + Q, with F = I + A dt, A = [[-[w x], -I], [0, -I/tau]] (eq. 7) and Q from the
   noise densities (:func:`~armtrack.fusion.ekf_steps.propagate`);
-- update, at rest: the gyro reads its bias, z = w - b = db (the zero-rate observation);
+- update, at rest: the gyro reads its bias, z = w - b = db (the zero-rate observation; w each
+  sample's rate, or the mean rate since the sensor became still);
 - update, accelerometer (tilt): the measured gravity direction a/|a| against the predicted one
-  g = R^T e_z, residual a/|a| - g = [g x] dtheta, R = sigma_tilt^2 (eq. 8);
+  g = R^T e_z, residual a/|a| - g = [g x] dtheta, R = sigma_tilt^2 (eq. 8), plus terms that grow
+  with |epsilon| and with the rate (the low-pass's error: :mod:`.coefficients`);
 - update, magnetometer (heading only): the heading psi of the horizontal field R m, residual psi
   = g . dtheta, so a disturbed field can never tilt the inclination. Whether a field sample is
   used: the caller's mask, the gates on its norm and dip against the reference field, and (online)
