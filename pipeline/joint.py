@@ -21,6 +21,7 @@ from armtrack.errors import ArmtrackError, InsufficientMotionError
 from armtrack.fusion.arm import interpolate_rows
 from armtrack.fusion.kernel import FLAG_MAG_USED
 from armtrack.kinematics.alignment import MotionAlignment, align_motion
+from armtrack.kinematics.gyro_heading import quaternion_with_gyro_heading
 from armtrack.kinematics.joint_axes import JointAxes, estimate_joint_axes
 from armtrack.kinematics.joint_center import JointCenter, joint_center
 from armtrack.kinematics.joint_filter import (JointFilterSettings, JointModel, RelativeOrientation, initial_relative,
@@ -44,7 +45,9 @@ RECORD = "armtrack.joint"
 @dataclass
 class JointInputs:
     """t_s (n,) s; q1, q2 (n, 4) q_W<-S; w1, w2 (n, 3) rad/s; f1, f2 (n, 3) m/s^2; m1, m2 (n, 3)
-    the fields and field_ok (n,) where both are trusted; average_samples: how the gyros sampled."""
+    the fields and field_ok (n,) where both are trusted; average_samples: how the gyros sampled;
+    q1_fit, q2_fit: q1, q2 with the heading the gyro alone gives, where the fusion took a field's
+    (what the joint's axes are fitted to: :mod:`armtrack.kinematics.gyro_heading`)."""
 
     t_s: np.ndarray
     q1: np.ndarray
@@ -57,6 +60,8 @@ class JointInputs:
     m2: np.ndarray | None
     field_ok: np.ndarray | None
     average_samples: bool
+    q1_fit: np.ndarray
+    q2_fit: np.ndarray
 
 
 @dataclass
@@ -114,7 +119,7 @@ def _calibration(rec) -> dict | None:
 
 def joint_inputs(rec, t_ns: np.ndarray, q1: np.ndarray, q2: np.ndarray, average_samples: bool) -> JointInputs:
     """The joint filter's inputs from a fused recording ``rec`` at the times t_ns."""
-    rates, forces, fields, used = {}, {}, {}, {}
+    rates, forces, fields, used, fit = {}, {}, {}, {}, {"upper_arm": q1, "forearm": q2}
     cal = _calibration(rec)
     for seg in SEGMENTS:
         imu, raw = _topic(rec, seg, "imu")
@@ -138,6 +143,8 @@ def joint_inputs(rec, t_ns: np.ndarray, q1: np.ndarray, q2: np.ndarray, average_
             flag = np.zeros(len(t_ns), bool)
             flag[np.clip(np.searchsorted(t_ns, at), 0, len(t_ns) - 1)] = True
             used[seg] = flag
+            if len(at):
+                fit[seg] = quaternion_with_gyro_heading(t_ns / 1e9, fit[seg], rates[seg], average_samples)
     m1 = m2 = ok = None
     if len(fields) == 2:
         m1, m2 = fields["upper_arm"], fields["forearm"]
@@ -148,7 +155,7 @@ def joint_inputs(rec, t_ns: np.ndarray, q1: np.ndarray, q2: np.ndarray, average_
         agree = (np.abs(n1 - n2) <= FIELD_NORM_AGREE * np.maximum(n1, n2)) & (np.abs(dip1 - dip2) <= FIELD_DIP_AGREE)
         ok = used["upper_arm"] & used["forearm"] & agree
     return JointInputs(t_ns / 1e9, q1, q2, rates["upper_arm"], rates["forearm"], forces["upper_arm"],
-                       forces["forearm"], m1, m2, ok, average_samples)
+                       forces["forearm"], m1, m2, ok, average_samples, fit["upper_arm"], fit["forearm"])
 
 
 def model_from_geometry(geometry: ArmGeometry) -> JointModel:
@@ -171,7 +178,7 @@ def track_joint(x: JointInputs, geometry: ArmGeometry, *, fit: bool, kind: str =
     notes = []
     axes = None
     if fit:
-        axes = estimate_joint_axes(x.t_s, x.q1, x.q2, x.w1, x.w2, kind)
+        axes = estimate_joint_axes(x.t_s, x.q1_fit, x.q2_fit, x.w1, x.w2, kind)
         model = JointModel(axes.kind, axes.axis_upper, axes.axis_forearm, axes.cos_alpha)
         notes.append(axes.summary())
     else:

@@ -105,16 +105,19 @@ def test_compensation_with_ideal_sensors_removes_the_motion_acceleration():
     assert np.abs(acc - g_s)[inner].max() < 2e-3 * 9.80665  # m/s^2, per axis
 
 
-def test_kernel_matches_a_numpy_reference():
+@pytest.mark.parametrize("heading_steers_bias", [True, False])
+def test_kernel_matches_a_numpy_reference(heading_steers_bias):
     """The numba kernels against a plain, matrix-by-matrix numpy implementation of the same filter:
-    forwards with rest, the magnetometer's delay and the online disturbance detector, and the
-    Rauch-Tung-Striebel pass backwards (textbook form, with the inverse)."""
+    forwards with rest, the magnetometer's delay and the online disturbance detector (the heading's
+    update optimal, or turning the heading alone), and the Rauch-Tung-Striebel pass backwards
+    (textbook form, with the inverse)."""
     import armtrack.fusion.filter as F
 
     sim = simulate(SimulationSettings(motion="static+slow", duration_s=6, seed=4, rate_hz=100, mag_rate_hz=100,
                                       disturbance_rate_per_s=0.3, disturbance_s=1.0))
     t, gyro, acc, mag = _inputs(sim, "upper_arm", compensated=False)
-    s = FusionSettings(gyro_sampling="instant", mag_delay_s=0.01, field_norm_tol=0.05, mag_settle_max_s=0.5)
+    s = FusionSettings(gyro_sampling="instant", mag_delay_s=0.01, field_norm_tol=0.05, mag_settle_max_s=0.5,
+                       heading_steers_bias=heading_steers_bias)
     x = F._Inputs.of(t, gyro, acc, mag, None, None, None, None)
     fwd, field, p_store, c = F._forward_online(x, s.mag_delay_s, s, None, store=True)
     ref = _reference_forward(t, gyro, acc, mag, s, c)
@@ -186,9 +189,11 @@ def _transition(w, dt, s: FusionSettings, c):
     return np.eye(6) + A * dt, Q
 
 
-def _scalar(P, dx, h, z, r):
+def _scalar(P, dx, h, z, r, heading_only=False):
     S = h @ P @ h + r
     K = P @ h / S
+    if heading_only:  # the Schmidt update: the gain projected on the vertical h[:3], none for the bias
+        K = np.concatenate([h[:3] * (h[:3] @ K[:3]), np.zeros(3)])
     dx = dx + K * (z - h @ dx)
     I_KH = np.eye(6) - np.outer(K, h)
     return I_KH @ P @ I_KH.T + r * np.outer(K, K), dx
@@ -276,7 +281,8 @@ def _reference_forward(t, gyro, acc, mag, s: FusionSettings, c):
         else:
             inside_s, disturbed_s = 0.0, disturbed_s + dt
         if inside and inside_s >= settle:
-            P, dx = _scalar(P, dx, np.concatenate([g, np.zeros(3)]), np.arctan2(mw[0], mw[1]), s.heading_sigma**2)
+            P, dx = _scalar(P, dx, np.concatenate([g, np.zeros(3)]), np.arctan2(mw[0], mw[1]), s.heading_sigma**2,
+                           heading_only=not s.heading_steers_bias)
             out["flags"][k] |= 2
         else:
             out["flags"][k] |= 4

@@ -37,6 +37,7 @@ class Coefficients(NamedTuple):
     acc_lp_strapdown: bool  # the low-pass turns with the attitude's corrections (else it keeps the world's)
     gravity: float  # m/s^2
     heading_var: float  # rad^2
+    heading_bias: bool  # the heading's update corrects the bias and inclination too (else the heading only)
     heading_gate: float  # innovations beyond this many sigma are held out (0: no gate) ...
     heading_gate_s: float  # ... for at most this long at a time (s)
     field_norm: float  # reference field norm (the field's unit)
@@ -157,6 +158,24 @@ def attitude_update(P, dx, h0, h1, h2, z, r, ph, k):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def heading_update(P, dx, g0, g1, g2, z, r, ph, k, optimal: bool):
+    """The heading z = g . dtheta + v, var(v) = r, g the vertical in the sensor frame; its NIS.
+    ``optimal``: the Kalman gain; else a Schmidt update that turns the heading alone, its gain
+    projected on g with no part for the bias (Joseph's form holds for any gain)."""
+    if optimal:
+        return attitude_update(P, dx, g0, g1, g2, z, r, ph, k)
+    for i in range(6):
+        ph[i] = P[i, 0] * g0 + P[i, 1] * g1 + P[i, 2] * g2
+    s = r + g0 * ph[0] + g1 * ph[1] + g2 * ph[2]
+    along = (g0 * ph[0] + g1 * ph[1] + g2 * ph[2]) / s
+    k[0], k[1], k[2], k[3], k[4], k[5] = g0 * along, g1 * along, g2 * along, 0.0, 0.0, 0.0
+    innov = z - (g0 * dx[0] + g1 * dx[1] + g2 * dx[2])
+    for i in range(6):
+        dx[i] += k[i] * innov
+    return _joseph(P, s, ph, k, innov)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def state_update(P, dx, j, z, r, ph, k):
     """A scalar observation of one state, h = e_j; its NIS."""
     for i in range(6):
@@ -171,6 +190,12 @@ def gain_and_covariance(P, dx, s, innov, ph, k):
     for i in range(6):
         k[i] = ph[i] / s
         dx[i] += k[i] * innov
+    return _joseph(P, s, ph, k, innov)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _joseph(P, s, ph, k, innov):
+    """P <- (I - k h) P (I - k h)^T + r k k^T, for any gain k, as P - k ph^T - ph k^T + s k k^T; the NIS."""
     for i in range(6):
         ki, phi_ = k[i], ph[i]
         for j in range(i, 6):

@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from armtrack.fusion.ekf_steps import (Coefficients, attitude_update, exp_right, increment, propagate,
+from armtrack.fusion.ekf_steps import (Coefficients, attitude_update, heading_update, exp_right, increment, propagate,
                                        rotation_matrix, small_right, state_update)
 
 # flags per sample (armtrack_msgs/Fusion.flags)
@@ -300,8 +300,8 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
                 elif not catching_up:
                     use = False
                     gated_s += step
-            if use:  # heading only: h = [g, 0], so the field never tilts the inclination
-                nis += attitude_update(P, dx, gx, gy, gz, psi, c.heading_var, ph, kg)
+            if use:  # heading only: h = [g, 0], so the field never tilts the inclination directly
+                nis += heading_update(P, dx, gx, gy, gz, psi, c.heading_var, ph, kg, c.heading_bias)
                 innov_out[k, 2] = psi
                 flags |= FLAG_MAG_USED
             else:

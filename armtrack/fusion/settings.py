@@ -51,6 +51,11 @@ class FusionSettings:
         ``strapdown``: in the frame the gyro integrates, as VQF keeps it (a correction turns
         the low-pass with the attitude).
     heading_sigma: rad, magnetometer heading observation noise.
+    heading_steers_bias: the field's heading also corrects the gyro's bias (and, through their
+        correlations, the inclination), as the optimal gain would; False: it turns the heading
+        only (a Schmidt update: the gain's other parts left at zero, the covariance kept true to
+        that gain). A field turned by steel near one sensor, slowly and by a few degrees inside
+        the gates, otherwise leaves a bias that tilts the inclination as the sensor turns.
     heading_gate: innovations of the heading beyond this many of their sigmas are held out (a
         disturbance that turned the field but kept its norm and dip), for at most heading_gate_s
         (s) at a time, so that a true drift is caught up; 0: no gate.
@@ -114,6 +119,7 @@ class FusionSettings:
     motion_lever_m: float = 0.0
     acc_lowpass_frame: str = "world"
     heading_sigma: float = 3.0 * DEG
+    heading_steers_bias: bool = True
     smoother_heading_factor: float = 1.25
     heading_gate: float = 3.0
     heading_gate_s: float = 5.0
@@ -226,4 +232,5 @@ class FusionSettings:
         """
         return replace(cls.free_imu(), acc_lowpass_frame="strapdown", tilt_sigma=1.5 * DEG, tilt_tau_s=0.2,
                        motion_lever_m=0.7, gyro_scale_sigma=0.01, gyro_scale_tau_s=0.3, bias_random_walk=0.01 * DEG,
-                       saturated_rate_sigma=2.0, saturated_rate_tau_s=0.3, rest_rate=3.5 * DEG, rest_mean=True)
+                       saturated_rate_sigma=2.0, saturated_rate_tau_s=0.3, rest_rate=3.5 * DEG, rest_mean=True,
+                       heading_steers_bias=False)
