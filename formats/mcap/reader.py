@@ -17,6 +17,8 @@ import os
 import struct
 import sys
 import zlib
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import BinaryIO, Iterable
 
@@ -296,6 +298,10 @@ def _hash_in_background(path: str):
     return future
 
 
+#: chunks decompressed ahead of the one being decoded, each on its own thread
+DECOMPRESS_AHEAD = 2
+
+
 def _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash_input, keep_chunks, types,
           path=None):
     summary = read_summary(f) if seekable and not allow_truncated else None
@@ -434,16 +440,50 @@ def _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash
             on_run(np.frombuffer(b"".join(loose), np.uint8), "the data section")
             loose.clear()
 
+    # Chunks are decompressed on other threads while the one before them is decoded (lz4 and
+    # zstd release the GIL); each is handled in the file's order, before any other record.
+    pending: deque = deque()  # (a decompression's future, content, start), at most DECOMPRESS_AHEAD
+    ahead = ThreadPoolExecutor(max_workers=DECOMPRESS_AHEAD)
+
+    def take_pending() -> None:
+        while pending:
+            take_one()
+
+    def take_one() -> None:
+        future, content, start = pending.popleft()
+        chunk_index.clear()
+        try:
+            try:
+                on_run(future.result(), f"the chunk at byte {start}")
+            except ValueError as e:  # a record whose fields run past its end
+                raise CorruptFileError(f"{name}: record at byte {start} is malformed ({e})") from None
+        except CorruptFileError:
+            if not allow_truncated:
+                raise
+            rec.damaged_chunks += 1
+            return
+        rec.chunk_count += 1
+        if keep_chunks:
+            rec.kept_chunks.append(_kept_range(f, path, ranges[start]) if start in ranges
+                                   else _kept(content, chunk_index))
+
     try:
         while True:
             ref = skip.get(stream.pos) if skip else None
             if ref is not None:
+                take_pending()
                 rec.chunk_count += 1
                 if keep_chunks:
                     rec.kept_chunks.append(_kept_range(f, path, ref) if ranges else _kept_read(stream, ref))
                 stream.skip_to(ref.start + ref.length + ref.index_length)
                 continue
             opcode, content, start = stream.next_record()
+            if opcode == R.OP_CHUNK:
+                pending.append((ahead.submit(_decompress_chunk, content, name, start), content, start))
+                if len(pending) > DECOMPRESS_AHEAD:
+                    take_one()
+                continue
+            take_pending()
             if opcode is None:
                 raise TruncatedFileError(
                     f"{name} ends without a footer (a recording that was not closed). "
@@ -464,20 +504,6 @@ def _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash
                     on_schema(content)
                 elif opcode == R.OP_CHANNEL:
                     on_channel(content)
-                elif opcode == R.OP_CHUNK:
-                    chunk_index.clear()
-                    try:
-                        buf = _decompress_chunk(content, name, start)
-                        on_run(buf, f"the chunk at byte {start}")
-                    except CorruptFileError:
-                        if not allow_truncated:
-                            raise
-                        rec.damaged_chunks += 1
-                        continue
-                    rec.chunk_count += 1
-                    if keep_chunks:
-                        rec.kept_chunks.append(_kept_range(f, path, ranges[start]) if start in ranges
-                                               else _kept(content, chunk_index))
                 elif opcode == R.OP_METADATA:
                     c = R.Cursor(content)
                     rec.metadata.append((c.string(), c.string_map()))
@@ -499,9 +525,16 @@ def _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash
         rec.stopped_at = stream.pos
         rec.stop_reason = str(e)
         try:
+            take_pending()  # the complete chunk read before the damage
+        except CorruptFileError:
+            rec.damaged_chunks += 1
+        try:
             flush_loose()
         except CorruptFileError:
             loose.clear()
+    finally:
+        pending.clear()
+        ahead.shutdown(wait=True)
 
     if hasher is not None:
         if rec.complete:  # the file may go on after the footer's magic; hash it whole

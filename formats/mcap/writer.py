@@ -11,6 +11,7 @@ and pass the mcap library's CRC validation.
 
 from __future__ import annotations
 
+import contextlib
 import bisect
 import errno
 import io
@@ -83,9 +84,26 @@ class _CountingStream:
         self.crc_known = True
 
     def write(self, b) -> None:
-        self.stream.write(b)
+        if self._behind is not None:
+            self._behind.put(b)
+        else:
+            self.stream.write(b)
         self.pos += len(b)
-        self.crc = zlib.crc32(b, self.crc)
+        if self.crc_known:  # after a copied range the data section's CRC is not computed (0)
+            self.crc = zlib.crc32(b, self.crc)
+
+    _behind: "_WriteBehind | None" = None
+
+    @contextlib.contextmanager
+    def writing_behind(self):
+        """Within the block, writes go to the stream from another thread (queued in order), so
+        that the caller packs the next chunk while the disk takes the last; all written at the end."""
+        self._behind = _WriteBehind(self.stream)
+        try:
+            yield
+        finally:
+            behind, self._behind = self._behind, None
+            behind.close()
 
     def copy_from(self, fd: int, offset: int, count: int) -> None:
         """Append ``count`` bytes of the file ``fd`` from ``offset``: in the kernel where it can
@@ -117,6 +135,43 @@ class _CountingStream:
             done += len(block)
         self.pos += count
         self.crc_known = False
+
+
+class _WriteBehind:
+    """A thread that writes queued byte strings to a stream in order; its error is raised by
+    the next put or by close (nothing after a failed write is written)."""
+
+    #: writes queued at most (a chunk and its indexes each)
+    DEPTH = 32
+
+    def __init__(self, stream: BinaryIO):
+        import queue
+        import threading
+
+        self.stream = stream
+        self.queue: "queue.Queue" = queue.Queue(self.DEPTH)
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._run, name="armtrack-write-behind", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while (b := self.queue.get()) is not None:
+            if self.error is None:
+                try:
+                    self.stream.write(b)
+                except BaseException as e:  # raised in the caller's thread
+                    self.error = e
+
+    def put(self, b) -> None:
+        if self.error is not None:
+            raise self.error
+        self.queue.put(b)
+
+    def close(self) -> None:
+        self.queue.put(None)
+        self.thread.join()
+        if self.error is not None:
+            raise self.error
 
 
 #: errnos that say a kernel copy does not apply to these two files (then a buffer copies them)
@@ -530,9 +585,11 @@ class McapWriter:
         index_offsets = {}
         counts = {}
         index_start = out.pos
-        for cid in np.unique(chan):
-            sel = np.flatnonzero(chan == cid)
-            sel = sel[np.argsort(log_time[sel], kind="stable")]  # index entries in log-time order
+        single = len(chan) > 0 and bool((chan == chan[0]).all())  # a stage's chunks: one topic each
+        for cid in (chan[:1] if single else np.unique(chan)):
+            sel = np.arange(len(chan)) if single else np.flatnonzero(chan == cid)
+            if (np.diff(log_time[sel]) < 0).any():
+                sel = sel[np.argsort(log_time[sel], kind="stable")]  # index entries in log-time order
             pairs = np.empty((len(sel), 2), "<u8")
             pairs[:, 0] = log_time[sel]
             pairs[:, 1] = rec_offs[sel]
@@ -665,7 +722,7 @@ class McapWriter:
         else:
             group = np.zeros(len(plan.chan), np.int64)
         order = _merge_order(plan, group, [len(src.log_time) for src in sources])
-        if order is None:  # already in order: each group one source, sorted, in group order
+        if order is None:  # each group one source, sorted: the messages as they were added
             msgs = {name: getattr(plan, name) for name in _PackPlan.PER_MESSAGE}
         else:
             msgs = {name: getattr(plan, name)[order] for name in _PackPlan.PER_MESSAGE}
@@ -685,7 +742,8 @@ class McapWriter:
                 bounds.append((a, b))
                 a = b
         log_time, chan = msgs["log_time"], msgs["chan"]
-        bounds.sort(key=lambda ab: (int(log_time[ab[0]]), ab[0]))
+        # by first message, then group (as a merged order would put them), then place
+        bounds.sort(key=lambda ab: (int(log_time[ab[0]]), int(group[ab[0]]), ab[0]))
         compressor = _compressor(self.settings)
 
         # An lz4 frame carries the xxHash32 of its content, which every lz4 decoder checks: the
@@ -696,8 +754,10 @@ class McapWriter:
             # runs in a worker thread: zstd, lz4 and zlib release the GIL
             return (compressor(raw) if compressor else raw.tobytes()), 0 if self_checked else zlib.crc32(raw)
 
-        # Pack chunk k+1 (numba, no GIL) while chunk k is compressed on the other core.
-        with ThreadPoolExecutor(max_workers=1) as pool:
+        # Pack chunk k+1 (numba, no GIL) while the chunks before it are compressed: compressing
+        # takes longer than packing, so two workers, and the main thread's waits give them a core;
+        # the disk takes the packed chunks from a third.
+        with ThreadPoolExecutor(max_workers=COMPRESS_WORKERS) as pool, self._out.writing_behind():
             in_flight: deque = deque()
             for a, b in bounds:
                 size = int(record_end[b - 1] - (record_end[a - 1] if a else 0))
@@ -706,18 +766,18 @@ class McapWriter:
                     *(msgs[name][a:b] for name in _PackPlan.PER_MESSAGE), *plan.per_source(), buf
                 )
                 in_flight.append((a, b, size, rec_offs, pool.submit(seal, buf)))
-                if len(in_flight) > 1:
+                if len(in_flight) > IN_FLIGHT:  # the workers keep compressing while a write waits for the disk
                     self._write_chunk(*in_flight.popleft(), log_time, chan)
             while in_flight:
                 self._write_chunk(*in_flight.popleft(), log_time, chan)
 
 
 def _merge_order(plan: "_PackPlan", group: np.ndarray, counts: list[int]) -> np.ndarray | None:
-    """The order of the messages by (group, log time), stable; None where that is their order.
+    """The order of the messages by (group, log time), stable; None where each group's messages
+    are already contiguous and in time order (the chunks need no more than that).
 
     A stage that streams adds each topic a block at a time, sorted: when every group's
-    messages are one source's, in time order, the order is the sources' in group order, and
-    sorting the whole is not needed.
+    messages are one source's, in time order, sorting (and gathering) the whole is not needed.
     """
     starts = np.cumsum([0] + counts[:-1])
     nonempty = [i for i, n in enumerate(counts) if n]
@@ -728,11 +788,7 @@ def _merge_order(plan: "_PackPlan", group: np.ndarray, counts: list[int]) -> np.
     groups = group[first]
     if (steps < 0).any() or len(np.unique(groups)) != len(groups):
         return np.lexsort((plan.log_time, group))
-    by_group = np.argsort(groups, kind="stable")
-    if (by_group == np.arange(len(by_group))).all():
-        return None
-    return np.concatenate([np.arange(starts[nonempty[i]], starts[nonempty[i]] + counts[nonempty[i]])
-                           for i in by_group])
+    return None  # each group one source, sorted: contiguous, whatever the groups' order
 
 
 @dataclass(frozen=True)
@@ -849,12 +905,26 @@ def _merge_stats(a, b):
     return a[0] + b[0], min(a[1], b[1]), max(a[2], b[2]), counts
 
 
+#: chunks compressed at once, each on its own thread (the compressors release the GIL)
+COMPRESS_WORKERS = 2
+#: chunks packed ahead of the one being written (at most this many chunks' bytes held twice)
+IN_FLIGHT = 8
+
+
 def _compressor(settings: WriterSettings):
     if settings.compression == "zstd":
         import zstandard
 
-        c = zstandard.ZstdCompressor(level=settings.zstd_level, write_content_size=True)
-        return c.compress
+        import threading
+
+        local = threading.local()  # a ZstdCompressor serves one thread at a time
+
+        def compress(raw) -> bytes:
+            if not hasattr(local, "c"):
+                local.c = zstandard.ZstdCompressor(level=settings.zstd_level, write_content_size=True)
+            return local.c.compress(raw)
+
+        return compress
     if settings.compression == "lz4":
         import lz4.frame
 
