@@ -38,15 +38,30 @@ def quaternion_normalize(q: np.ndarray) -> np.ndarray:
 
 def matrix_from_quaternion(q: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) of unit quaternions (..., 4)."""
+    q = np.asarray(q, float)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    r = np.empty(q.shape[:-1] + (3, 3))  # filled in place: stacking nine columns costs more than computing them
+    r[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    r[..., 0, 1] = 2 * (x * y - w * z)
+    r[..., 0, 2] = 2 * (x * z + w * y)
+    r[..., 1, 0] = 2 * (x * y + w * z)
+    r[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    r[..., 1, 2] = 2 * (y * z - w * x)
+    r[..., 2, 0] = 2 * (x * z - w * y)
+    r[..., 2, 1] = 2 * (y * z + w * x)
+    r[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return r
+
+
+def vertical_from_quaternion(q: np.ndarray) -> np.ndarray:
+    """The world's vertical in the sensor's frame, R^T e_z (..., 3): the third row of
+    :func:`matrix_from_quaternion`, to the bit, without the other six entries."""
     w, x, y, z = np.moveaxis(np.asarray(q, float), -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=-2,
-    )
+    v = np.empty(np.shape(w) + (3,))
+    v[..., 0] = 2 * (x * z - w * y)
+    v[..., 1] = 2 * (y * z + w * x)
+    v[..., 2] = 1 - 2 * (x * x + y * y)
+    return v
 
 
 def quaternion_from_matrix(r: np.ndarray) -> np.ndarray:
@@ -54,15 +69,13 @@ def quaternion_from_matrix(r: np.ndarray) -> np.ndarray:
     r = np.asarray(r, float)
     m00, m11, m22 = r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]
     trace = m00 + m11 + m22
-    cands = np.stack(
-        [
-            np.stack([1 + trace, r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1),
-            np.stack([r[..., 2, 1] - r[..., 1, 2], 1 + m00 - m11 - m22, r[..., 0, 1] + r[..., 1, 0], r[..., 0, 2] + r[..., 2, 0]], -1),
-            np.stack([r[..., 0, 2] - r[..., 2, 0], r[..., 0, 1] + r[..., 1, 0], 1 - m00 + m11 - m22, r[..., 1, 2] + r[..., 2, 1]], -1),
-            np.stack([r[..., 1, 0] - r[..., 0, 1], r[..., 0, 2] + r[..., 2, 0], r[..., 1, 2] + r[..., 2, 1], 1 - m00 - m11 + m22], -1),
-        ],
-        axis=-2,
-    )
+    cands = np.empty(r.shape[:-2] + (4, 4))  # filled in place, as matrix_from_quaternion
+    d21, d02, d10 = r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]
+    s01, s02, s12 = r[..., 0, 1] + r[..., 1, 0], r[..., 0, 2] + r[..., 2, 0], r[..., 1, 2] + r[..., 2, 1]
+    cands[..., 0, 0], cands[..., 0, 1], cands[..., 0, 2], cands[..., 0, 3] = 1 + trace, d21, d02, d10
+    cands[..., 1, 0], cands[..., 1, 1], cands[..., 1, 2], cands[..., 1, 3] = d21, 1 + m00 - m11 - m22, s01, s02
+    cands[..., 2, 0], cands[..., 2, 1], cands[..., 2, 2], cands[..., 2, 3] = d02, s01, 1 - m00 + m11 - m22, s12
+    cands[..., 3, 0], cands[..., 3, 1], cands[..., 3, 2], cands[..., 3, 3] = d10, s02, s12, 1 - m00 - m11 + m22
     # use the candidate with the largest diagonal term: best conditioned
     best = np.argmax(np.stack([trace, m00, m11, m22], -1), axis=-1)
     q = np.take_along_axis(cands, best[..., None, None], axis=-2)[..., 0, :]
@@ -134,4 +147,6 @@ def quaternion_continuous(q: np.ndarray) -> np.ndarray:
 def quaternion_interpolate(t_new: np.ndarray, t: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Unit quaternions (n, 4) at times t, linearly interpolated (normalized lerp) at t_new."""
     q = quaternion_continuous(q)
+    if len(t_new) == len(t) and np.array_equal(t_new, t):  # sampled alike: what interp would give, to the bit
+        return quaternion_normalize(q)
     return quaternion_normalize(np.stack([np.interp(t_new, t, q[:, i]) for i in range(4)], axis=1))

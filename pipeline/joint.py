@@ -27,7 +27,7 @@ from armtrack.kinematics.joint_center import JointCenter, joint_center
 from armtrack.kinematics.joint_filter import (JointFilterSettings, JointModel, RelativeOrientation, initial_relative,
                                              relative_orientation)
 from armtrack.pipeline.fuse import CALIBRATION_ATTACHMENT
-from armtrack.quaternion import matrix_from_quaternion
+from armtrack.quaternion import matrix_from_quaternion, vertical_from_quaternion
 from armtrack.units import DEG
 
 SEGMENTS = ("upper_arm", "forearm")
@@ -149,7 +149,7 @@ def joint_inputs(rec, t_ns: np.ndarray, q1: np.ndarray, q2: np.ndarray, average_
     if len(fields) == 2:
         m1, m2 = fields["upper_arm"], fields["forearm"]
         n1, n2 = np.linalg.norm(m1, axis=1), np.linalg.norm(m2, axis=1)
-        up1, up2 = matrix_from_quaternion(q1)[:, 2, :], matrix_from_quaternion(q2)[:, 2, :]
+        up1, up2 = vertical_from_quaternion(q1), vertical_from_quaternion(q2)
         dip1 = np.arcsin(np.clip(-np.einsum("ni,ni->n", m1, up1) / np.maximum(n1, 1e-300), -1, 1))
         dip2 = np.arcsin(np.clip(-np.einsum("ni,ni->n", m2, up2) / np.maximum(n2, 1e-300), -1, 1))
         agree = (np.abs(n1 - n2) <= FIELD_NORM_AGREE * np.maximum(n1, n2)) & (np.abs(dip1 - dip2) <= FIELD_DIP_AGREE)
@@ -183,7 +183,7 @@ def track_joint(x: JointInputs, geometry: ArmGeometry, *, fit: bool, kind: str =
         notes.append(axes.summary())
     else:
         model = model_from_geometry(geometry)
-    up1, up2 = matrix_from_quaternion(x.q1)[:, 2, :], matrix_from_quaternion(x.q2)[:, 2, :]
+    up1, up2 = vertical_from_quaternion(x.q1), vertical_from_quaternion(x.q2)
     relative = relative_orientation(x.t_s, x.w1, x.w2, up1, up2, model, initial_relative(x.t_s, x.q1, x.q2, model),
                                     settings, field1=x.m1, field2=x.m2, field_ok=x.field_ok,
                                     average_samples=x.average_samples)

@@ -226,7 +226,7 @@ def _arm(rec, arm_file, upper_arm_length, forearm_length, align_pose, pose_at, f
         raise ArmtrackError("the orientation topics hold fewer than 2 samples")
     t_ns = up.t
     q1 = up["quaternion"]
-    q2 = quaternion_interpolate(t_ns, fore.t, fore["quaternion"])
+    q2 = q2_own = quaternion_interpolate(t_ns, fore.t, fore["quaternion"])
     notes: list[str] = []
     method = "none (the mounts of arm.json)"
     tracked = None
@@ -265,7 +265,7 @@ def _arm(rec, arm_file, upper_arm_length, forearm_length, align_pose, pose_at, f
     if elbow_constraint:
         # the forearm through the joint: the upper arm's orientation and the joint's relative one
         q2 = constrained = quaternion_multiply(q1, tracked.relative.q)
-        own = quaternion_interpolate(t_ns, fore.t, fore["quaternion"])
+        own = q2_own
         turn = np.degrees(rotation_angle(quaternion_multiply(quaternion_conjugate(own), q2)))
         notes.append(f"joint filter: the forearm turned from its own fusion by {turn.mean():.1f} deg on average "
                      f"(peak {turn.max():.1f})")
@@ -314,10 +314,12 @@ def _transforms(t_ns: np.ndarray, kin: ArmKinematics, g: ArmGeometry) -> tuple[t
     upper_arm -> forearm), and what does not on /tf_static, one TFMessage at the start (world ->
     body, world -> shoulder, forearm -> hand, and the sensors on their segments)."""
     n = len(t_ns)
-    rel = np.einsum("nji,njk->nik", kin.r_upper, kin.r_forearm)
+    upper = kin.q_upper
+    rel = quaternion_multiply(quaternion_conjugate(upper), kin.q_forearm)
+    rel *= np.where(rel[:, :1] < 0, -1.0, 1.0)
     moving = [
-        ("shoulder", "upper_arm", np.zeros((n, 3)), quaternion_from_matrix(kin.r_upper)),
-        ("upper_arm", "forearm", np.tile([0.0, g.upper_arm_length, 0.0], (n, 1)), quaternion_from_matrix(rel)),
+        ("shoulder", "upper_arm", np.zeros((n, 3)), upper),
+        ("upper_arm", "forearm", np.tile([0.0, g.upper_arm_length, 0.0], (n, 1)), rel),
     ]
     identity, zero = np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3))
     fixed = [

@@ -42,6 +42,8 @@ class SegmentOutput:
 
 def interpolate_rows(t_new, t, values):
     """Each column of ``values`` (n, k), sampled at ``t``, linearly interpolated at ``t_new``."""
+    if len(t_new) == len(t) and np.array_equal(t_new, t):  # sampled alike: what interp would give, to the bit
+        return np.array(values, float)
     return np.stack([np.interp(t_new, t, values[:, i]) for i in range(values.shape[1])], axis=1)
 
 

@@ -9,7 +9,7 @@ import numpy as np
 #: seconds per window in which the two filters' relative heading is taken as constant
 WINDOW_S = 2.0
 #: a fit takes at most this many windows, and this many samples of each (the moving ones, evenly)
-MAX_FIT_WINDOWS = 120
+MAX_FIT_WINDOWS = 60
 FIT_SAMPLES_PER_WINDOW = 50
 #: a window enters a fit with at least this many moving samples
 MIN_WINDOW_SAMPLES = 10

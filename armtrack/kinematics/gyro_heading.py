@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from armtrack.quaternion import (matrix_from_quaternion, quaternion_conjugate, quaternion_from_rotation_vector,
-                                 quaternion_multiply, rotation_vector_from_quaternion)
+from armtrack.quaternion import (quaternion_conjugate, quaternion_from_rotation_vector, quaternion_multiply,
+                                 rotation_vector_from_quaternion, vertical_from_quaternion)
 
 
 def quaternion_with_gyro_heading(t_s: np.ndarray, q: np.ndarray, w: np.ndarray, average_samples: bool) -> np.ndarray:
@@ -26,7 +26,7 @@ def quaternion_with_gyro_heading(t_s: np.ndarray, q: np.ndarray, w: np.ndarray, 
     in S, bias removed; average_samples: each rate is the mean over the period before it (else
     instantaneous, integrated by the trapezoid). The first sample's heading is kept."""
     dt = np.diff(t_s)
-    up = matrix_from_quaternion(q)[:, 2, :]  # R^T e_z: the vertical in S
+    up = vertical_from_quaternion(q)  # R^T e_z: the vertical in S
     rate = w[1:] if average_samples else 0.5 * (w[1:] + w[:-1])
     gyro_step = np.einsum("ni,ni->n", 0.5 * (up[1:] + up[:-1]), rate) * dt
     fused_step = rotation_vector_from_quaternion(quaternion_multiply(q[1:], quaternion_conjugate(q[:-1])))[:, 2]

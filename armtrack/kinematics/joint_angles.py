@@ -39,6 +39,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from armtrack.matrices import batch_times_matrix, matrix_times_batch
+
 JOINT_NAMES = (
     "shoulder_horizontal", "shoulder_elevation", "shoulder_rotation", "elbow_flexion", "forearm_pronation",
     "shoulder_isb_plane_of_elevation", "shoulder_isb_elevation", "shoulder_isb_axial_rotation",
@@ -91,11 +93,13 @@ def chain_angles(r_upper_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def elbow_angles(r_upper: np.ndarray, r_forearm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(flexion, pronation) (n, 2) of R1^T R2 = Rx(d) Ry(e), and the constraint violation (n,) rad."""
-    rel = np.einsum("nji,njk->nik", r_upper, r_forearm)
+    def rel(i: int, k: int) -> np.ndarray:  # (R1^T R2)[i, k], only the five the angles need
+        return np.einsum("nj,nj->n", r_upper[:, :, i], r_forearm[:, :, k])
+
     # Rx(d) Ry(e) has rows (cos e, 0, sin e), (., cos d, .), (., sin d, .)
-    d = np.arctan2(rel[:, 2, 1], rel[:, 1, 1])
-    e = np.arctan2(rel[:, 0, 2], rel[:, 0, 0])
-    violation = np.arcsin(np.clip(rel[:, 0, 1], -1.0, 1.0))
+    d = np.arctan2(rel(2, 1), rel(1, 1))
+    e = np.arctan2(rel(0, 2), rel(0, 0))
+    violation = np.arcsin(np.clip(rel(0, 1), -1.0, 1.0))
     return np.stack([d, e], axis=1), violation
 
 
@@ -106,7 +110,7 @@ _HUMERUS = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])  # U c
 
 def isb_shoulder(r_upper_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """ISB Y-X-Y shoulder angles (n, 3): plane of elevation, elevation (>= 0), axial rotation; lock flags."""
-    r = _THORAX.T @ r_upper_body @ _HUMERUS  # R_thorax<-humerus
+    r = batch_times_matrix(matrix_times_batch(_THORAX.T, r_upper_body), _HUMERUS)  # R_thorax<-humerus
     elevation = np.arccos(np.clip(r[:, 1, 1], -1.0, 1.0))  # = -beta of Ry(a) Rx(beta) Ry(g)
     locked = np.sin(elevation) < np.sin(np.radians(GIMBAL_LOCK_DEG))
     plane = _hold_last_valid(np.arctan2(-r[:, 0, 1], -r[:, 2, 1]), locked)
@@ -126,7 +130,7 @@ def clinical_shoulder(isb: np.ndarray) -> np.ndarray:
 
 def joint_angles(r_upper: np.ndarray, r_forearm: np.ndarray, heading: float = 0.0) -> JointAngles:
     """All of :data:`JOINT_NAMES` from R_W<-U, R_W<-F (n, 3, 3) and the subject's heading (rad)."""
-    body = _rz(-heading) @ r_upper
+    body = matrix_times_batch(_rz(-heading), r_upper)
     chain, chain_locked = chain_angles(body)
     elbow, violation = elbow_angles(r_upper, r_forearm)
     isb, isb_locked = isb_shoulder(body)

@@ -21,13 +21,15 @@ import numpy as np
 
 from armtrack.arm import ArmGeometry
 from armtrack.kinematics.joint_angles import JointAngles, joint_angles
-from armtrack.quaternion import matrix_from_quaternion
+from armtrack.matrices import batch_times_matrix, batch_times_vector
+from armtrack.quaternion import matrix_from_quaternion, quaternion_conjugate, quaternion_multiply
 
 
 @dataclass(frozen=True)
 class ArmKinematics:
-    """Everything at the upper arm's sample times t_s (n,): segment rotations (n, 3, 3);
-    positions (n, 3) m in the world and the body frame; the joint angles."""
+    """Everything at the upper arm's sample times t_s (n,): segment rotations (n, 3, 3) and
+    q_upper, q_forearm the same as unit quaternions (n, 4), w >= 0; positions (n, 3) m in the
+    world and the body frame; the joint angles."""
 
     t_s: np.ndarray
     r_upper: np.ndarray
@@ -40,6 +42,8 @@ class ArmKinematics:
     wrist_body: np.ndarray
     joints: JointAngles
     heading: float
+    q_upper: np.ndarray
+    q_forearm: np.ndarray
 
 
 def rotation_z(angle: float) -> np.ndarray:
@@ -52,7 +56,8 @@ def segment_rotations(q_upper_sensor: np.ndarray, q_forearm_sensor: np.ndarray,
     """R_W<-U and R_W<-F (n, 3, 3) from the sensors' q_W<-S (n, 4) and the mounts."""
     m_u = matrix_from_quaternion(np.asarray(geometry.upper_mount, float))
     m_f = matrix_from_quaternion(np.asarray(geometry.forearm_mount, float))
-    return matrix_from_quaternion(q_upper_sensor) @ m_u.T, matrix_from_quaternion(q_forearm_sensor) @ m_f.T
+    return (batch_times_matrix(matrix_from_quaternion(q_upper_sensor), m_u.T),
+            batch_times_matrix(matrix_from_quaternion(q_forearm_sensor), m_f.T))
 
 
 def arm_kinematics(t_s: np.ndarray, q_upper_sensor: np.ndarray, q_forearm_sensor: np.ndarray,
@@ -64,10 +69,19 @@ def arm_kinematics(t_s: np.ndarray, q_upper_sensor: np.ndarray, q_forearm_sensor
     """
     h = geometry.heading if heading is None else float(heading)
     r_u, r_f = segment_rotations(q_upper_sensor, q_forearm_sensor, geometry)
-    elbow = r_u @ np.array([0.0, geometry.upper_arm_length, 0.0])
-    wrist = elbow + r_f @ np.array([0.0, geometry.forearm_length, 0.0])
-    s1 = r_u @ np.asarray(geometry.upper_sensor, float)
-    s2 = elbow + r_f @ np.asarray(geometry.forearm_sensor, float)
+    elbow = batch_times_vector(r_u, [0.0, geometry.upper_arm_length, 0.0])
+    wrist = elbow + batch_times_vector(r_f, [0.0, geometry.forearm_length, 0.0])
+    s1 = batch_times_vector(r_u, geometry.upper_sensor)
+    s2 = elbow + batch_times_vector(r_f, geometry.forearm_sensor)
     to_body = rotation_z(-h)
+    q_u, q_f = (segment_quaternion(q, m) for q, m in ((q_upper_sensor, geometry.upper_mount),
+                                                      (q_forearm_sensor, geometry.forearm_mount)))
     return ArmKinematics(np.asarray(t_s, float), r_u, r_f, elbow, wrist, s1, s2, elbow @ to_body.T,
-                         wrist @ to_body.T, joint_angles(r_u, r_f, h), h)
+                         wrist @ to_body.T, joint_angles(r_u, r_f, h), h, q_u, q_f)
+
+
+def segment_quaternion(q_sensor: np.ndarray, mount) -> np.ndarray:
+    """q_W<-Seg = q_W<-S (x) mount* (n, 4), w >= 0, the mount q_Seg<-S: the rotation of
+    :func:`segment_rotations` without a matrix's round trip."""
+    q = quaternion_multiply(q_sensor, quaternion_conjugate(np.asarray(mount, float)))
+    return q * np.where(q[:, :1] < 0, -1.0, 1.0)
