@@ -20,7 +20,7 @@ and drift) and bias-corrected rates, at the same times. Two joints (DESIGN.md):
   window. One equation a sample: a coarse search over both axes (delta_w on a grid per window),
   then least squares over both axes, alpha and every window's delta_w.
 
-What the fits share (the windows, at most 120 of a recording, so that their cost does not grow
+What the fits share (the windows, at most 60 of a recording, so that their cost does not grow
 with it; the axes' uncertainty) is in :mod:`.axis_fit`. Which joint (``kind="auto"``): the hinge's misfit (rms of R1 j1 - Rz(delta_w) R2 j2, rad)
 against :data:`HINGE_MISFIT`: a forearm that turns about its own axis leaves a hinge by tens of
 degrees, soft tissue by a few. The elbow is fitted only then, and kept only if the pronation
