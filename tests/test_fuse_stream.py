@@ -245,7 +245,7 @@ def test_a_quantized_peak_is_no_rail():
     assert not flags[:, 0].any() and not flags[:, 1].any() and flags[:, 2].sum() == 4
 
 
-def test_merge_order_is_the_stable_sort_by_group_and_time():
+def test_merge_order_is_the_stable_sort_by_group_and_time_or_none_where_none_is_needed():
     rng = np.random.default_rng(5)
 
     class Plan:
@@ -263,7 +263,17 @@ def test_merge_order_is_the_stable_sort_by_group_and_time():
         group = np.concatenate(groups).astype(np.int64)
         order = _merge_order(plan, group, counts)
         expected = np.lexsort((plan.log_time, group))
-        assert np.array_equal(np.arange(len(expected)) if order is None else order, expected)
+        if order is not None:
+            assert np.array_equal(order, expected)
+            continue
+        # None: the messages need no reordering: each group one run, in time order; the runs put
+        # in group order are the sort
+        starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]]) if len(group) else np.array([], int)
+        ends = np.r_[starts[1:], len(group)]
+        assert len(starts) == len(np.unique(group))
+        assert all((np.diff(plan.log_time[a:b]) >= 0).all() for a, b in zip(starts, ends))
+        runs = sorted(zip(group[starts], starts, ends))
+        assert np.array_equal(np.concatenate([np.arange(a, b) for _, a, b in runs] or [np.array([], int)]), expected)
 
 
 def test_the_copy_behind_writes_the_bytes_a_copy_in_line_writes(arm, tmp_path):
