@@ -12,7 +12,8 @@ modern profile, raw: no calibration), every combination of
 - the sensors: 6-axis (``--six-axis``), or 9-axis with the field disturbed near one sensor now
   and then (``--local-disturbances 0.02``, uncalibrated magnetometers; armtrack runs a 9-axis
   file twice, with its magnetometers and without (``fuse --magnetometer ignore``): a field must
-  never make the joint worse);
+  never make the joint worse; and twice more calibrated with the simulator's true calibration,
+  where the fusion trusts the fields, with them and without);
 - the rate: 40, 100 or 200 Hz,
 
 and any real recording given with ``--recording`` (an MCAP file with ``/upper_arm/imu``,
@@ -94,14 +95,14 @@ def _elbow_flexion(q_rel, j1, j2):
     return np.arctan2(k @ np.cross(j1, a), k @ a)
 
 
-def run_armtrack(raw_path, work, magnetometer="auto"):
+def run_armtrack(raw_path, work, magnetometer="auto", cal_file=None):
     from armtrack.formats.mcap.reader import read_mcap
     from armtrack.pipeline.fuse import fuse_file
     from armtrack.pipeline.kinematics import kinematics_file
     from armtrack.quaternion import quaternion_conjugate, quaternion_interpolate, quaternion_multiply
     fused, kin = os.path.join(work, "fused.mcap"), os.path.join(work, "kin.mcap")
     t0 = time.perf_counter()
-    fuse_file(raw_path, fused, compensation="off", magnetometer=magnetometer)
+    fuse_file(raw_path, fused, compensation="off", magnetometer=magnetometer, cal_file=cal_file)
     report = kinematics_file(fused, kin, align_pose="motion", elbow_constraint=True)
     seconds = time.perf_counter() - t0
     rec = read_mcap(kin, ["/upper_arm/orientation", "/forearm/orientation/constrained", "/arm/joint_angles",
@@ -213,6 +214,7 @@ def main(argv=None) -> int:
     p.add_argument("--duration", type=float, default=120.0)
     p.add_argument("--recording", nargs="*", default=[], help="real recordings with truth (MCAP)")
     p.add_argument("--quick", action="store_true", help="100 Hz only")
+    p.add_argument("--sensors", nargs="+", choices=SENSORS, default=list(SENSORS), help="6D, 9D or both")
     p.add_argument("--json", help="write every figure here")
     args = p.parse_args(argv)
     from armtrack.formats.mcap.reader import read_mcap
@@ -220,7 +222,7 @@ def main(argv=None) -> int:
     from armtrack.errors import ArmtrackError
     rows, failed = [], []
     with tempfile.TemporaryDirectory() as work:
-        for kind, (mount, wobble), sensors, rate, seed in itertools.product(KINDS, MOUNTS.items(), SENSORS, rates, args.seeds):
+        for kind, (mount, wobble), sensors, rate, seed in itertools.product(KINDS, MOUNTS.items(), args.sensors, rates, args.seeds):
             raw = os.path.join(work, "raw.mcap")
             simulate_case(raw, kind, wobble, sensors, rate, seed, args.duration)
             truth = _true_axes(read_mcap(raw, []), kind)
@@ -229,6 +231,12 @@ def main(argv=None) -> int:
                        "armtrack": run_armtrack(raw, work), "qmt": run_qmt(raw), "qmt_true_axes": run_qmt(raw, truth)}
                 if sensors == "9D":  # the same file without its magnetometers: a field must never hurt
                     row["armtrack_no_mag"] = run_armtrack(raw, work, magnetometer="ignore")
+                    # and calibrated (the simulator's true calibration): the fields are trusted
+                    cal = os.path.join(work, "cal.json")
+                    with open(cal, "wb") as f:
+                        f.write(read_mcap(raw, []).attachment("truth_calibration.json").data)
+                    row["armtrack_cal"] = run_armtrack(raw, work, cal_file=cal)
+                    row["armtrack_cal_no_mag"] = run_armtrack(raw, work, magnetometer="ignore", cal_file=cal)
             except ArmtrackError as e:  # a case armtrack refuses is a result too: counted, not skipped
                 failed.append((kind, mount, sensors, rate, seed, str(e)))
                 print(f"{kind:5} {mount:8} {sensors} {rate:5.0f} Hz seed {seed}: armtrack refused: {e}", flush=True)
@@ -284,6 +292,23 @@ def main(argv=None) -> int:
         for r in hurt:
             print(f"  {r['kind']} {r['mounts']} {r['rate']:.0f} Hz seed {r['seed']}: {r['armtrack']['relative_deg']:.2f} "
                   f"with, {r['armtrack_no_mag']['relative_deg']:.2f} without")
+        print("\n| 9-axis, calibrated (fields trusted) | relative deg, with the field / without | flexion deg, with / "
+              "without | (medians)\n| --- | ---: | ---: |")
+        cal_groups = {}
+        for r in nine:
+            cal_groups.setdefault((r["kind"], r["mounts"], r["rate"]), []).append(r)
+        for (kind, mount, rate), rs in cal_groups.items():
+            m = {side: {k: statistics.median(r[side][k] for r in rs) for k in ("relative_deg", "flexion_deg")}
+                 for side in ("armtrack_cal", "armtrack_cal_no_mag")}
+            print(f"| {kind} {mount} {rate:.0f} Hz | {m['armtrack_cal']['relative_deg']:.2f} / "
+                  f"{m['armtrack_cal_no_mag']['relative_deg']:.2f} | {m['armtrack_cal']['flexion_deg']:.2f} / "
+                  f"{m['armtrack_cal_no_mag']['flexion_deg']:.2f} |")
+        hurt = [r for r in nine if r["armtrack_cal"]["relative_deg"] > r["armtrack_cal_no_mag"]["relative_deg"] + 0.1]
+        print(f"calibrated 9-axis cases where the trusted fields made the joint worse by more than 0.1 deg: "
+              f"{len(hurt)} of {len(nine)}")
+        for r in hurt:
+            print(f"  {r['kind']} {r['mounts']} {r['rate']:.0f} Hz seed {r['seed']}: "
+                  f"{r['armtrack_cal']['relative_deg']:.2f} with, {r['armtrack_cal_no_mag']['relative_deg']:.2f} without")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1, default=float)

@@ -479,6 +479,9 @@ def _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash
                 continue
             opcode, content, start = stream.next_record()
             if opcode == R.OP_CHUNK:
+                if loose:  # the messages before this chunk, after the chunks before them
+                    take_pending()
+                    flush_loose()
                 pending.append((ahead.submit(_decompress_chunk, content, name, start), content, start))
                 if len(pending) > DECOMPRESS_AHEAD:
                     take_one()
@@ -490,6 +493,7 @@ def _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash
                     f"Run 'armtrack recover {name} -o FIXED.mcap' to keep every complete chunk"
                 )
             if opcode == R.OP_MESSAGE:
+                take_pending()  # the chunks before this message first
                 rec.loose_messages = True
                 loose.append(struct.pack("<BQ", opcode, len(content)) + content)
                 if len(loose) > 4096:

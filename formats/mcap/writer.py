@@ -435,10 +435,13 @@ class McapWriter:
         """
         if self._finished:
             raise RuntimeError("flush() after finish()")
+        self._flush(behind=False)
+
+    def _flush(self, behind: bool) -> None:
         self._write_head()
         self._write_verbatim()
         self._verbatim = []
-        self._write_chunks()
+        self._write_chunks(behind)
         self._sources = []
         self._out.stream.flush()
 
@@ -446,7 +449,9 @@ class McapWriter:
         """Write the whole file (what is left of it, after flushes). The writer cannot be used afterwards."""
         if self._finished:
             raise RuntimeError("finish() called twice")
-        self.flush()
+        # The chunks written from another thread: a file finished in one go is whole or, on an
+        # error, discarded (atomic_output); a flushed one (capture) keeps every mark true to the disk.
+        self._flush(behind=True)
         self._finished = True
         self._write_tail(self._out, self._schema_records, list(self._channels.values()), self._chunk_indexes,
                          self._stats, self._metadata, self._attachments)
@@ -704,7 +709,7 @@ class McapWriter:
         self._write_indexed_chunk(record, t0, t1, size, self.settings.compression, len(compressed),
                                   chan[a:b], log_time[a:b], rec_offs)
 
-    def _write_chunks(self) -> None:
+    def _write_chunks(self, behind: bool) -> None:
         """Write every source as chunks, each chunk one topic's messages (a topic too small for
         a chunk of its own shares one with the other small topics), in log-time order within
         it; the chunks go into the file in the order of their first message."""
@@ -757,7 +762,8 @@ class McapWriter:
         # Pack chunk k+1 (numba, no GIL) while the chunks before it are compressed: compressing
         # takes longer than packing, so two workers, and the main thread's waits give them a core;
         # the disk takes the packed chunks from a third.
-        with ThreadPoolExecutor(max_workers=COMPRESS_WORKERS) as pool, self._out.writing_behind():
+        with ThreadPoolExecutor(max_workers=COMPRESS_WORKERS) as pool, \
+                (self._out.writing_behind() if behind else contextlib.nullcontext()):
             in_flight: deque = deque()
             for a, b in bounds:
                 size = int(record_end[b - 1] - (record_end[a - 1] if a else 0))
