@@ -403,10 +403,12 @@ def _write(output, read, maps, report: MergeReport, options: dict) -> None:
         w.finish()
 
 
-def import_and_merge(sources: list[list], segments: list[str], output: str, **sync) -> tuple[list, MergeReport]:
+def import_and_merge(sources: list[list], segments: list[str], output: str, repeated_stamps: str = "error",
+                     **sync) -> tuple[list, MergeReport]:
     """Several CSV recordings, one per segment (``sources``: each one's (file, mapping) pairs, as
-    :func:`~armtrack.formats.tables.presets.export_sources` gives them), imported and merged into
-    ``output`` with ``sync`` (merge_files' keywords). Returns the import reports and the merge's."""
+    :func:`~armtrack.formats.tables.presets.export_sources` gives them), imported (``repeated_stamps``
+    as import_sources takes it) and merged into ``output`` with ``sync`` (merge_files' keywords).
+    Returns the import reports and the merge's."""
     import tempfile
 
     from armtrack.formats.tables.csv_import import import_sources
@@ -418,6 +420,6 @@ def import_and_merge(sources: list[list], segments: list[str], output: str, **sy
         paths, reports = [], []
         for pairs, seg in zip(sources, segments):
             paths.append(os.path.join(scratch, f"{seg}.mcap"))
-            reports.append(import_sources(pairs, seg, paths[-1]))
+            reports.append(import_sources(pairs, seg, paths[-1], repeated_stamps))
         names = [str(pairs[0][0]) for pairs in sources]
         return reports, merge_files(paths, output, names=names, **sync)

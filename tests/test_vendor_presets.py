@@ -241,7 +241,8 @@ def test_repeated_rows_of_an_upsampling_logger_are_dropped_and_counted(gyro_log,
     result = import_log(runner, cli, csv, mapping, out, t[rows], gyro[rows])
     assert result.exit_code == 0, result.output
     note = f"{csv}: 430 exact repeats (same stamp, same values) dropped"
-    assert result.stderr == f"Warning: {note}\nimported 570 samples\n  /forearm/imu: 570 messages\n"
+    assert result.stderr == (f"Warning: {note}\nimported 570 samples\n  /forearm/imu: 570 messages\n"
+                             f"  {csv}: 1000 rows, 570 kept; 430 repeated rows dropped\n")
     rec = read_mcap(out, ["/forearm/imu", "/armtrack/log"])
     imu = rec.topic("/forearm/imu")
     np.testing.assert_array_equal(imu.t, np.rint(t * 1e9).astype(np.int64))
@@ -258,7 +259,8 @@ def test_stamps_slightly_out_of_order_are_sorted(gyro_log, tmp_path, runner, cli
     result = import_log(runner, cli, csv, mapping, out, t[rows], gyro[rows])
     assert result.exit_code == 0, result.output
     note = f"{csv}: 6 samples arrived out of order and were put in time order"
-    assert result.stderr == f"Warning: {note}\nimported 570 samples\n  /forearm/imu: 570 messages\n"
+    assert result.stderr == (f"Warning: {note}\nimported 570 samples\n  /forearm/imu: 570 messages\n"
+                             f"  {csv}: 570 rows, 570 kept; 6 rows put in time order\n")
     imu = read_mcap(out, ["/forearm/imu"]).topic("/forearm/imu")
     np.testing.assert_array_equal(imu.t, np.rint(t * 1e9).astype(np.int64))
     np.testing.assert_allclose(imu["angular_velocity"], gyro, rtol=1e-14, atol=0)

@@ -11,6 +11,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from armtrack.errors import ArmtrackError
+
 #: A step longer than this many median periods counts as a gap (at least one lost sample).
 GAP_FACTOR = 1.5
 
@@ -82,6 +84,10 @@ def sample_timing(t_ns: np.ndarray, gap_factor: float = GAP_FACTOR) -> SampleTim
 #: a sample may be moved at most this many places to put the stamps in order; beyond, the clock jumped
 MAX_REORDER_SHIFT = 16
 
+#: what :func:`repair_stamps` does with a stamp repeated with other values: refuse the file (the
+#: default), or keep the first or the last of that stamp's rows in the file's order
+REPEATED_STAMPS = ("error", "keep-first", "keep-last")
+
 
 @dataclass(frozen=True)
 class StampRepair:
@@ -89,12 +95,16 @@ class StampRepair:
 
     keep: (m,) indices of the rows to use, in time order; repeats: exact repeats dropped (the
     same stamp and the same values as the row before); reordered: rows that were out of order and
-    were moved (each by at most MAX_REORDER_SHIFT places).
+    were moved (each by at most MAX_REORDER_SHIFT places); repeated_stamps: stamps that came with
+    other values (after the exact repeats are dropped), of which one row each was kept;
+    stamp_rows_dropped: the other rows of those stamps.
     """
 
     keep: np.ndarray
     repeats: int
     reordered: int
+    repeated_stamps: int = 0
+    stamp_rows_dropped: int = 0
 
     def notes(self, what: str) -> list[str]:
         out = []
@@ -111,19 +121,25 @@ class StampError(ValueError):
 
 
 def repair_stamps(t_ns: np.ndarray, values: np.ndarray | None = None,
-                  max_shift: int = MAX_REORDER_SHIFT) -> StampRepair:
+                  max_shift: int = MAX_REORDER_SHIFT, repeated_stamps: str = "error") -> StampRepair:
     """Drop exact repeats and sort stamps that arrived slightly out of order; refuse the rest.
 
-    ``values`` (n, k): the row's data, to tell an exact repeat (an upsampling logger's) from a
-    stamp repeated with other values (which cannot be ordered: :class:`StampError`). A stamp more
-    than ``max_shift`` places out of order is a clock that jumped back: :class:`StampError`.
+    ``values`` (n, k): the row's data, to tell an exact repeat (an upsampling logger's: always
+    dropped) from a stamp repeated with other values. What happens to the latter is
+    ``repeated_stamps`` (one of REPEATED_STAMPS): ``error`` raises :class:`StampError`, since which
+    came first cannot be told; ``keep-first`` / ``keep-last`` keep the first / last of the stamp's
+    rows in the file's order (exact repeats dropped first) and drop the others. A stamp more than
+    ``max_shift`` places out of order is a clock that jumped back: :class:`StampError` whatever
+    the policy, for an earlier stamp is not a repeat.
     """
+    if repeated_stamps not in REPEATED_STAMPS:
+        raise ArmtrackError(f"repeated stamps: {repeated_stamps!r} is not one of {', '.join(REPEATED_STAMPS)}")
     t = np.asarray(t_ns, np.int64)
     n = len(t)
     idx = np.arange(n)
     if n < 2 or (np.diff(t) > 0).all():
         return StampRepair(idx, 0, 0)
-    order = np.argsort(t, kind="stable")
+    order = np.argsort(t, kind="stable")  # stable: the rows of one stamp stay in the file's order
     shift = np.abs(order - idx)
     if shift.max() > max_shift:
         first = int(np.flatnonzero(np.diff(t) < 0)[0]) + 1
@@ -132,16 +148,22 @@ def repair_stamps(t_ns: np.ndarray, values: np.ndarray | None = None,
     reordered = int((order != idx).sum())
     ts = t[order]
     same = np.flatnonzero(np.diff(ts) == 0) + 1  # rows whose stamp equals the previous row's
-    if len(same):
-        if values is None:
-            exact = np.zeros(len(same), bool)
-        else:
-            v = np.asarray(values)[order]
-            both_nan = np.isnan(v[same]) & np.isnan(v[same - 1]) if v.dtype.kind == "f" else False
-            exact = ((v[same] == v[same - 1]) | both_nan).all(axis=1)
-        if not exact.all():
-            bad = int(order[same[~exact][0]])
-            raise StampError(f"stamp {bad} ({t[bad] / 1e9:.6f} s) repeats the one before it with other values: "
-                             f"which came first cannot be told")
-        order = np.delete(order, same)
-    return StampRepair(order, int(len(same)), reordered)
+    if len(same) == 0:
+        return StampRepair(order, 0, reordered)
+    if values is None:
+        exact = np.zeros(len(same), bool)
+    else:
+        v = np.asarray(values)[order]
+        both_nan = np.isnan(v[same]) & np.isnan(v[same - 1]) if v.dtype.kind == "f" else False
+        exact = ((v[same] == v[same - 1]) | both_nan).all(axis=1)
+    if not exact.all() and repeated_stamps == "error":
+        bad = int(order[same[~exact][0]])
+        raise StampError(f"stamp {bad} ({t[bad] / 1e9:.6f} s) repeats the one before it with other values: "
+                         f"which came first cannot be told")
+    order = np.delete(order, same[exact])
+    dup = np.diff(t[order]) == 0  # what is left of a stamp's rows differs from row to row
+    if not dup.any():
+        return StampRepair(order, int(exact.sum()), reordered)
+    first_of_run = dup & ~np.concatenate(([False], dup[:-1]))
+    keep = np.concatenate(([True], ~dup)) if repeated_stamps == "keep-first" else np.concatenate((~dup, [True]))
+    return StampRepair(order[keep], int(exact.sum()), reordered, int(first_of_run.sum()), int(dup.sum()))

@@ -10,10 +10,12 @@ go with :func:`import_sources`: every file keeps its own timestamps.
 Timestamps are put in order before anything is written (:func:`armtrack.device.timing.repair_stamps`):
 exact repeats (the same stamp with the same values, as loggers that upsample write them) are
 dropped, stamps that arrived a few samples out of order are sorted, and each of these is
-reported as a warning on stderr and in ``/armtrack/log``. A clock that jumped back, or a stamp
-repeated with other values, cannot be ordered safely: the import stops with one error that names
-the file and the first bad stamp, and writes nothing. Sensor rows are otherwise never dropped:
-NaN values are kept as NaN and reported.
+reported as a warning on stderr and in ``/armtrack/log``. A clock that jumped back cannot be
+ordered safely: the import stops with one error that names the file and the first bad stamp, and
+writes nothing. So does a stamp repeated with other values, unless the import is told to keep the
+first or the last of its rows (``repeated_stamps``). Sensor rows are otherwise never dropped: NaN
+values are kept as NaN and reported. What was dropped, sorted and missing (gaps) is counted per
+file (:mod:`armtrack.formats.tables.stamps`), printed and stored in the output's metadata.
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ from armtrack.formats.mcap.provenance import PROVENANCE, file_sha256, provenance
 from armtrack.formats.mcap.schemas import no_orientation_covariance
 from armtrack.formats.mcap.writer import McapWriter
 from armtrack.formats.output import atomic_output
+from armtrack.formats.remote import display_name
+from armtrack.formats.tables.stamps import STAMPS_RECORD, FileStamps
 from armtrack.units import DEG, G, GAUSS, MICROTESLA, NANOTESLA
 
 TIME_UNITS = {"s": 1e9, "ms": 1e6, "us": 1e3, "ns": 1.0}
@@ -181,16 +185,19 @@ BROAD = CsvMapping(
 
 @dataclass
 class ImportReport:
-    """What an import wrote: samples (rows kept, over all files), messages per topic, warnings, files read."""
+    """What an import wrote: samples (rows kept, over all files), messages per topic, warnings, files
+    read, and what happened to each file's stamps."""
 
     samples: int
     topics: dict[str, int]
     warnings: list[str] = field(default_factory=list)
     files: int = 1
+    stamps: list[FileStamps] = field(default_factory=list)
 
     def to_text(self) -> str:
         lines = [f"imported {self.samples} samples" + (f" from {self.files} files" if self.files > 1 else "")]
         lines += [f"  {t}: {n} messages" for t, n in sorted(self.topics.items())]
+        lines += [f"  {s.to_text()}" for s in self.stamps if s.eventful()]
         return "\n".join(lines)
 
 
@@ -291,11 +298,14 @@ def unwrap_counter(t: np.ndarray, modulus: float) -> np.ndarray:
     return t + wraps * modulus
 
 
-def sample_stamps(path: str, table, mapping: CsvMapping) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """The file's stamps in time order: (t_ns (m,) int64, rows (m,) of the table to keep, warnings).
+def sample_stamps(path: str, table, mapping: CsvMapping,
+                  repeated_stamps: str = "error") -> tuple[np.ndarray, np.ndarray, list[str], FileStamps]:
+    """The file's stamps in time order: (t_ns (m,) int64, rows (m,) of the table to keep, warnings, counts).
 
-    Exact repeats are dropped and rows a few places out of order are sorted; anything else that
-    is out of order raises :class:`CsvFormatError` naming the file and the first bad stamp.
+    Exact repeats are dropped and rows a few places out of order are sorted; a stamp repeated with
+    other values keeps one row as ``repeated_stamps`` says (REPEATED_STAMPS), or with ``error``
+    raises :class:`CsvFormatError`, as does a clock that jumped back, naming the file and the first
+    bad stamp.
     """
     t_raw = table[mapping.time].to_numpy()
     if not np.isfinite(t_raw).all():
@@ -309,11 +319,13 @@ def sample_stamps(path: str, table, mapping: CsvMapping) -> tuple[np.ndarray, np
     t = np.rint(t_raw * TIME_UNITS[mapping.time_unit]).astype(np.int64)
     values = table.drop(columns=[mapping.time]).to_numpy()
     try:
-        repair = repair_stamps(t, values)
+        repair = repair_stamps(t, values, repeated_stamps=repeated_stamps)
     except StampError as e:
         raise CsvFormatError(f"{path}: {e}; armtrack does not guess the order of such samples: "
                              f"fix the time column (or split the file at that stamp) and import again") from None
-    return t[repair.keep], repair.keep, repair.notes(path)
+    t_kept = t[repair.keep]
+    counts = FileStamps.of(display_name(path), repeated_stamps, len(t), repair, t_kept)
+    return t_kept, repair.keep, repair.notes(path), counts
 
 
 def _vector(table, cols, scale: float, what: str, warnings: list[str]) -> np.ndarray:
@@ -335,11 +347,13 @@ def _quaternion_topic(topic: str, t: np.ndarray, q: np.ndarray, what: str, warni
                         {"t": t[ok], "quaternion": q[ok] / norm[:, None]}, "world")
 
 
-def source_topics(path: str, mapping: CsvMapping, segment: str) -> tuple[list[TopicColumns], list[str]]:
-    """Read one CSV file and turn its mapped columns into the segment's topics, in SI: (topics, warnings)."""
+def source_topics(path: str, mapping: CsvMapping, segment: str,
+                  repeated_stamps: str = "error") -> tuple[list[TopicColumns], list[str], FileStamps]:
+    """Read one CSV file and turn its mapped columns into the segment's topics, in SI: (topics,
+    warnings, what happened to its stamps); ``repeated_stamps`` as :func:`sample_stamps` takes it."""
     table = read_table(path, mapping)
     mapping = mapping.without_missing(table.columns)
-    t, rows, warnings = sample_stamps(path, table, mapping)
+    t, rows, warnings, counts = sample_stamps(path, table, mapping, repeated_stamps)
     table = table.iloc[rows]
     topics: list[TopicColumns] = []
     if mapping.gyro or mapping.accel:
@@ -372,25 +386,32 @@ def source_topics(path: str, mapping: CsvMapping, segment: str) -> tuple[list[To
         mv = table[mapping.movement].to_numpy()
         topics.append(TopicColumns(f"/truth/{segment}/movement", "armtrack_msgs/msg/BoolStamped",
                                    {"t": t, "data": np.nan_to_num(mv) > 0.5}, segment))
-    return topics, warnings
+    return topics, warnings, counts
 
 
-def import_sources(sources: list[tuple[str, CsvMapping]], segment: str, output) -> ImportReport:
+def import_sources(sources: list[tuple[str, CsvMapping]], segment: str, output,
+                   repeated_stamps: str = "error") -> ImportReport:
     """Convert the CSV files of one IMU's recording into one MCAP file with the segment's topics.
 
     sources: (path, mapping) per file, e.g. an export's inertial file and its magnetometer file;
         each file keeps its own timestamps, and no two files may map the same topic.
     segment: the segment the IMU is on (topics /<segment>/imu, /<segment>/mag, ...).
     output: the MCAP file to write, or ``-`` for stdout; nothing is written if any file fails.
+    repeated_stamps: what to do with a stamp repeated with other values (REPEATED_STAMPS): ``error``
+        (refuse the file), ``keep-first`` or ``keep-last`` (of its rows, in the file's order).
+        Exact repeats are dropped whatever it says. Each file's counts go into the report and
+        into one ``armtrack.import.stamps`` metadata record.
     """
     if not segment or "/" in segment:
         raise CsvFormatError(f"segment name {segment!r} must be a non-empty name without '/'")
     topics: dict[str, TopicColumns] = {}
     origin: dict[str, str] = {}
     warnings: list[str] = []
+    stamps: list[FileStamps] = []
     samples = 0
     for path, mapping in sources:
-        found, notes = source_topics(path, mapping, segment)
+        found, notes, counts = source_topics(path, mapping, segment, repeated_stamps)
+        stamps.append(counts)
         for spec in found:
             if spec.topic in topics:
                 raise CsvFormatError(f"{origin[spec.topic]} and {path} both map {spec.topic}; map it in one file only")
@@ -413,17 +434,20 @@ def import_sources(sources: list[tuple[str, CsvMapping]], segment: str, output) 
             PROVENANCE,
             provenance(
                 "import",
-                {"segment": segment, "mappings": {path: mapping.to_dict() for path, mapping in sources}},
+                {"segment": segment, "repeated_stamps": repeated_stamps,
+                 "mappings": {path: mapping.to_dict() for path, mapping in sources}},
                 {path: file_sha256(path) for path, _ in sources},
             ),
         )
+        for counts in stamps:
+            w.add_metadata(STAMPS_RECORD, counts.record(segment))
         w.finish()
-    return ImportReport(samples, {name: len(spec) for name, spec in topics.items()}, warnings, len(sources))
+    return ImportReport(samples, {name: len(spec) for name, spec in topics.items()}, warnings, len(sources), stamps)
 
 
-def import_csv(path: str, mapping: CsvMapping, segment: str, output) -> ImportReport:
+def import_csv(path: str, mapping: CsvMapping, segment: str, output, repeated_stamps: str = "error") -> ImportReport:
     """Convert a CSV recording of one IMU into an MCAP file with the segment's topics."""
-    return import_sources([(path, mapping)], segment, output)
+    return import_sources([(path, mapping)], segment, output, repeated_stamps)
 
 
 def load_mapping_file(mapping_file: str, base: CsvMapping | None = None) -> CsvMapping:
