@@ -149,7 +149,8 @@ def test_the_default_refuses_a_repeated_stamp_and_writes_nothing(pendulum, tmp_p
         line = run_fails(runner, cli, import_args(csv, mapping, tmp_path / "p.mcap", *policy), tmp_path, "stamp")
         assert line == (f"Error: {csv}: stamp {bad} ({stamp_s:.6f} s) repeats the one before it with other values: "
                         f"which came first cannot be told; armtrack does not guess the order of such samples: fix "
-                        f"the time column (or split the file at that stamp) and import again")
+                        f"the time column (or split the file at that stamp) and import again, or keep one row of each "
+                        f"repeated stamp with --repeated-stamps keep-first (or keep-last)")
 
 
 def test_the_default_imports_a_file_without_repeated_stamps_and_counts_its_gaps(tmp_path, runner, cli):

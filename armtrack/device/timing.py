@@ -120,6 +120,10 @@ class StampError(ValueError):
     other values); the message names the first bad one."""
 
 
+class RepeatedStampError(StampError):
+    """A stamp repeated with other values, under ``repeated_stamps="error"`` (a policy could keep one)."""
+
+
 def repair_stamps(t_ns: np.ndarray, values: np.ndarray | None = None,
                   max_shift: int = MAX_REORDER_SHIFT, repeated_stamps: str = "error") -> StampRepair:
     """Drop exact repeats and sort stamps that arrived slightly out of order; refuse the rest.
@@ -158,7 +162,7 @@ def repair_stamps(t_ns: np.ndarray, values: np.ndarray | None = None,
         exact = ((v[same] == v[same - 1]) | both_nan).all(axis=1)
     if not exact.all() and repeated_stamps == "error":
         bad = int(order[same[~exact][0]])
-        raise StampError(f"stamp {bad} ({t[bad] / 1e9:.6f} s) repeats the one before it with other values: "
+        raise RepeatedStampError(f"stamp {bad} ({t[bad] / 1e9:.6f} s) repeats the one before it with other values: "
                          f"which came first cannot be told")
     order = np.delete(order, same[exact])
     dup = np.diff(t[order]) == 0  # what is left of a stamp's rows differs from row to row

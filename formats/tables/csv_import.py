@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from armtrack.device.timing import StampError, repair_stamps
+from armtrack.device.timing import RepeatedStampError, StampError, repair_stamps
 from armtrack.formats.errors import CsvFormatError
 from armtrack.formats.mcap.log_records import log_record
 from armtrack.formats.mcap.provenance import PROVENANCE, file_sha256, provenance
@@ -321,8 +321,10 @@ def sample_stamps(path: str, table, mapping: CsvMapping,
     try:
         repair = repair_stamps(t, values, repeated_stamps=repeated_stamps)
     except StampError as e:
+        way_in = (", or keep one row of each repeated stamp with --repeated-stamps keep-first (or keep-last)"
+                  if isinstance(e, RepeatedStampError) else "")
         raise CsvFormatError(f"{path}: {e}; armtrack does not guess the order of such samples: "
-                             f"fix the time column (or split the file at that stamp) and import again") from None
+                             f"fix the time column (or split the file at that stamp) and import again{way_in}") from None
     t_kept = t[repair.keep]
     counts = FileStamps.of(display_name(path), repeated_stamps, len(t), repair, t_kept)
     return t_kept, repair.keep, repair.notes(path), counts
