@@ -65,6 +65,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 from scipy.signal import correlate, correlation_lags
 
+from armtrack.device.timing import GAP_FACTOR  # one gap for the whole package
 from armtrack.errors import ArmtrackError
 from armtrack.metrics import align_to, quaternion_mean
 from armtrack.quaternion import (
@@ -77,8 +78,6 @@ from armtrack.quaternion import (
 
 __all__ = ["ReferenceAlignment", "align_reference", "reference_in_estimate_frame"]
 
-#: consecutive samples farther apart than this many median intervals bound a gap
-GAP_FACTOR = 1.5
 #: fewest reference frame intervals (rate samples) an estimate takes
 MIN_RATE_SAMPLES = 50
 #: the longest median sample interval taken for seconds, s
