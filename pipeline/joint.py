@@ -117,6 +117,23 @@ def _calibration(rec) -> dict | None:
     return None if attachment is None else load_calibration(attachment.data.decode(), CALIBRATION_ATTACHMENT)
 
 
+def segment_rates(rec, seg: str, t_ns: np.ndarray) -> np.ndarray:
+    """The segment's rates (n, 3) rad/s at t_ns, calibrated as the fusion calibrated them, less
+    the fusion's gyro bias."""
+    imu, raw = _topic(rec, seg, "imu")
+    if imu is None:
+        raise ArmtrackError(f"the joint needs /{seg}/imu (rates), which {rec.source} lacks")
+    fusion = rec.topic(f"/{seg}/fusion") if f"/{seg}/fusion" in rec.topics else None
+    return _rates(imu, segment_block(_calibration(rec), seg) if raw else {}, fusion, t_ns)
+
+
+def _rates(imu, block: dict, fusion, t_ns: np.ndarray) -> np.ndarray:
+    w = apply_sensor(imu["angular_velocity"], block.get("gyroscope"), "gyroscope")
+    if fusion is not None:
+        w = w - interpolate_rows(imu.t, fusion.t, fusion["gyro_bias"])
+    return interpolate_rows(t_ns, imu.t, w)
+
+
 def joint_inputs(rec, t_ns: np.ndarray, q1: np.ndarray, q2: np.ndarray, average_samples: bool) -> JointInputs:
     """The joint filter's inputs from a fused recording ``rec`` at the times t_ns."""
     rates, forces, fields, used, fit = {}, {}, {}, {}, {"upper_arm": q1, "forearm": q2}
@@ -126,11 +143,8 @@ def joint_inputs(rec, t_ns: np.ndarray, q1: np.ndarray, q2: np.ndarray, average_
         if imu is None:
             raise ArmtrackError(f"the joint needs /{seg}/imu (rates), which {rec.source} lacks")
         block = segment_block(cal, seg) if raw else {}
-        w = apply_sensor(imu["angular_velocity"], block.get("gyroscope"), "gyroscope")
         fusion = rec.topic(f"/{seg}/fusion") if f"/{seg}/fusion" in rec.topics else None
-        if fusion is not None:
-            w = w - interpolate_rows(imu.t, fusion.t, fusion["gyro_bias"])
-        rates[seg] = interpolate_rows(t_ns, imu.t, w)
+        rates[seg] = _rates(imu, block, fusion, t_ns)
         acc = apply_sensor(imu["linear_acceleration"], block.get("accelerometer"), "accelerometer")
         forces[seg] = interpolate_rows(t_ns, imu.t, np.nan_to_num(acc))
         mag, raw = _topic(rec, seg, "mag")

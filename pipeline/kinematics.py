@@ -28,7 +28,6 @@ import numpy as np
 
 from armtrack.kinematics.alignment import POSES, align, elbow_axes, pose_segments
 from armtrack.arm import ArmGeometry
-from armtrack.fusion.arm import interpolate_rows
 from armtrack.errors import ArmtrackError
 from armtrack.kinematics.joint_angles import JOINT_NAMES
 from armtrack.kinematics.joint_axes import KINDS
@@ -41,7 +40,7 @@ from armtrack.formats.tables.opensim import write_sto, write_trc
 from armtrack.formats.output import atomic_output
 from armtrack.formats.mcap.provenance import PROVENANCE, provenance
 from armtrack.pipeline.fuse import recorded_gyro_sampling
-from armtrack.pipeline.joint import RECORD as JOINT_RECORD, joint_inputs, track_joint
+from armtrack.pipeline.joint import RECORD as JOINT_RECORD, joint_inputs, segment_rates, track_joint
 from armtrack.pipeline.stage_io import read_stage_input, stage_writer
 
 ALIGN = ("auto", "none", "motion", *POSES)
@@ -93,19 +92,6 @@ def _geometry(rec, arm_file, upper_arm_length, forearm_length) -> ArmGeometry:
         g = replace(g, upper_arm_length=lengths[0], forearm_length=lengths[1],
                     upper_sensor=scaled.upper_sensor, forearm_sensor=scaled.forearm_sensor)
     return g
-
-
-def _rates(rec, seg: str, t_ns: np.ndarray) -> np.ndarray:
-    """The segment's bias-corrected rates (n, 3) at t_ns, from its IMU topic and the fusion's bias."""
-    name = f"/{seg}/imu/calibrated" if f"/{seg}/imu/calibrated" in rec.topics else f"/{seg}/imu"
-    if name not in rec.topics:
-        raise ArmtrackError(f"the elbow-axis fit needs /{seg}/imu (rates), which the file lacks")
-    imu = rec.topic(name)
-    w = imu["angular_velocity"]
-    if f"/{seg}/fusion" in rec.topics:
-        fusion = rec.topic(f"/{seg}/fusion")
-        w = w - interpolate_rows(imu.t, fusion.t, fusion["gyro_bias"])
-    return interpolate_rows(t_ns, imu.t, w)
 
 
 def _pose_window(rec, t_ns: np.ndarray, q1: np.ndarray, q2: np.ndarray, pose: str, pose_at: float | None) -> np.ndarray:
@@ -250,7 +236,7 @@ def _arm(rec, arm_file, upper_arm_length, forearm_length, align_pose, pose_at, f
         window = _pose_window(rec, t_ns, q1, q2, align_pose, pose_at)
         axes = None
         if fit_axes:
-            axes = elbow_axes(q1, _rates(rec, "upper_arm", t_ns), q2, _rates(rec, "forearm", t_ns))
+            axes = elbow_axes(q1, segment_rates(rec, "upper_arm", t_ns), q2, segment_rates(rec, "forearm", t_ns))
             notes.append(f"elbow axes: {axes.samples} moving samples, residual {axes.rms_residual:.3f} rad/s, "
                          f"angle between the axes {axes.angle_deg:.1f} deg")
         result = align(q1[window], q2[window], align_pose, axes=axes,

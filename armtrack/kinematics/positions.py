@@ -21,7 +21,7 @@ import numpy as np
 
 from armtrack.arm import ArmGeometry
 from armtrack.kinematics.joint_angles import JointAngles, joint_angles
-from armtrack.matrices import batch_times_matrix, batch_times_vector
+from armtrack.matrices import batch_times_vector
 from armtrack.quaternion import matrix_from_quaternion, quaternion_conjugate, quaternion_multiply
 
 
@@ -51,15 +51,6 @@ def rotation_z(angle: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def segment_rotations(q_upper_sensor: np.ndarray, q_forearm_sensor: np.ndarray,
-                      geometry: ArmGeometry) -> tuple[np.ndarray, np.ndarray]:
-    """R_W<-U and R_W<-F (n, 3, 3) from the sensors' q_W<-S (n, 4) and the mounts."""
-    m_u = matrix_from_quaternion(np.asarray(geometry.upper_mount, float))
-    m_f = matrix_from_quaternion(np.asarray(geometry.forearm_mount, float))
-    return (batch_times_matrix(matrix_from_quaternion(q_upper_sensor), m_u.T),
-            batch_times_matrix(matrix_from_quaternion(q_forearm_sensor), m_f.T))
-
-
 def arm_kinematics(t_s: np.ndarray, q_upper_sensor: np.ndarray, q_forearm_sensor: np.ndarray,
                    geometry: ArmGeometry, heading: float | None = None) -> ArmKinematics:
     """Positions and joint angles; both orientations at the times t_s
@@ -68,20 +59,19 @@ def arm_kinematics(t_s: np.ndarray, q_upper_sensor: np.ndarray, q_forearm_sensor
     heading: the subject's heading, rad; None uses ``geometry.heading``.
     """
     h = geometry.heading if heading is None else float(heading)
-    r_u, r_f = segment_rotations(q_upper_sensor, q_forearm_sensor, geometry)
+    q_u = segment_quaternion(q_upper_sensor, geometry.upper_mount)
+    q_f = segment_quaternion(q_forearm_sensor, geometry.forearm_mount)
+    r_u, r_f = matrix_from_quaternion(q_u), matrix_from_quaternion(q_f)
     elbow = batch_times_vector(r_u, [0.0, geometry.upper_arm_length, 0.0])
     wrist = elbow + batch_times_vector(r_f, [0.0, geometry.forearm_length, 0.0])
     s1 = batch_times_vector(r_u, geometry.upper_sensor)
     s2 = elbow + batch_times_vector(r_f, geometry.forearm_sensor)
     to_body = rotation_z(-h)
-    q_u, q_f = (segment_quaternion(q, m) for q, m in ((q_upper_sensor, geometry.upper_mount),
-                                                      (q_forearm_sensor, geometry.forearm_mount)))
     return ArmKinematics(np.asarray(t_s, float), r_u, r_f, elbow, wrist, s1, s2, elbow @ to_body.T,
                          wrist @ to_body.T, joint_angles(r_u, r_f, h), h, q_u, q_f)
 
 
 def segment_quaternion(q_sensor: np.ndarray, mount) -> np.ndarray:
-    """q_W<-Seg = q_W<-S (x) mount* (n, 4), w >= 0, the mount q_Seg<-S: the rotation of
-    :func:`segment_rotations` without a matrix's round trip."""
+    """q_W<-Seg = q_W<-S (x) mount* (n, 4), w >= 0, the mount q_Seg<-S."""
     q = quaternion_multiply(q_sensor, quaternion_conjugate(np.asarray(mount, float)))
     return q * np.where(q[:, :1] < 0, -1.0, 1.0)

@@ -528,10 +528,7 @@ def _read(f, name, seekable, topics, raw, stamps, require, allow_truncated, hash
             raise
         rec.stopped_at = stream.pos
         rec.stop_reason = str(e)
-        try:
-            take_pending()  # the complete chunk read before the damage
-        except CorruptFileError:
-            rec.damaged_chunks += 1
+        take_pending()  # the complete chunks read before the damage (a damaged one is counted there)
         try:
             flush_loose()
         except CorruptFileError:
