@@ -64,3 +64,23 @@ def test_stream_and_file_agree(tmp_path):
         for col in a.topics[name].columns:
             np.testing.assert_array_equal(a.topics[name][col], b.topics[name][col])
     assert a.raw["/forearm/imu"].data.tobytes() == b.raw["/forearm/imu"].data.tobytes()
+
+
+def test_a_chunk_whose_ends_are_one_channel_still_splits_its_middle():
+    """Two topics of one type in one chunk: the first 64 messages and the last are the first
+    topic's, the second's lie between. Each topic gets its own messages (the run was once taken
+    for one channel's from its ends, and the second topic's values read as the first's)."""
+    rng = np.random.default_rng(8)
+    ta = np.arange(200, dtype=np.int64) * 1_000_000
+    tb = 100_500_000 + np.arange(50, dtype=np.int64) * 1_000_000
+    va, vb = rng.normal(size=(200, 3)), rng.normal(size=(50, 3)) + 10.0
+    buf = io.BytesIO()
+    w = McapWriter(buf, WriterSettings(chunk_size=1 << 20))
+    w.write_topic("/a", "geometry_msgs/msg/Vector3Stamped", {"t": ta, "vector": va}, frame_id="x")
+    w.write_topic("/b", "geometry_msgs/msg/Vector3Stamped", {"t": tb, "vector": vb}, frame_id="x")
+    w.finish()
+    rec = read_mcap(io.BytesIO(buf.getvalue()), ["/a", "/b"])
+    assert rec.chunk_count == 1
+    np.testing.assert_array_equal(rec.topic("/a").t, ta)
+    np.testing.assert_array_equal(rec.topic("/a")["vector"], va)
+    np.testing.assert_array_equal(rec.topic("/b")["vector"], vb)

@@ -233,7 +233,7 @@ def decode_messages(buf: np.ndarray, offs: np.ndarray, lens: np.ndarray, chan: n
     """
     if not decoders or not len(offs):
         return
-    several = len(np.unique(chan[:64])) > 1 or chan[0] != chan[-1]
+    several = bool((chan != chan[0]).any())  # a run of one channel needs no selection
     for cid, d in decoders.items():
         sel = np.flatnonzero(chan == cid) if several else (slice(None) if chan[0] == cid else [])
         starts = offs[sel] + MESSAGE_HEADER
