@@ -148,8 +148,9 @@ def measure_floor(src: str, scratch: str, fused: str, repeat: int) -> dict[str, 
     import numpy as np
 
     from armtrack.formats.mcap.reader import read_mcap
-    from armtrack.pipeline.fuse import _job
-    from armtrack.pipeline.fuse_stream import FilterBank, read_blocks, read_structure, segment_topics
+    from armtrack.pipeline.engine.source import open_indexed
+    from armtrack.pipeline.fuse.bank import FilterBank, read_blocks, segment_feed
+    from armtrack.pipeline.fuse.run import _job
 
     size_in, size_out = os.path.getsize(src), os.path.getsize(fused)
     out: dict[str, list] = {}
@@ -186,11 +187,11 @@ def measure_floor(src: str, scratch: str, fused: str, repeat: int) -> dict[str, 
                 n = int.from_bytes(record[head:head + 4], "little")
                 lz4.frame.decompress(record[head + 4 + n + 8:])
 
-    structure, _ = read_structure(src, (), False)
-    feeds, has_mag = {}, {}
-    for seg in sorted(structure.segments):
-        feeds[seg], has_mag[seg] = segment_topics(structure, seg, None)
-    blocks = list(read_blocks(structure, feeds))
+    source = open_indexed(src)
+    structure = source.rec
+    feeds = {seg: segment_feed(source, seg, None) for seg in sorted(structure.segments)}
+    has_mag = {seg: feed.topics["mag"] is not None for seg, feed in feeds.items()}
+    blocks = list(read_blocks(source, feeds))
     for _ in range(repeat):
         timed("dd write", dd_write)
         os.unlink(scratch)

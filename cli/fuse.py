@@ -6,7 +6,7 @@ from armtrack.cli.batch import batch_options, run_files
 from armtrack.cli.options import RECORDING, segment_option
 from armtrack.cli.progress import Progress
 from armtrack.pipeline.fuse import COMPENSATION, FILTERS, GYRO_SAMPLING
-from armtrack.pipeline.fuse_magnetometer import MAGNETOMETER
+from armtrack.pipeline.fuse.magnetometer import MAGNETOMETER
 
 
 @click.command("fuse")

@@ -1,8 +1,9 @@
 """fuse, streamed a few chunks at a time, against the same fuse on the whole recording.
 
-The truth here is the whole-recording path (``fuse_file(..., stream=False)``, which the accuracy
-tests check against the simulator's truth): the streamed path must give the same messages, to
-the bit, in blocks of any size, and fall back to the whole path wherever it cannot.
+fuse has one path; its blocks come from the file's index, a few chunks at a time, or from the
+recording read whole where the index cannot serve (stdin, a bag, stamps to repair). Both must
+give the same messages, to the bit, in blocks of any size; the truth here is one block of the
+whole recording (which the accuracy tests check against the simulator's truth).
 """
 
 from __future__ import annotations
@@ -16,9 +17,10 @@ from armtrack.cli.main import cli
 from armtrack.formats.mcap.chunk_stream import ALL, ChunkStream
 from armtrack.formats.mcap.reader import _defs_for, read_mcap
 from armtrack.formats.mcap.writer import McapWriter, WriterSettings, _merge_order
-from armtrack.pipeline import fuse as fuse_module
-from armtrack.pipeline import fuse_stream
-from armtrack.pipeline.fuse import fuse_file
+from armtrack.pipeline.engine import source as source_module
+from armtrack.pipeline.engine.source import NeedsWholeRecording, open_indexed
+from armtrack.pipeline.fuse import bank, fuse_file
+from armtrack.pipeline.fuse import run as fuse_run
 from conftest import SAMPLE, simulate_to
 
 
@@ -42,11 +44,12 @@ def arm(tmp_path_factory):
 
 @pytest.fixture
 def small_blocks(monkeypatch):
-    """Blocks of 257 samples and a flush every 1000 messages; counts the blocks streamed."""
-    monkeypatch.setattr(fuse_stream, "BLOCK_SAMPLES", 257)
-    monkeypatch.setattr(fuse_stream, "FLUSH_MESSAGES", 1000)
+    """Blocks of 257 samples and a flush every 1000 messages; counts the blocks streamed and the
+    whole reads."""
+    monkeypatch.setattr(bank, "BLOCK_SAMPLES", 257)
+    monkeypatch.setattr(fuse_run, "FLUSH_MESSAGES", 1000)
     seen = {"blocks": 0, "whole": 0}
-    real_blocks, real_whole = fuse_module.read_blocks, fuse_module.read_stage_input
+    real_blocks, real_whole = fuse_run.read_blocks, source_module.open_whole
 
     def blocks(*args):
         for b in real_blocks(*args):
@@ -57,9 +60,20 @@ def small_blocks(monkeypatch):
         seen["whole"] += 1
         return real_whole(*args, **kwargs)
 
-    monkeypatch.setattr(fuse_module, "read_blocks", blocks)
-    monkeypatch.setattr(fuse_module, "read_stage_input", whole)
+    monkeypatch.setattr(fuse_run, "read_blocks", blocks)
+    monkeypatch.setattr(source_module, "open_whole", whole)
     return seen
+
+
+def fuse_whole(monkeypatch, *args, **kwargs):
+    """fuse_file on the recording read whole, as one block (the index refused)."""
+    def refuse(*a, **k):
+        raise NeedsWholeRecording("the test reads it whole")
+
+    with monkeypatch.context() as m:
+        m.setattr(source_module, "open_indexed", refuse)
+        m.setattr(bank, "BLOCK_SAMPLES", 1 << 40)
+        return fuse_file(*args, **kwargs)
 
 
 def assert_same_messages(a, b):
@@ -79,48 +93,49 @@ def assert_same_messages(a, b):
     assert strip(ra) == strip(rb)
 
 
-def assert_streams_as_whole(src, tmp_path, seen, **options):
-    """fuse streams ``src`` in many blocks, and gives what the whole path gives."""
+def assert_streams_as_whole(src, tmp_path, seen, monkeypatch, **options):
+    """fuse streams ``src`` in many blocks, and gives what one block of the whole recording gives."""
     streamed, whole = tmp_path / "s.mcap", tmp_path / "w.mcap"
     report = fuse_file(src, streamed, **options)
     assert seen["blocks"] > 20 and seen["whole"] == 0  # it streamed, in many blocks
-    expected = fuse_file(src, whole, stream=False, **options)
+    expected = fuse_whole(monkeypatch, src, whole, **options)
     assert_same_messages(streamed, whole)
     assert report.to_text() == expected.to_text()
     return report
 
 
 @pytest.mark.parametrize("compensation", ["on", "off", "both"])
-def test_streamed_equals_whole(arm, tmp_path, small_blocks, compensation):
+def test_streamed_equals_whole(arm, tmp_path, small_blocks, monkeypatch, compensation):
     d, small, cal = arm
-    assert_streams_as_whole(small, tmp_path, small_blocks, compensation=compensation, cal_file=str(cal))
+    assert_streams_as_whole(small, tmp_path, small_blocks, monkeypatch, compensation=compensation, cal_file=str(cal))
 
 
-def test_streamed_calibrated_topics(arm, tmp_path, small_blocks):
+def test_streamed_calibrated_topics(arm, tmp_path, small_blocks, monkeypatch):
     d, small, cal = arm
     calibrated = tmp_path / "calibrated.mcap"
     r = CliRunner().invoke(cli, ["calibrate", "apply", str(small), "--cal", str(cal), "-o", str(calibrated), "-q"])
     assert r.exit_code == 0, r.output
     rechunked = tmp_path / "c.mcap"
     _rechunk(calibrated, rechunked)
-    assert_streams_as_whole(rechunked, tmp_path, small_blocks, compensation="both")
+    assert_streams_as_whole(rechunked, tmp_path, small_blocks, monkeypatch, compensation="both")
 
 
-def test_streamed_free_imu_on_real_data(tmp_path, small_blocks):
+def test_streamed_free_imu_on_real_data(tmp_path, small_blocks, monkeypatch):
     """BROAD's hand-held IMU (no arm geometry): fused on its own, streamed as whole."""
     rechunked = tmp_path / "broad.mcap"
     _rechunk(SAMPLE, rechunked)
-    assert_streams_as_whole(rechunked, tmp_path, small_blocks, compensation="off")
+    assert_streams_as_whole(rechunked, tmp_path, small_blocks, monkeypatch, compensation="off")
 
 
 @pytest.mark.parametrize("magnetometer", ["auto", "use", "ignore"])
-def test_streamed_equals_whole_with_an_uncalibrated_magnetometer(tmp_path, small_blocks, magnetometer):
+def test_streamed_equals_whole_with_an_uncalibrated_magnetometer(tmp_path, small_blocks, monkeypatch, magnetometer):
     """The paper profile's raw session: auto judges the field in a first pass over its topics, leaves
     it out and tells, as the whole read does (the heading errors from the fused attitude too)."""
     sim, _ = simulate_to(tmp_path, "--motion", "session", "--duration", "40", "--seed", "3", "--profile", "paper")
     small = tmp_path / "small.mcap"
     _rechunk(sim, small)
-    report = assert_streams_as_whole(small, tmp_path, small_blocks, compensation="both", magnetometer=magnetometer)
+    report = assert_streams_as_whole(small, tmp_path, small_blocks, monkeypatch, compensation="both",
+                                     magnetometer=magnetometer)
     assert ("looks uncalibrated" in report.to_text()) == (magnetometer == "auto")
 
 
@@ -148,7 +163,7 @@ def _write_arm(path, gyro_edit=None, stamp_edit=None, chunk_size=8 * 1024):
         w.finish()
 
 
-def test_clipped_rates_fall_back_to_the_whole_recording(tmp_path, small_blocks):
+def test_clipped_rates_fall_back_to_the_whole_recording(tmp_path, small_blocks, monkeypatch):
     def clip(gyro):  # the rail held for 5 samples, late in the recording
         gyro[1500:1505, 0] = 4.0
 
@@ -158,7 +173,7 @@ def test_clipped_rates_fall_back_to_the_whole_recording(tmp_path, small_blocks):
     streamed, whole = tmp_path / "s.mcap", tmp_path / "w.mcap"
     fuse_file(src, streamed, compensation="off")
     assert small_blocks["blocks"] > 0 and small_blocks["whole"] == 1  # began streaming, then read it whole
-    fuse_file(src, whole, compensation="off", stream=False)
+    fuse_whole(monkeypatch, src, whole, compensation="off")
     assert_same_messages(streamed, whole)
 
 
@@ -313,13 +328,13 @@ def test_the_copy_behind_writes_the_bytes_a_copy_in_line_writes(arm, tmp_path):
 def test_memory_holds_blocks_not_the_recording(arm, monkeypatch):
     """The feeds hold a few chunks' samples at a time, however long the recording."""
     _, small, _ = arm
-    monkeypatch.setattr(fuse_stream, "BLOCK_SAMPLES", 257)
-    rec, hashing = fuse_stream.read_structure(small, (), False)
-    hashing.result()
-    feeds = {seg: fuse_stream.segment_topics(rec, seg, None)[0] for seg in sorted(rec.segments)}
-    total = rec.message_counts["/upper_arm/imu"]
+    monkeypatch.setattr(bank, "BLOCK_SAMPLES", 257)
+    src = open_indexed(small)
+    src.sha256()
+    feeds = {seg: bank.segment_feed(src, seg, None) for seg in sorted(src.rec.segments)}
+    total = src.count("/upper_arm/imu")
     most = 0
-    for blocks in fuse_stream.read_blocks(rec, feeds):
+    for blocks in bank.read_blocks(src, feeds):
         most = max(most, max(f.pending for f in feeds.values()))
         assert all(b is None or len(b.t_s) < total // 4 for b in blocks.values())
     assert most < total // 4

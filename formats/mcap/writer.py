@@ -281,8 +281,9 @@ class McapWriter:
         ch = self._channels.get(topic)
         if ch is None:
             return self.add_channel(topic, type_name, schema_data=schema_text(type_name).encode())
-        schema = next((sid for (name, _, _), sid in self._schemas.items() if name == type_name), None)
-        if schema != ch.schema_id:
+        # the channel's own schema by its name (a copied input may hold another schema of that name)
+        declared = next((name for (name, _, _), sid in self._schemas.items() if sid == ch.schema_id), None)
+        if declared != type_name:
             raise ValueError(f"topic {topic} is written with two types")
         return ch.id
 

@@ -1,20 +1,15 @@
-"""``armtrack fuse`` in bounded memory: read, fuse and write a recording a few chunks at a time.
+"""fuse's filters and what feeds them, a block of each segment at a time.
 
-On an indexed MCAP file in armtrack's own layout (what ``simulate``, ``capture``, ``import`` and
-``calibrate`` write), the sensor topics' chunks are read in time order
-(:class:`~armtrack.formats.mcap.chunk_stream.ChunkStream`), each segment's inputs assembled
-(:class:`~armtrack.pipeline.fuse_feed.SegmentFeed`), the forward filters fed
-(:class:`~armtrack.fusion.arm_stream.ArmStream`, :class:`~armtrack.fusion.arm_stream.SegmentStream`),
-and their output written as it comes, while the input's chunks are copied through as byte
-ranges. Memory holds a few chunks of each topic, whatever the recording's length.
+The sensor topics come as steps of a :class:`~armtrack.pipeline.engine.source.Source` (an
+indexed file's chunks in time order, or the whole recording); each segment's inputs are
+assembled (:class:`~armtrack.pipeline.fuse.feed.SegmentFeed`), the filters fed
+(:class:`FilterBank`: :class:`~armtrack.fusion.arm_stream.ArmStream`,
+:class:`~armtrack.fusion.arm_stream.SegmentStream`), and their output written as it comes.
+Memory holds a few chunks of each topic, whatever the recording's length.
 
 The filters of one block run on both cores: each free IMU, each uncompensated segment, and
 the compensated arm's two halves (the forearm's half of a block beside the upper arm's half of
 the next).
-
-Everything else (a bag, stdin, a file without a summary, the smoother, and what
-:class:`~armtrack.pipeline.fuse_feed.NeedsWholeRecording` names) is fused from the whole
-recording by :func:`armtrack.pipeline.fuse.fuse_file`, with the same result.
 """
 
 from __future__ import annotations
@@ -22,23 +17,18 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
 from armtrack.arm import ArmGeometry
 from armtrack.calibration.field_check import evenly_spread
-from armtrack.formats.errors import FormatError
-from armtrack.formats.mcap.chunk_stream import ChunkStream, NotIndexedError
-from armtrack.formats.mcap.reader import _defs_for, read_mcap
-from armtrack.formats.mcap.reader import _hash_in_background as hash_in_background
-from armtrack.formats.mcap.summary import ChunkRange
-from armtrack.formats.sources import is_bag_path
-from armtrack.fusion.arm import SegmentInput
+from armtrack.errors import ArmtrackError
+from armtrack.fusion.arm import SegmentInput, SegmentOutput, fuse_arm, fuse_segment
 from armtrack.fusion.arm_stream import ArmStream, SegmentStream, StreamOutput, samples
 from armtrack.fusion.settings import FusionSettings
-from armtrack.pipeline.fuse_feed import NeedsWholeRecording, SegmentFeed, field_samples, sensor_topics
-from armtrack.pipeline.segments import own_layout, resolve_segments
-from armtrack.pipeline.stage_io import is_stdin
+from armtrack.pipeline.engine.source import NeedsWholeRecording
+from armtrack.pipeline.fuse.feed import SegmentFeed, field_samples, sensor_topics
 
 #: new messages the writer holds before it writes them as chunks (about 20 MB of them)
 FLUSH_MESSAGES = 200_000
@@ -75,58 +65,35 @@ class FuseJob:
         return self.arm_free_settings if self.arm_free(seg, segments) else self.free_settings
 
 
-def read_structure(source, segment_map, smoother: bool):
-    """The recording's channels, metadata, attachments and chunk ranges, with no message
-    decoded, and its segments; raises NeedsWholeRecording where streaming does not apply.
-
-    Returns the recording and a future of its SHA-256, which another core computes meanwhile.
-    """
-    if smoother or segment_map or is_stdin(source) or is_bag_path(source):
-        raise NeedsWholeRecording("not a plain indexed MCAP file")
-    # the hash first: it runs on another core while the structure is read and numba loads
-    hashing = hash_in_background(os.fspath(source))
-    try:
-        rec = read_mcap(source, (), keep_chunks=True)
-    except (FormatError, OSError):  # the whole read names it, or reads it another way
-        raise NeedsWholeRecording("not readable by chunks") from None
-    if rec.loose_messages or not rec.kept_chunks or not all(isinstance(c, ChunkRange) for c in rec.kept_chunks):
-        raise NeedsWholeRecording("no chunk index")
-    try:
-        mapping = resolve_segments(rec, {}, required=True)
-    except Exception:  # noqa: BLE001 - the whole read gives the error, or maps from the data
-        raise NeedsWholeRecording("segments mapped from the data") from None
-    if not own_layout(mapping):
-        raise NeedsWholeRecording("segments under other names")
-    rec.segments = mapping
-    return rec, hashing
-
-
-def segment_topics(rec, seg: str, cal: dict | None) -> tuple[SegmentFeed, bool]:
-    """A segment's feed, and whether it has a field (as fuse_file's whole read decides)."""
-    counts = rec.message_counts
-    imu, raw, mag, sat = sensor_topics(rec.channels, seg)
-    if counts.get(imu, 0) < 2:
-        raise NeedsWholeRecording("too few samples")
+def segment_feed(src, seg: str, cal: dict | None) -> SegmentFeed:
+    """A segment's feed from the source ``src``: its topics (:func:`sensor_topics`) and, for raw
+    topics, its cal.json block."""
+    imu, raw, mag, sat = sensor_topics(src.names(), seg)
+    n = src.count(imu)
+    if n < 2:
+        if src.indexed:
+            raise NeedsWholeRecording("too few samples")  # the whole read names it
+        raise ArmtrackError(f"/{seg}/imu has {n} samples; fusion needs at least 2")
     calibrated = imu != f"/{seg}/imu"
-    mag = mag if counts.get(mag, 0) >= 2 else None
+    mag = mag if src.count(mag) >= 2 else None
     seg_cal = None if calibrated or cal is None else cal.get("segments", {}).get(seg)
-    return SegmentFeed(imu, raw if raw != imu else None, mag, sat, seg_cal), mag is not None
+    return SegmentFeed(seg, imu, raw if raw != imu else None, mag, sat, seg_cal, indexed=src.indexed)
 
 
-def read_fields(rec, feeds: dict[str, SegmentFeed]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def read_fields(src, feeds: dict[str, SegmentFeed]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Per segment with a field, the samples its judgement takes (the messages at
     :func:`armtrack.calibration.field_check.evenly_spread` of the topic's count; stamps and values
-    as the filter takes them, :func:`armtrack.pipeline.fuse_feed.field_samples`): a first pass over
+    as the filter takes them, :func:`armtrack.pipeline.fuse.feed.field_samples`): a first pass over
     the field topics' chunks alone (a few % of a recording), decoding only those messages, before
     the filters start."""
     topics = sorted({feed.topics["mag"] for feed in feeds.values() if feed.topics["mag"]})
 
     def read(topic: str) -> tuple[np.ndarray, np.ndarray]:
-        picks = {topic: evenly_spread(rec.message_counts.get(topic, 0))}
-        got = [(p.t, p["magnetic_field"]) for step in _chunk_steps(rec, [topic], {topic: {"magnetic_field"}}, picks)
+        picks = {topic: evenly_spread(src.count(topic))}
+        got = [(p.t, p["magnetic_field"]) for step in src.steps([topic], {topic: {"magnetic_field"}}, picks)
                for p in step.pieces.values()]
         t = np.concatenate([g[0] for g in got]) if got else np.zeros(0, np.int64)
-        if (np.diff(t) <= 0).any():  # the whole read judges the field as it repairs it
+        if src.indexed and (np.diff(t) <= 0).any():  # the whole read judges the field as it repairs it
             raise NeedsWholeRecording("field stamps out of order")
         return t, (np.concatenate([g[1] for g in got]) if got else np.zeros((0, 3)))
 
@@ -135,22 +102,6 @@ def read_fields(rec, feeds: dict[str, SegmentFeed]) -> dict[str, tuple[np.ndarra
         picked = dict(zip(topics, pool.map(read, topics)))
     return {seg: field_samples(feed.topics["mag"], *picked[feed.topics["mag"]], feed.cal)
             for seg, feed in feeds.items() if feed.topics["mag"]}
-
-
-def _chunk_steps(rec, topics: list[str], fields: dict[str, set[str]], pick: dict[str, np.ndarray] | None = None):
-    """The steps of a :class:`ChunkStream` over ``topics`` (their columns ``fields``; only the
-    messages at ``pick``'s places, where given) of the file."""
-    path = rec.kept_chunks[0].path
-    try:
-        f = open(path, "rb")
-    except OSError as e:
-        raise FormatError(f"cannot read {path}: {e.strerror}") from None
-    with f:
-        stream = ChunkStream(f, rec.source, rec.kept_chunks, rec.channels, topics, _defs_for, fields, pick)
-        try:
-            yield from stream.steps()
-        except NotIndexedError as e:
-            raise NeedsWholeRecording(str(e)) from None
 
 
 def _rows(x: SegmentInput):
@@ -233,55 +184,82 @@ class FilterBank:
         return out + [last]
 
 
-def read_ahead(blocks, depth: int = 2):
-    """The items of the iterator ``blocks``, made on another thread up to ``depth`` ahead (lz4 and
-    the decoding kernels release the GIL), so that reading overlaps filtering and writing; an
-    exception there is raised here, in order; stopping early stops the thread."""
-    import queue
-    import threading
+class SmoothingBank:
+    """The smoother of every segment (``fuse --smoother``), as :class:`FilterBank` is the forward
+    filter: fed the same blocks, it gives its output at :meth:`finish`, once the recording has
+    been seen. The blocks are held until then, and the segments smoothed as
+    :func:`armtrack.fusion.arm.fuse_arm` and :func:`~armtrack.fusion.arm.fuse_segment` smooth them
+    (each free IMU, the compensated arm, each uncompensated segment on its own core)."""
 
-    items: queue.Queue = queue.Queue(maxsize=depth)
-    stop = threading.Event()
-    end = object()
+    def __init__(self, segments: list[str], has_mag: dict[str, bool], job: FuseJob):
+        self.segments = segments
+        self.job = job
+        self.arm = job.geometry is not None and set(ARM_SEGMENTS) <= set(segments)
+        self.blocks: dict[str, list[SegmentInput]] = {seg: [] for seg in segments}
 
-    def produce():
-        try:
-            for item in blocks:
-                while not stop.is_set():
-                    try:
-                        items.put((item, None), timeout=0.1)
-                        break
-                    except queue.Full:
-                        continue
-                if stop.is_set():
-                    return
-            items.put((end, None))
-        except BaseException as e:  # noqa: BLE001 - handed to the consumer, which raises it
-            items.put((end, e))
+    def kinds(self) -> dict[str, list[str]]:
+        out = {seg: ["free"] for seg in self.segments if not (self.arm and seg in ARM_SEGMENTS)}
+        for seg in ARM_SEGMENTS if self.arm else ():
+            out[seg] = (["compensated"] if "on" in self.job.modes else []) + (
+                ["uncompensated"] if "off" in self.job.modes else [])
+        return out
 
-    thread = threading.Thread(target=produce, name="armtrack-read", daemon=True)
-    thread.start()
-    try:
-        while True:
-            item, error = items.get()
-            if error is not None:
-                raise error
-            if item is end:
-                return
-            yield item
-    finally:
-        stop.set()
-        thread.join()
+    def push(self, blocks: dict[str, SegmentInput | None]) -> dict:
+        for seg, b in blocks.items():
+            if b is not None:
+                self.blocks[seg].append(b)
+        return {}
+
+    def finish(self) -> list[dict[tuple[str, str], StreamOutput]]:
+        inputs = {seg: _joined_inputs(parts) for seg, parts in self.blocks.items()}
+        job, segments = self.job, self.segments
+        tasks = {}
+        for seg in segments:
+            if not (self.arm and seg in ARM_SEGMENTS):
+                tasks[seg, "free"] = partial(fuse_segment, inputs[seg], job.free_for(seg, segments), smoother=True)
+        if self.arm and "on" in job.modes:
+            tasks["arm", "compensated"] = partial(fuse_arm, inputs["upper_arm"], inputs["forearm"], job.geometry,
+                                                  job.settings, compensated=True, smoother=True)
+        if self.arm and "off" in job.modes:
+            for seg in ARM_SEGMENTS:
+                tasks[seg, "uncompensated"] = partial(fuse_segment, inputs[seg], job.off_settings, smoother=True)
+        out: dict[tuple[str, str], StreamOutput] = {}
+        with ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:  # the kernels release the GIL
+            running = {key: pool.submit(fn) for key, fn in tasks.items()}
+            for (seg, kind), future in running.items():
+                done = future.result()
+                if seg == "arm":
+                    out["upper_arm", kind] = _stream_output(inputs["upper_arm"], done[0])
+                    out["forearm", kind] = _stream_output(inputs["forearm"], done[1])
+                else:
+                    out[seg, kind] = _stream_output(inputs[seg], done)
+        return [out]
 
 
-def read_blocks(rec, feeds: dict[str, SegmentFeed]):
-    """Per chunk read, each segment's block of inputs that every topic now covers."""
+def _joined_inputs(parts: list[SegmentInput]) -> SegmentInput:
+    """The blocks of one segment as one SegmentInput."""
+    def column(name: str):
+        values = [getattr(p, name) for p in parts]
+        if all(v is None for v in values):
+            return None
+        return np.concatenate([np.zeros((len(p.t_s), 3), bool) if v is None else v for p, v in zip(parts, values)])
+
+    return SegmentInput(np.concatenate([p.t_s for p in parts]), column("gyro"), column("acc"), column("mag"),
+                        column("acc_ok"), column("mag_ok"), column("gyro_saturated"))
+
+
+def _stream_output(x: SegmentInput, out: SegmentOutput) -> StreamOutput:
+    return StreamOutput(_rows(x), out.result, out.epsilon_raw, out.compensated)
+
+
+def read_blocks(src, feeds: dict[str, SegmentFeed]):
+    """Per step of the source ``src``, each segment's block of inputs that every topic now covers."""
     topics = [t for feed in feeds.values() for t in feed.topics.values() if t is not None]
     fields: dict[str, set[str]] = {}
     for feed in feeds.values():
         for topic, names in feed.fields().items():
             fields.setdefault(topic, set()).update(names)
-    for step in _chunk_steps(rec, topics, fields):
+    for step in src.steps(topics, fields):
         for feed in feeds.values():
             feed.push(step.pieces, step.known)
         blocks = {seg: feed.take(BLOCK_SAMPLES) for seg, feed in feeds.items()}

@@ -1,20 +1,21 @@
-"""One segment's fusion inputs, assembled from topic pieces as they are read (fuse, streamed).
+"""One segment's fusion inputs, assembled from topic pieces as they are read.
 
 :class:`SegmentFeed` takes pieces of a segment's IMU topic (calibrated, or raw corrected with
-cal.json), its field topic and its saturation topic, as :class:`~armtrack.formats.mcap.chunk_stream.ChunkStream`
-gives them, and hands on :class:`~armtrack.fusion.arm.SegmentInput` blocks of the IMU samples
-that every topic now covers. They are what ``armtrack.pipeline.fuse._segment_input`` makes of
-the whole recording, sample for sample:
+cal.json), its field topic and its saturation topic, as a source's steps give them
+(:mod:`armtrack.pipeline.engine.source`), and hands on :class:`~armtrack.fusion.arm.SegmentInput`
+blocks of the IMU samples that every topic now covers:
 
 - the field linearly interpolated at the IMU's times (a sample waits for the field sample after it);
 - one heading update per field sample, at the first IMU sample at or after it (the last field
   samples, after the last IMU sample, at that sample);
-- accelerometer samples that are NaN or flagged saturated left out of the observation.
+- accelerometer samples that are NaN or flagged saturated left out of the observation;
+- clipped rates flagged, their rail being the extreme of the whole recording.
 
-What the whole recording decides better is not guessed here: stamps out of order or repeated
-(which the whole read repairs and logs), NaN rates, too few samples, and clipped rates (whose
-rail is the extreme of the whole recording, known at its end) raise :class:`NeedsWholeRecording`,
-and the stage starts again on the whole recording, as if it had never streamed.
+From a file's index, what the whole recording decides better is not guessed: stamps out of
+order or repeated (which the whole read repairs and logs), NaN rates (whose count the error
+names), and clipped rates (whose rail is known at the recording's end) raise
+:class:`~armtrack.pipeline.engine.source.NeedsWholeRecording`, and the stage starts again on
+the whole recording, where the feed is given it all at once and decides.
 """
 
 from __future__ import annotations
@@ -22,9 +23,11 @@ from __future__ import annotations
 import numpy as np
 
 from armtrack.calibration.cal_json import apply_sensor
-from armtrack.calibration.saturation import RailTracker
+from armtrack.calibration.saturation import RailTracker, rail_axes
+from armtrack.errors import ArmtrackError
 from armtrack.formats.mcap.chunk_stream import ALL
 from armtrack.fusion.arm import SegmentInput
+from armtrack.pipeline.engine.source import NeedsWholeRecording
 
 
 def sensor_topics(names, seg: str) -> tuple[str, str, str, str | None]:
@@ -52,19 +55,20 @@ def field_corrected(topic: str, cal: dict | None) -> bool:
     return topic.endswith("/calibrated") or (cal or {}).get("magnetometer") is not None
 
 
-class NeedsWholeRecording(Exception):
-    """Streaming cannot give what the whole recording gives: read it whole."""
-
-
 class SegmentFeed:
     """One segment's topics in, SegmentInput blocks out.
 
-    imu: the IMU topic fused; raw: the raw IMU topic, where ``imu`` is calibrated (for clipping);
-    mag, saturated: the field and saturation topics, or None; cal: the segment's cal.json block
-    (raw topics) or None.
+    seg: the segment; imu: the IMU topic fused; raw: the raw IMU topic, where ``imu`` is
+    calibrated (for clipping); mag, saturated: the field and saturation topics, or None; cal: the
+    segment's cal.json block (raw topics) or None; indexed: the pieces come from a file's index
+    (else the whole recording comes in one step).
     """
 
-    def __init__(self, imu: str, raw: str | None, mag: str | None, saturated: str | None, cal: dict | None):
+    def __init__(self, seg: str, imu: str, raw: str | None, mag: str | None, saturated: str | None,
+                 cal: dict | None, *, indexed: bool = True):
+        self.seg = seg
+        self.indexed = indexed
+        self.gyro_sat: np.ndarray | None = None  # the whole recording's clipped axes (not indexed)
         self.topics = {"imu": imu, "raw": raw, "mag": mag, "saturated": saturated}
         self.cal = cal or {}
         self.known = {kind: (ALL if topic is None else -1) for kind, topic in self.topics.items()}
@@ -106,6 +110,10 @@ class SegmentFeed:
         raw = pieces.get(self.topics["raw"]) if self.topics["raw"] else None
         if raw is not None and len(raw):
             self.rails.push(raw["angular_velocity"])
+        if not self.indexed:  # the whole recording: its rails are known now
+            clipping = raw if self.topics["raw"] else imu
+            if clipping is not None and imu is not None and len(clipping) == len(imu):
+                self.gyro_sat = rail_axes(clipping["angular_velocity"])
         mag = pieces.get(self.topics["mag"]) if self.topics["mag"] else None
         if mag is not None and len(mag):
             self._mag(mag)
@@ -118,25 +126,32 @@ class SegmentFeed:
 
     def _imu(self, piece) -> None:
         t = piece.t
-        if not np.array_equal(t, piece.log_time):
+        if self.indexed and not np.array_equal(t, piece.log_time):
             raise NeedsWholeRecording("header stamps differ from log times")
         steps = np.diff(t if self.last_t is None else np.r_[self.last_t, t])
         if (steps <= 0).any():
-            raise NeedsWholeRecording("stamps out of order")
+            if self.indexed:
+                raise NeedsWholeRecording("stamps out of order")
+            raise ArmtrackError(
+                f"/{self.seg}/imu: {(steps < 0).sum()} stamps go back in time and {(steps == 0).sum()} repeat; "
+                f"fix the recording's clock (armtrack info shows where) before fusing")
         self.last_t = int(t[-1])
         gyro = piece["angular_velocity"]
         if not self.topics["raw"]:
             self.rails.push(gyro)
         gyro = apply_sensor(gyro, self.cal.get("gyroscope"), "gyroscope")
         if not np.isfinite(gyro).all():
-            raise NeedsWholeRecording("NaN rates")
+            if self.indexed:
+                raise NeedsWholeRecording("NaN rates")  # the error counts them over the whole recording
+            raise ArmtrackError(f"/{self.seg}/imu: {int((~np.isfinite(gyro).all(axis=1)).sum())} gyro samples are "
+                                f"NaN; the strapdown integration needs every rate sample")
         acc = apply_sensor(piece["linear_acceleration"], self.cal.get("accelerometer"), "accelerometer")
         self.imu_parts.append((t, gyro, acc))
         self.pending += len(t)
 
     def _mag(self, piece) -> None:
         tm, values = field_samples(self.topics["mag"], piece.t, piece["magnetic_field"], self.cal)
-        if len(tm) and self.last_tm is not None and tm[0] <= self.last_tm:
+        if self.indexed and len(tm) and self.last_tm is not None and tm[0] <= self.last_tm:
             raise NeedsWholeRecording("field stamps out of order")
         if len(tm):
             self.last_tm = int(tm[-1])
@@ -181,7 +196,9 @@ class SegmentFeed:
         if self.topics["mag"]:
             tm, field = _joined(self.field_parts)
             if not len(tm):
-                raise NeedsWholeRecording("no finite field sample")
+                if self.indexed:
+                    raise NeedsWholeRecording("no finite field sample")
+                raise ArmtrackError(f"/{self.seg}: the field has no finite sample; fuse with --magnetometer ignore")
             mag = np.stack([np.interp(t, tm, field[:, i]) for i in range(3)], axis=1)
             after = tm > self.marked_until if self.marked_until is not None else np.ones(len(tm), bool)
             marks = tm[after if last else after & (tm <= t[-1])]
@@ -190,14 +207,17 @@ class SegmentFeed:
             self.marked_until = int(t[-1])
             j = max(0, int(np.searchsorted(tm, t[-1], side="right")) - 1)
             self.field_parts = [(tm[j:], field[j:])]
+        sat = None if self.gyro_sat is None else self.gyro_sat[self.samples:self.samples + k]
         self.samples += k
-        return SegmentInput(t / 1e9, gyro, acc, mag, acc_ok, mag_ok, None)
+        return SegmentInput(t / 1e9, gyro, acc, mag, acc_ok, mag_ok, sat)
 
     def finish(self) -> SegmentInput | None:
         """What is left once every topic has ended."""
         if self.samples + self.pending < 2:
-            raise NeedsWholeRecording("too few samples")
-        if self.rails.clipped():  # the whole recording's rail flags the rates it fused
+            if self.indexed:
+                raise NeedsWholeRecording("too few samples")
+            raise ArmtrackError(f"/{self.seg}/imu has {self.samples + self.pending} samples; fusion needs at least 2")
+        if self.indexed and self.rails.clipped():  # the whole recording's rail flags the rates it fused
             raise NeedsWholeRecording("clipped rates")
         return self.take() if self.pending else None
 

@@ -8,36 +8,36 @@ Both arm segments with a known geometry are lever-arm compensated; both without 
 sensors on an arm, no arm.json) each with :meth:`FusionSettings.free_arm`; any other IMU (a
 single hand-held one, as in BROAD, whatever its segment's name) with
 :meth:`FusionSettings.free_imu`.
+
+One path for every recording: the sensor topics come a block at a time from the source
+(:mod:`armtrack.pipeline.engine.source`: an indexed file's chunks, or the recording read whole
+where the index cannot serve), the filters run on them (:mod:`armtrack.pipeline.fuse.bank`),
+and their output is written as it comes, beside the input's chunks copied through.
 """
 
 from __future__ import annotations
 
 import json
-import os
-from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field, replace
-from functools import partial
+from dataclasses import replace
 
 import numpy as np
 
 from armtrack.arm import ArmGeometry
-from armtrack.fusion.arm import SegmentInput, SegmentOutput, fuse_arm, fuse_segment, interpolate_rows
-from armtrack.fusion.arm_stream import shares_heading
-from armtrack.calibration.cal_json import apply_sensor, load_calibration
-from armtrack.calibration.field_check import evenly_spread
+from armtrack.calibration.cal_json import load_calibration
 from armtrack.errors import ArmtrackError
-from armtrack.fusion.settings import FusionSettings
-from armtrack.calibration.saturation import rail_axes
 from armtrack.formats.io_faults import io_fault
-from armtrack.formats.mcap.provenance import PROVENANCE, provenance
 from armtrack.formats.mcap.log_records import log_record
-from armtrack.pipeline import fuse_magnetometer as magnetometer
-from armtrack.pipeline.fuse_feed import NeedsWholeRecording, field_corrected, field_samples, sensor_topics
-from armtrack.pipeline.fuse_magnetometer import MAGNETOMETER, FieldDecision
-from armtrack.pipeline.fuse_stream import (FLUSH_MESSAGES, FilterBank, FuseJob, read_ahead, read_blocks, read_fields,
-                                           read_structure, segment_topics)
-from armtrack.pipeline.stage_io import LOG_TOPIC, read_stage_input, stage_writer
+from armtrack.formats.mcap.provenance import PROVENANCE, provenance
+from armtrack.fusion.arm_stream import shares_heading
+from armtrack.fusion.settings import FusionSettings
+from armtrack.pipeline.engine.read_ahead import read_ahead
+from armtrack.pipeline.engine.source import NeedsWholeRecording, run_streamed
+from armtrack.pipeline.fuse import magnetometer
+from armtrack.pipeline.fuse.bank import (FLUSH_MESSAGES, FilterBank, FuseJob, SmoothingBank, read_blocks, read_fields,
+                                         segment_feed)
+from armtrack.pipeline.fuse.magnetometer import MAGNETOMETER, FieldDecision
+from armtrack.pipeline.fuse.report import FuseReport
+from armtrack.pipeline.stage_io import LOG_TOPIC, stage_writer
 
 COMPENSATION = ("on", "off", "both")
 CALIBRATION_ATTACHMENT = "calibration.json"
@@ -62,92 +62,6 @@ def recorded_gyro_sampling(rec) -> str:
     return "average"
 
 
-@dataclass
-class FuseReport:
-    """Per segment: samples, mode, peak |epsilon| (g), and ``magnetometer``: whether its field was
-    used and why (absent for a segment without one); warnings: one line each (the magnetometer's)."""
-
-    segments: dict[str, dict] = field(default_factory=dict)
-    warnings: list[str] = field(default_factory=list)
-
-    def to_text(self) -> str:
-        lines = []
-        for seg, d in self.segments.items():
-            lines.append(
-                f"{seg}: {d['samples']} samples, {d['mode']}; peak |epsilon| raw {d['eps_raw_peak_g']:.3f} g"
-                + (f", compensated {d['eps_comp_peak_g']:.3f} g" if d.get("eps_comp_peak_g") is not None else "")
-                + (f"; magnetometer {d['magnetometer']}" if d.get("magnetometer") else "")
-            )
-        unused = [seg for seg, d in self.segments.items() if d.get("magnetometer_used") is False]
-        if unused:
-            lines.append(f"fused without the magnetometer: {len(unused)} of {len(self.segments)} segments "
-                         f"({', '.join(unused)})")
-        lines += [f"Warning: {w}" for w in self.warnings]
-        return "\n".join(lines)
-
-    def add_decisions(self, decisions: dict[str, FieldDecision]) -> None:
-        for seg, d in decisions.items():
-            self.segments[seg]["magnetometer_used"] = d.used
-            self.segments[seg]["magnetometer"] = f"{'used' if d.used else 'not used'} ({d.reason})"
-            line = d.warning()
-            if line:
-                self.warnings.append(line)
-
-
-def _field(rec, seg: str, cal: dict | None) -> tuple[tuple | None, tuple | None, bool]:
-    """A segment's field samples as the filter takes them (stamps, values; None without at least 2
-    of them), those its judgement takes (as :func:`armtrack.pipeline.fuse_stream.read_fields`
-    picks them), and whether they were corrected."""
-    imu_name, _, mag_name, _ = sensor_topics(rec.topics, seg)
-    seg_cal = None if imu_name != f"/{seg}/imu" or cal is None else cal.get("segments", {}).get(seg)
-    if mag_name not in rec.topics or len(rec.topic(mag_name)) < 2:
-        return None, None, False
-    m = rec.topic(mag_name)
-    picks = evenly_spread(len(m))
-    return (field_samples(mag_name, m.t, m["magnetic_field"], seg_cal),
-            field_samples(mag_name, m.t[picks], m["magnetic_field"][picks], seg_cal),
-            field_corrected(mag_name, seg_cal))
-
-
-def _segment_input(rec, seg: str, cal: dict | None, field: tuple | None) -> SegmentInput:
-    """One segment's inputs; ``field``: its field samples (stamps, values), or None to fuse 6-axis."""
-    imu_name, raw_name, _, sat_topic = sensor_topics(rec.topics, seg)
-    calibrated = imu_name != f"/{seg}/imu"
-    imu = rec.topic(imu_name)
-    t_ns = imu.t
-    if len(t_ns) < 2:
-        raise ArmtrackError(f"/{seg}/imu has {len(t_ns)} samples; fusion needs at least 2")
-    steps = np.diff(t_ns)
-    if (steps <= 0).any():
-        raise ArmtrackError(
-            f"/{seg}/imu: {(steps < 0).sum()} stamps go back in time and {(steps == 0).sum()} repeat; "
-            f"fix the recording's clock (armtrack info shows where) before fusing"
-        )
-    seg_cal = None if calibrated or cal is None else cal.get("segments", {}).get(seg)
-    gyro = apply_sensor(imu["angular_velocity"], (seg_cal or {}).get("gyroscope"), "gyroscope")
-    acc = apply_sensor(imu["linear_acceleration"], (seg_cal or {}).get("accelerometer"), "accelerometer")
-    if not np.isfinite(gyro).all():
-        raise ArmtrackError(f"/{seg}/imu: {int((~np.isfinite(gyro).all(axis=1)).sum())} gyro samples are NaN; "
-                            f"the strapdown integration needs every rate sample")
-    acc_ok = np.isfinite(acc).all(axis=1)
-    acc = np.where(acc_ok[:, None], acc, 0.0)
-    if sat_topic is not None:
-        sat = rec.topic(sat_topic)
-        acc_ok &= ~np.isin(t_ns, sat.t[sat["data"]])
-    mag = mag_ok = None
-    if field is not None:
-        tm, values = field
-        mag = interpolate_rows(t_ns, tm, values)
-        # one heading update per magnetometer sample: at the IMU sample nearest to it
-        nearest = np.clip(np.searchsorted(t_ns, tm), 0, len(t_ns) - 1)
-        mag_ok = np.zeros(len(t_ns), bool)
-        mag_ok[nearest] = True
-    # clipped rates, found on the raw samples (calibration mixes the axes)
-    raw = rec.topic(raw_name)
-    gyro_sat = rail_axes(raw["angular_velocity"]) if len(raw.t) == len(t_ns) else None
-    return SegmentInput(t_ns / 1e9, gyro, acc, mag, acc_ok, mag_ok, gyro_sat)
-
-
 def fusion_columns(t_ns: np.ndarray, main, comp) -> dict[str, np.ndarray]:
     """The columns of ``/<segment>/fusion`` (armtrack_msgs/msg/Fusion, float32 diagnostics), from
     the main fusion and the compensated one (or None); a SegmentOutput or a StreamOutput each."""
@@ -165,14 +79,12 @@ def fusion_columns(t_ns: np.ndarray, main, comp) -> dict[str, np.ndarray]:
 def fuse_file(source, output, *, compensation: str = "both", cal_file: str | None = None,
               arm_file: str | None = None, smoother: bool = False, filter_kind: str = "armtrack",
               gyro_sampling: str = "auto", magnetometer: str = "auto", segment_map=(), arguments: dict | None = None,
-              progress=None, stream: bool = True) -> FuseReport:
+              progress=None) -> FuseReport:
     """Fuse ``source`` into ``output``; ``progress(step)`` is called as the work goes on.
 
     magnetometer: ``auto`` (each segment's field used where it looks calibrated,
-        :mod:`armtrack.pipeline.fuse_magnetometer`), ``use`` or ``ignore``.
+        :mod:`armtrack.pipeline.fuse.magnetometer`), ``use`` or ``ignore``.
     segment_map: ``--segment`` values (``NAME=IMU_TOPIC,MAG_TOPIC``), :mod:`armtrack.pipeline.segments`.
-    stream: fuse an indexed MCAP file a few chunks at a time (:mod:`armtrack.pipeline.fuse_stream`);
-        False, or where that does not apply: from the whole recording. Both give the same messages.
     """
     progress = progress or (lambda step: None)
     progress("reading")
@@ -189,16 +101,12 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
     options = {"compensation": compensation, "cal": cal_file, "smoother": smoother, "filter": filter_kind,
                "gyro_sampling": gyro_sampling, "magnetometer": magnetometer, "arm": arm_file,
                "segment": list(segment_map), **(arguments or {})}
-    if stream:
-        try:
-            rec, hashing = read_structure(source, segment_map, smoother)
-            job = _job(rec, compensation, arm_file, filter_kind, gyro_sampling)
-            return _fuse_streamed(rec, hashing, source, output, job, cal, cal_text, options, progress)
-        except NeedsWholeRecording:
-            pass  # nothing was written: the output appears only when complete
-    rec = read_stage_input(source, _sensor_topic, segment_map)
-    job = _job(rec, compensation, arm_file, filter_kind, gyro_sampling)
-    return _fuse_whole(rec, source, output, job, cal, cal_text, options, smoother, progress)
+
+    def stage(src) -> FuseReport:
+        job = _job(src.rec, compensation, arm_file, filter_kind, gyro_sampling)
+        return _fuse(src, source, output, job, cal, cal_text, options, smoother, progress)
+
+    return run_streamed(stage, source, _sensor_topic, segment_map)
 
 
 def _job(rec, compensation: str, arm_file: str | None, filter_kind: str, gyro_sampling: str) -> FuseJob:
@@ -237,12 +145,13 @@ def _provenance(rec, job: FuseJob, options: dict, sha256: str) -> dict[str, str]
     return provenance("fuse", options, {rec.source: sha256})
 
 
-def _fuse_streamed(rec, hashing, source, output, job: FuseJob, cal, cal_text, options, progress) -> FuseReport:
+def _fuse(src, source, output, job: FuseJob, cal, cal_text, options, smoother: bool, progress) -> FuseReport:
+    rec = src.rec
     segments = sorted(rec.segments)
-    feeds = {seg: segment_topics(rec, seg, cal)[0] for seg in segments}
+    feeds = {seg: segment_feed(src, seg, cal) for seg in segments}
     mode = options["magnetometer"]
     # auto: a first pass over the field topics alone, for the judgement of each segment's field
-    fields = read_fields(rec, feeds) if mode == "auto" else {seg: (None, None) for seg, feed in feeds.items()
+    fields = read_fields(src, feeds) if mode == "auto" else {seg: (None, None) for seg, feed in feeds.items()
                                                               if feed.topics["mag"]}
     decisions = _decisions(fields, mode, {seg: feed.corrected for seg, feed in feeds.items()})
     for seg, d in decisions.items():
@@ -250,12 +159,15 @@ def _fuse_streamed(rec, hashing, source, output, job: FuseJob, cal, cal_text, op
             feeds[seg].leave_out_field()
     has_mag = {seg: feed.topics["mag"] is not None for seg, feed in feeds.items()}
     probes = {seg: d.probe for seg, d in decisions.items() if d.probe is not None}
-    bank = FilterBank(segments, has_mag, job)
+    bank = (SmoothingBank if smoother else FilterBank)(segments, has_mag, job)
     kinds = bank.kinds()
     names = _topic_names({seg: kinds[seg] for seg in segments})
     written = {t for _, topics in names.values() for t in topics.values()} | {f"/{seg}/fusion" for seg in names}
-    if written & set(rec.channels):
+    if src.indexed and written & set(rec.channels):  # the copy then goes message by message
         raise NeedsWholeRecording("the input's own topics rewritten")
+    # the device's own fusion, read from its Imu messages, beside armtrack's for evaluate and report
+    device = sorted({f"/{seg}/orientation/device" for seg in segments} & src.derived())
+    written |= set(device)
     progress(f"fusing {', '.join(segments)}")
     peaks = {seg: [-np.inf, -np.inf] for seg in names}
     counts = dict.fromkeys(names, 0)
@@ -289,7 +201,7 @@ def _fuse_streamed(rec, hashing, source, output, job: FuseJob, cal, cal_text, op
                       skip_attachments={CALIBRATION_ATTACHMENT} if cal_text else ()) as w:
         w.flush()  # the input's chunks start copying now, beside the reading and filtering
         held = 0
-        for blocks in read_ahead(read_blocks(rec, feeds)):
+        for blocks in read_ahead(read_blocks(src, feeds)):
             held += write(w, bank.push(blocks))
             if held >= FLUSH_MESSAGES:
                 w.flush()
@@ -297,10 +209,13 @@ def _fuse_streamed(rec, hashing, source, output, job: FuseJob, cal, cal_text, op
         progress("writing")
         for outputs in bank.finish():
             write(w, outputs)
-        if cal_text:
+        for topic in device:
+            d = rec.topic(topic)
+            w.write_topic(topic, d.type_name, {"t": d.t, "quaternion": d["quaternion"]}, frame_id="world")
+        if cal_text:  # the calibration the raw topics were corrected with travels with them
             w.add_attachment(CALIBRATION_ATTACHMENT, cal_text.encode())
         _tell(w, decisions, fields)
-        w.add_metadata(PROVENANCE, _provenance(rec, job, options, hashing.result()))
+        w.add_metadata(PROVENANCE, _provenance(rec, job, options, src.sha256()))
     report = FuseReport()
     for seg, (main_key, _) in names.items():
         raw, comp = (p if np.isfinite(p) else np.nan for p in peaks[seg])
@@ -308,74 +223,6 @@ def _fuse_streamed(rec, hashing, source, output, job: FuseJob, cal, cal_text, op
                                 "eps_raw_peak_g": raw / g,
                                 "eps_comp_peak_g": comp / g if main_key == "compensated" else None}
     _forearm_alone(report, job, has_mag)
-    report.add_decisions(decisions)
-    return report
-
-
-def _fuse_whole(rec, source, output, job: FuseJob, cal, cal_text, options, smoother: bool, progress) -> FuseReport:
-    segments = sorted(rec.segments)
-    geometry, settings = job.geometry, job.settings
-    found = {seg: _field(rec, seg, cal) for seg in segments}
-    fields = {seg: picked for seg, (_, picked, _) in found.items() if picked is not None}
-    decisions = _decisions(fields, options["magnetometer"], {seg: f[2] for seg, f in found.items()})
-    inputs = {seg: _segment_input(rec, seg, cal, found[seg][0] if seg in decisions and decisions[seg].used else None)
-              for seg in segments}
-    progress(f"fusing {', '.join(segments)}")
-    arm = geometry is not None and {"upper_arm", "forearm"} <= set(segments)
-    results: dict[str, dict[str, SegmentOutput]] = {seg: {} for seg in segments}
-    # Independent fusions run on both cores (the kernel releases the GIL): each free IMU, the
-    # compensated arm (upper arm, then forearm), and each uncompensated segment.
-    jobs: dict[tuple[str, str], Callable[[], SegmentOutput]] = {}
-    for seg in segments:
-        if not (arm and seg in ("upper_arm", "forearm")):
-            jobs[seg, "free"] = partial(fuse_segment, inputs[seg], job.free_for(seg, segments), smoother=smoother)
-    if arm and "on" in job.modes:
-        jobs["arm", "compensated"] = partial(fuse_arm, inputs["upper_arm"], inputs["forearm"], geometry, settings,
-                                             compensated=True, smoother=smoother)
-    if arm and "off" in job.modes:
-        for seg in ("upper_arm", "forearm"):
-            jobs[seg, "uncompensated"] = partial(fuse_segment, inputs[seg], job.off_settings, smoother=smoother)
-    with ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:
-        running = {key: pool.submit(fn) for key, fn in jobs.items()}
-        for (seg, key), future in running.items():
-            if seg == "arm":
-                results["upper_arm"][key], results["forearm"][key] = future.result()
-            else:
-                results[seg][key] = future.result()
-    report = FuseReport()
-    names = _topic_names({seg: list(outs) for seg, outs in results.items()})
-    written = {t for _, topics in names.values() for t in topics.values()} | {f"/{seg}/fusion" for seg in results}
-    # the device's own fusion, read from its Imu messages, beside armtrack's for evaluate and report
-    device = {f"/{seg}/orientation/device" for seg in segments} & set(rec.topics) - set(rec.channels)
-    written |= device
-    progress("writing")
-    with stage_writer(output, source, rec, written,
-                      skip_attachments={CALIBRATION_ATTACHMENT} if cal_text else ()) as w:
-        for seg, outs in results.items():
-            t_ns = np.rint(inputs[seg].t_s * 1e9).astype(np.int64)
-            main_key, topics = names[seg]
-            for key, out in outs.items():
-                w.write_topic(topics[key], "geometry_msgs/msg/QuaternionStamped",
-                              {"t": t_ns, "quaternion": out.result.q}, frame_id="world")
-            main = outs[main_key]
-            if seg in decisions and decisions[seg].probe is not None:
-                decisions[seg].probe.push(t_ns, main.result.q)
-            comp = outs.get("compensated")
-            w.write_topic(f"/{seg}/fusion", "armtrack_msgs/msg/Fusion", fusion_columns(t_ns, main, comp), frame_id=seg)
-            report.segments[seg] = {
-                "samples": len(t_ns),
-                "mode": _mode(main_key, job.arm_free(seg, segments)),
-                "eps_raw_peak_g": float(np.nanmax(np.abs(main.epsilon_raw)) / settings.gravity),
-                "eps_comp_peak_g": float(np.nanmax(np.abs(comp.result.epsilon)) / settings.gravity) if comp else None,
-            }
-        for topic in sorted(device):
-            d = rec.topic(topic)
-            w.write_topic(topic, d.type_name, {"t": d.t, "quaternion": d["quaternion"]}, frame_id="world")
-        if cal_text:  # the calibration the raw topics were corrected with travels with them
-            w.add_attachment(CALIBRATION_ATTACHMENT, cal_text.encode())
-        _tell(w, decisions, fields)
-        w.add_metadata(PROVENANCE, _provenance(rec, job, options, rec.sha256))
-    _forearm_alone(report, job, {seg: x.mag is not None for seg, x in inputs.items()})
     report.add_decisions(decisions)
     return report
 

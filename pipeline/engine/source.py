@@ -1,0 +1,155 @@
+"""A recording opened for a stage that streams: its structure now, its topics a step at a time.
+
+A stage asks :func:`run_streamed` to run it on a :class:`Source`. The source is, where it can be,
+an indexed MCAP file in armtrack's own layout (what ``simulate``, ``capture``, ``import``,
+``calibrate`` and every later stage write): nothing decoded up front, the topics read chunk by
+chunk in time order (:class:`~armtrack.formats.mcap.chunk_stream.ChunkStream`), so the stage holds
+a few chunks, never the recording. Where the file's index cannot serve (stdin, a ROS 2 bag, a
+file without a summary, segments under other names, stamps that reading must repair), the
+stage raises :class:`NeedsWholeRecording` before it has written anything, and runs again on the
+recording read whole (:class:`WholeSource`), whose topics come as one step. The stage's own code
+is the same for both: only where its steps come from differs.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator
+
+import numpy as np
+
+from armtrack.formats.errors import FormatError
+from armtrack.formats.mcap.chunk_stream import ALL, ChunkStream, NotIndexedError, Step
+from armtrack.formats.mcap.reader import Recording, _defs_for, read_mcap
+from armtrack.formats.mcap.reader import _hash_in_background as hash_in_background
+from armtrack.formats.mcap.summary import ChunkRange
+from armtrack.formats.mcap.topic_data import TopicData
+from armtrack.formats.sources import is_bag_path
+from armtrack.pipeline.segments import own_layout, resolve_segments
+from armtrack.pipeline.stage_io import is_stdin, read_stage_input
+
+
+class NeedsWholeRecording(Exception):
+    """Streaming from the file's index cannot give what the whole recording gives: read it whole."""
+
+
+class IndexedSource:
+    """An indexed MCAP file: ``rec`` holds its channels, counts, metadata, attachments, chunk
+    ranges and segments, no message; :meth:`steps` reads the topics asked for."""
+
+    indexed = True
+
+    def __init__(self, rec: Recording, hashing):
+        self.rec = rec
+        self._hashing = hashing
+
+    def sha256(self) -> str:
+        return self._hashing.result()
+
+    def names(self):
+        """The topics the stage may read."""
+        return self.rec.channels
+
+    def count(self, topic: str) -> int:
+        return self.rec.message_counts.get(topic, 0)
+
+    def derived(self) -> set[str]:
+        """Topics that reading made (a bag's device orientations): none here."""
+        return set()
+
+    def steps(self, topics, fields: dict[str, set[str]] | None = None,
+              pick: dict[str, np.ndarray] | None = None) -> Iterator[Step]:
+        """The Steps of ``topics`` (only their columns ``fields``; only the messages at ``pick``'s
+        places, where given), chunk by chunk in time order."""
+        path = self.rec.kept_chunks[0].path
+        try:
+            f = open(path, "rb")
+        except OSError as e:
+            raise FormatError(f"cannot read {path}: {e.strerror}") from None
+        with f:
+            stream = ChunkStream(f, self.rec.source, self.rec.kept_chunks, self.rec.channels, list(topics), _defs_for,
+                                 fields, pick)
+            try:
+                yield from stream.steps()
+            except NotIndexedError as e:
+                raise NeedsWholeRecording(str(e)) from None
+
+
+class WholeSource:
+    """A recording read whole (stdin, a bag, a file that needs repair): its topics in ``rec``,
+    mapped to armtrack's names, given as one step."""
+
+    indexed = False
+
+    def __init__(self, rec: Recording):
+        self.rec = rec
+
+    def sha256(self) -> str:
+        return self.rec.sha256
+
+    def names(self):
+        return self.rec.topics
+
+    def count(self, topic: str) -> int:
+        return len(self.rec.topics[topic]) if topic in self.rec.topics else 0
+
+    def derived(self) -> set[str]:
+        return set(self.rec.topics) - set(self.rec.channels)
+
+    def steps(self, topics, fields: dict[str, set[str]] | None = None,
+              pick: dict[str, np.ndarray] | None = None) -> Iterator[Step]:
+        topics = list(topics)
+        pieces = {t: _picked(self.rec.topics[t], (pick or {}).get(t)) for t in topics if t in self.rec.topics}
+        yield Step(pieces, dict.fromkeys(topics, ALL))
+
+
+def _picked(data: TopicData, places) -> TopicData:
+    if places is None:
+        return data
+    places = np.asarray(places, np.int64)
+    strings = {k: (v[places] if isinstance(v, np.ndarray) else v) for k, v in data.strings.items()}
+    return TopicData(data.topic, data.type_name, data.log_time[places], {k: v[places] for k, v in data.columns.items()},
+                     strings)
+
+
+def open_indexed(source, segment_map=(), *, required: bool = True) -> IndexedSource:
+    """``source`` as an indexed file in armtrack's own layout, its SHA-256 taken on another core
+    meanwhile; NeedsWholeRecording where it is not one."""
+    if segment_map or is_stdin(source) or is_bag_path(source):
+        raise NeedsWholeRecording("not a plain indexed MCAP file")
+    hashing = hash_in_background(os.fspath(source))  # on another core while the structure is read
+    try:
+        rec = read_mcap(source, (), keep_chunks=True)
+    except (FormatError, OSError):  # the whole read names it, or reads it another way
+        raise NeedsWholeRecording("not readable by chunks") from None
+    if rec.loose_messages or not rec.kept_chunks or not all(isinstance(c, ChunkRange) for c in rec.kept_chunks):
+        raise NeedsWholeRecording("no chunk index")
+    try:
+        mapping = resolve_segments(rec, {}, required=required)
+    except Exception:  # noqa: BLE001 - the whole read gives the error, or maps from the data
+        raise NeedsWholeRecording("segments mapped from the data") from None
+    if mapping and not own_layout(mapping):
+        raise NeedsWholeRecording("segments under other names")
+    rec.segments = mapping
+    return IndexedSource(rec, hashing)
+
+
+def open_whole(source, topics, segment_map=(), *, required: bool = True) -> WholeSource:
+    """``source`` read whole: ``topics`` (callable or list) and every segment's sensors decoded,
+    its chunks kept for the copy, its bytes hashed."""
+    return WholeSource(read_stage_input(source, topics, segment_map, required=required))
+
+
+def run_streamed(stage: Callable, source, topics, segment_map=(), *, required: bool = True):
+    """``stage(src)`` on ``source``'s index, or on the whole recording where the index cannot serve
+    (the stage raised :class:`NeedsWholeRecording` before writing anything)."""
+    try:
+        indexed = open_indexed(source, segment_map, required=required)
+    except NeedsWholeRecording:
+        indexed = None
+    if indexed is not None:
+        try:
+            return stage(indexed)
+        except NeedsWholeRecording:
+            pass  # nothing was written: an output appears only when complete
+    return stage(open_whole(source, topics, segment_map, required=required))
