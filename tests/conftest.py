@@ -58,6 +58,17 @@ class NonSeekable(io.RawIOBase):
         return len(chunk)
 
 
+def rechunk(src, dst, chunk_size=16 * 1024):
+    """The same recording in small chunks (so that a short file streams in many steps)."""
+    from armtrack.formats.mcap.reader import read_mcap
+
+    rec = read_mcap(src, (), raw=True)
+    with open(dst, "wb") as f:
+        w = McapWriter(f, WriterSettings(chunk_size=chunk_size))
+        w.copy_recording(rec)
+        w.finish()
+
+
 def simulate_to(folder, *args: str):
     """``armtrack simulate ARGS -q -o folder/sim.mcap``, and its truth calibration as folder/cal.json:
     (the recording's path, the calibration's)."""

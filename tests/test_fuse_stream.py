@@ -21,16 +21,7 @@ from armtrack.pipeline.engine import source as source_module
 from armtrack.pipeline.engine.source import NeedsWholeRecording, open_indexed
 from armtrack.pipeline.fuse import bank, fuse_file
 from armtrack.pipeline.fuse import run as fuse_run
-from conftest import SAMPLE, simulate_to
-
-
-def _rechunk(src, dst, chunk_size=16 * 1024):
-    """The same recording in small chunks (so that a short file streams in many steps)."""
-    rec = read_mcap(src, (), raw=True)
-    with open(dst, "wb") as f:
-        w = McapWriter(f, WriterSettings(chunk_size=chunk_size))
-        w.copy_recording(rec)
-        w.finish()
+from conftest import SAMPLE, rechunk, simulate_to
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +29,7 @@ def arm(tmp_path_factory):
     d = tmp_path_factory.mktemp("stream")
     sim, cal = simulate_to(d, "--motion", "fast", "--duration", "30", "--seed", "2", "--profile", "modern")
     small = d / "small.mcap"
-    _rechunk(sim, small)
+    rechunk(sim, small)
     return d, small, cal
 
 
@@ -116,14 +107,14 @@ def test_streamed_calibrated_topics(arm, tmp_path, small_blocks, monkeypatch):
     r = CliRunner().invoke(cli, ["calibrate", "apply", str(small), "--cal", str(cal), "-o", str(calibrated), "-q"])
     assert r.exit_code == 0, r.output
     rechunked = tmp_path / "c.mcap"
-    _rechunk(calibrated, rechunked)
+    rechunk(calibrated, rechunked)
     assert_streams_as_whole(rechunked, tmp_path, small_blocks, monkeypatch, compensation="both")
 
 
 def test_streamed_free_imu_on_real_data(tmp_path, small_blocks, monkeypatch):
     """BROAD's hand-held IMU (no arm geometry): fused on its own, streamed as whole."""
     rechunked = tmp_path / "broad.mcap"
-    _rechunk(SAMPLE, rechunked)
+    rechunk(SAMPLE, rechunked)
     assert_streams_as_whole(rechunked, tmp_path, small_blocks, monkeypatch, compensation="off")
 
 
@@ -133,7 +124,7 @@ def test_streamed_equals_whole_with_an_uncalibrated_magnetometer(tmp_path, small
     it out and tells, as the whole read does (the heading errors from the fused attitude too)."""
     sim, _ = simulate_to(tmp_path, "--motion", "session", "--duration", "40", "--seed", "3", "--profile", "paper")
     small = tmp_path / "small.mcap"
-    _rechunk(sim, small)
+    rechunk(sim, small)
     report = assert_streams_as_whole(small, tmp_path, small_blocks, monkeypatch, compensation="both",
                                      magnetometer=magnetometer)
     assert ("looks uncalibrated" in report.to_text()) == (magnetometer == "auto")

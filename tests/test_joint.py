@@ -58,14 +58,11 @@ def _truth_geometry(path) -> ArmGeometry:
 
 
 def _inputs(path):
-    from armtrack.pipeline.fuse import recorded_gyro_sampling
-    from armtrack.pipeline.joint import joint_inputs
-    from armtrack.quaternion import quaternion_interpolate
+    """The recording, and its joint inputs as one block (with whether each fusion took a field's
+    heading, and whether the gyros average)."""
+    from armtrack.pipeline.kinematics.joint import read_joint
 
-    rec = read_mcap(path, None)
-    up, fore = rec.topic("/upper_arm/orientation"), rec.topic("/forearm/orientation")
-    q2 = quaternion_interpolate(up.t, fore.t, fore["quaternion"])
-    return rec, joint_inputs(rec, up.t, up["quaternion"], q2, recorded_gyro_sampling(rec) == "average")
+    return read_mcap(path, None), *read_joint(str(path))
 
 
 @pytest.mark.parametrize("name, kind, limit_deg", [("hinge6", "hinge", 1.5), ("elbow6", "elbow", 3.0)])
@@ -73,7 +70,7 @@ def test_axes_found_from_the_motion_with_random_mounts(chains, name, kind, limit
     from armtrack.kinematics.joint_axes import estimate_joint_axes
 
     _, _, d = chains
-    _, x = _inputs(d / f"{name}_fused.mcap")
+    _, x, _, _ = _inputs(d / f"{name}_fused.mcap")
     axes = estimate_joint_axes(x.t_s, x.q1, x.q2, x.w1, x.w2)
     g = _truth_geometry(d / f"{name}.mcap")
     m_u, m_f = matrix_from_quaternion(np.asarray(g.upper_mount)), matrix_from_quaternion(np.asarray(g.forearm_mount))
@@ -123,7 +120,7 @@ def test_a_trusted_field_steers_only_where_both_sensors_agree(chains):
     """Where one sensor's field is disturbed the joint filter does not take the magnetometers,
     and with them the joint is no worse than without."""
     runner, cli, d = chains
-    rec, x = _inputs(d / "elbow9_cal_fused.mcap")
+    rec, x, gyro_heading, average = _inputs(d / "elbow9_cal_fused.mcap")
     assert x.field_ok is not None and x.field_ok.mean() > 0.5  # calibrated and mostly undisturbed: trusted
     disturbed = np.zeros(len(x.t_s), bool)
     for seg in ("upper_arm", "forearm"):
@@ -137,8 +134,9 @@ def test_a_trusted_field_steers_only_where_both_sensors_agree(chains):
     # takes out most of those (measured: used at 4 % of the disturbed samples, 93 % of the others)
     assert x.field_ok[disturbed].mean() < 0.5 * x.field_ok[~disturbed].mean()
     from armtrack.kinematics.joint_kernel import FLAG_MAG
-    from armtrack.pipeline.joint import track_joint
-    used = (track_joint(x, ArmGeometry(), fit=True).relative.flags & FLAG_MAG) > 0
+    from armtrack.pipeline.kinematics.joint import track_joint
+    tracked = track_joint(x, ArmGeometry(), fit=True, average_samples=average, gyro_heading=gyro_heading)
+    used = (tracked.relative.flags & FLAG_MAG) > 0
     assert used[disturbed].mean() < 0.25 * used[~disturbed].mean()
     figures = {}
     for name in ("elbow9_cal", "elbow9_cal_nomag"):
@@ -258,7 +256,7 @@ def _reference_forward_and_rts(t, w1, w2, u1, u2, j1, j2, c, q0, P0):
 
 
 def test_the_kernels_match_a_numpy_reference():
-    from armtrack.kinematics.joint_kernel import joint_forward, smooth_blocks
+    from armtrack.kinematics.joint_kernel import joint_forward, smooth_range
 
     rng = np.random.default_rng(7)
     n = 400
@@ -282,14 +280,29 @@ def test_the_kernels_match_a_numpy_reference():
     ref_f, ref_s = _reference_forward_and_rts(t, w1, w2, u1, u2, j1, j2, c, q0, P0)
     np.testing.assert_allclose(np.abs(np.sum(qf * ref_f, axis=1)), 1.0, atol=1e-12)
     qs = np.empty((n, 4))
-    smooth_blocks(qf, pf, qp, pp, d2, n, 0, 0, n, qs)  # one block: the whole recording
+    smooth_range(qf, pf, qp, pp, d2, 0, n - 1, qs)  # the whole recording as one block
     np.testing.assert_allclose(np.abs(np.sum(qs * ref_s, axis=1)), 1.0, atol=1e-10)
-    # fixed lag: each block's samples use the data up to lag samples past it, no further
-    lagged = np.empty((n, 4))
-    smooth_blocks(qf, pf, qp, pp, d2, 100, 50, 0, n, lagged)
-    part = np.empty((150, 4))
-    smooth_blocks(qf[:150], pf[:150], qp[:150], pp[:150], d2[:150], 150, 0, 0, 150, part)
-    np.testing.assert_array_equal(lagged[:100], part[:100])
+
+
+def test_the_fixed_lag_uses_the_data_up_to_the_lag_past_a_block_and_no_further():
+    """The joint filter's samples of a block are the same whether the recording goes on past the
+    block's lag or not (it looks no further), and not the same as without the lag."""
+    rng = np.random.default_rng(7)
+    n = 3000
+    t = np.arange(n) * 0.01
+    w1, w2 = rng.normal(0, 1.0, (n, 3)), rng.normal(0, 1.5, (n, 3))
+    up1 = rng.normal(0, 0.3, (n, 3)) + [0, 0, 1]
+    up2 = rng.normal(0, 0.3, (n, 3)) + [0, 0.2, 1]
+    model = JointModel("hinge", np.array([0.0, 0.6, 0.8]), np.array([1.0, 0.0, 0.0]))
+    q0 = quaternion_normalize(np.array([0.9, 0.1, -0.3, 0.2]))
+    settings = JointFilterSettings(adapt=False, block_s=5.0, lag_s=2.5)  # 500 and 250 samples
+    whole = relative_orientation(t, w1, w2, up1, up2, model, q0, settings).q
+    # the recording cut 250 samples past the first block's end: that block is the same
+    cut = relative_orientation(t[:750], w1[:750], w2[:750], up1[:750], up2[:750], model, q0, settings).q
+    np.testing.assert_array_equal(cut[:500], whole[:500])
+    # cut at the block's end, its last samples lose what came after
+    short = relative_orientation(t[:500], w1[:500], w2[:500], up1[:500], up2[:500], model, q0, settings).q
+    assert np.abs(short[450:500] - whole[450:500]).max() > 1e-6
 
 
 def test_arm_json_carries_the_joint_and_refuses_half_of_it():
@@ -317,7 +330,7 @@ def test_a_strap_that_wobbles_does_not_break_the_joint(tmp_path):
          "--seed", "31", "--joint", "hinge", "--mounts", "random", "--geometry", "unknown", "--six-axis",
          "--wobble", "10", "-q", "-o", tmp_path / "w.mcap")
     _run(runner, cli, "fuse", tmp_path / "w.mcap", "--compensation", "off", "-q", "-o", tmp_path / "wf.mcap")
-    _, x = _inputs(tmp_path / "wf.mcap")
+    _, x, _, _ = _inputs(tmp_path / "wf.mcap")
     axes = estimate_joint_axes(x.t_s, x.q1, x.q2, x.w1, x.w2)
     g = _truth_geometry(tmp_path / "w.mcap")
     assert axes.kind == "hinge"  # a wobbling hinge is still a hinge

@@ -15,18 +15,25 @@ import numpy as np
 NOMINAL_INTERVALS = 256
 
 
-def savgol_window(t: np.ndarray, window_s: float, polyorder: int) -> tuple[int, float]:
+def nominal_interval(t: np.ndarray) -> float:
+    """s: the median of the first NOMINAL_INTERVALS intervals of the times t (1 with one sample)."""
+    return float(np.median(np.diff(t[: NOMINAL_INTERVALS + 1]))) if len(t) > 1 else 1.0
+
+
+def savgol_window(t: np.ndarray, window_s: float, polyorder: int, dt: float | None = None) -> tuple[int, float]:
     """(window in samples, odd; the nominal interval dt, s) of a Savitzky-Golay derivative over
-    ``window_s`` at the times t: dt is the median of the first NOMINAL_INTERVALS intervals."""
-    dt = float(np.median(np.diff(t[: NOMINAL_INTERVALS + 1]))) if len(t) > 1 else 1.0
+    ``window_s`` at the times t: dt is :func:`nominal_interval` unless given."""
+    dt = nominal_interval(t) if dt is None else dt
     return max(polyorder + 2, int(round(window_s / dt)) | 1), dt
 
 
-def derivative_at(t: np.ndarray, x: np.ndarray, index: np.ndarray, window_s: float, polyorder: int) -> np.ndarray:
+def derivative_at(t: np.ndarray, x: np.ndarray, index: np.ndarray, window_s: float, polyorder: int,
+                  dt: float | None = None) -> np.ndarray:
     """The derivative (k, 3) of x (n, 3) at the samples ``index`` (k,), each at least half a
     window from either end: the same Savitzky-Golay convolution as :class:`DerivativeStream`
-    gives inside the recording, computed at those samples only."""
-    window, dt = savgol_window(t, window_s, polyorder)
+    gives inside the recording, computed at those samples only (dt: the recording's nominal
+    interval, where t is a part of it)."""
+    window, dt = savgol_window(t, window_s, polyorder, dt)
     half = window // 2
     offsets = np.arange(-half, half + 1)
     # the least-squares polynomial through the window, differentiated at its centre: the

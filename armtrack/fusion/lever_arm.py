@@ -42,12 +42,14 @@ def angular_acceleration(t_s: np.ndarray, gyro: np.ndarray, window_s: float = DE
 
 
 def angular_acceleration_at(t_s: np.ndarray, gyro: np.ndarray, index: np.ndarray,
-                            window_s: float = DERIVATIVE_WINDOW_S, polyorder: int = DERIVATIVE_POLYORDER) -> np.ndarray:
+                            window_s: float = DERIVATIVE_WINDOW_S, polyorder: int = DERIVATIVE_POLYORDER,
+                            dt: float | None = None) -> np.ndarray:
     """w' (k, 3), rad/s^2, at the samples ``index`` (k,) only, each at least half the window from
-    either end: what :func:`angular_acceleration` gives there."""
+    either end: what :func:`angular_acceleration` gives there (dt: the recording's nominal
+    interval, where t_s is a part of it)."""
     from armtrack.fusion.derivative import derivative_at
 
-    return derivative_at(np.asarray(t_s, float), gyro, index, window_s, polyorder)
+    return derivative_at(np.asarray(t_s, float), gyro, index, window_s, polyorder, dt)
 
 
 def lever_acceleration(w: np.ndarray, w_dot: np.ndarray, r) -> np.ndarray:

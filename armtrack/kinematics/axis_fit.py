@@ -37,26 +37,82 @@ def angles(v: np.ndarray) -> np.ndarray:
     return np.array([np.arccos(np.clip(v[2], -1.0, 1.0)), np.arctan2(v[1], v[0])])
 
 
+class FitWindows:
+    """The samples a fit uses, gathered from a recording that comes in blocks: whole windows of
+    WINDOW_S from its first sample (in each of which the two filters' relative heading is one
+    unknown) with at least MIN_WINDOW_SAMPLES moving samples, each thinned evenly to at most
+    FIT_SAMPLES_PER_WINDOW of its moving samples as it closes; at the end, at most
+    MAX_FIT_WINDOWS of them, spread evenly over the recording. A fit's cost so does not grow
+    with the recording, and no window is too thin to carry its own heading.
+
+    :meth:`push` takes each block's stamps t (n,) s, rates w1, w2 (n, 3) rad/s and whatever
+    else the fit reads of each sample (arrays of n rows, by name). Memory: the thinned samples
+    of every full window (at most 99 a window: about 14 MB an hour of 15 columns).
+    """
+
+    def __init__(self):
+        self.t0: float | None = None
+        self.open: dict[str, np.ndarray] | None = None  # the moving samples of the window still open
+        self.open_window = -1
+        self.full: list[dict[str, np.ndarray]] = []
+
+    def push(self, t: np.ndarray, w1: np.ndarray, w2: np.ndarray, **columns) -> None:
+        if not len(t):
+            return
+        if self.t0 is None:
+            self.t0 = float(t[0])
+        moving = (np.linalg.norm(w1, axis=1) > MOVING_RATE) | (np.linalg.norm(w2, axis=1) > MOVING_RATE)
+        window = ((t - self.t0) // WINDOW_S).astype(np.int64)
+        rows = {"t": t, "w1": w1, "w2": w2, **columns, "window": window}
+        rows = {k: v[moving] for k, v in rows.items()}
+        ids = rows["window"]
+        for w, a, b in _runs(ids):
+            part = {k: v[a:b] for k, v in rows.items()}
+            if w != self.open_window:
+                self._close()
+                self.open, self.open_window = part, w
+            else:
+                self.open = {k: np.concatenate([self.open[k], v]) for k, v in part.items()}
+
+    def _close(self) -> None:
+        if self.open is not None and len(self.open["t"]) >= MIN_WINDOW_SAMPLES:
+            stride = max(len(self.open["t"]) // FIT_SAMPLES_PER_WINDOW, 1)
+            self.full.append({k: v[::stride] for k, v in self.open.items()})
+        self.open = None
+
+    def choose(self, **names: str) -> "FitWindows":
+        """The same windows with columns taken from others (``q1="q1_gyro"``), once all are in."""
+        self._close()
+        out = FitWindows()
+        out.full = [{**w, **{new: w[old] for new, old in names.items()}} for w in self.full]
+        return out
+
+    def samples(self) -> dict[str, np.ndarray]:
+        """The samples of the windows chosen, by column (``window``: each one's window), in order."""
+        self._close()
+        full = self.full
+        if len(full) > MAX_FIT_WINDOWS:
+            full = [full[i] for i in np.linspace(0, len(full) - 1, MAX_FIT_WINDOWS).round().astype(int)]
+        if not full:
+            return {}
+        return {k: np.concatenate([w[k] for w in full]) for k in full[0]}
+
+
+def _runs(ids: np.ndarray):
+    """(value, start, stop) of each run of equal values in ids."""
+    if not len(ids):
+        return []
+    starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
+    stops = np.r_[starts[1:], len(ids)]
+    return list(zip(ids[starts].tolist(), starts.tolist(), stops.tolist()))
+
+
 def fit_samples(t_s: np.ndarray, w1: np.ndarray, w2: np.ndarray) -> np.ndarray:
-    """Indices of the samples a fit uses: whole windows of WINDOW_S (in each of which the two
-    filters' relative heading is one unknown), at most MAX_FIT_WINDOWS of those with the most
-    motion, spread evenly over the recording, each thinned to at most FIT_SAMPLES_PER_WINDOW of
-    its moving samples. A fit's cost so does not grow with the recording, and no window is
-    too thin to carry its own heading."""
-    moving = (np.linalg.norm(w1, axis=1) > MOVING_RATE) | (np.linalg.norm(w2, axis=1) > MOVING_RATE)
-    window = ((t_s - t_s[0]) // WINDOW_S).astype(np.int64)
-    count = np.bincount(window, weights=moving.astype(float))
-    full = np.flatnonzero(count >= MIN_WINDOW_SAMPLES)
-    if len(full) > MAX_FIT_WINDOWS:
-        full = full[np.linspace(0, len(full) - 1, MAX_FIT_WINDOWS).round().astype(int)]
-    chosen = np.zeros(len(count), bool)
-    chosen[full] = True
-    idx = np.flatnonzero(moving & chosen[window])
-    # thin each window to FIT_SAMPLES_PER_WINDOW, evenly
-    rank = np.arange(len(idx)) - np.searchsorted(window[idx], window[idx], side="left")
-    per = np.bincount(window[idx], minlength=len(count))[window[idx]]
-    stride = np.maximum(per // FIT_SAMPLES_PER_WINDOW, 1)
-    return idx[rank % stride == 0]
+    """Indices of the samples a fit uses (:class:`FitWindows`, fed the whole recording)."""
+    windows_ = FitWindows()
+    windows_.push(np.asarray(t_s, float), w1, w2, index=np.arange(len(t_s)))
+    chosen = windows_.samples()
+    return chosen["index"] if chosen else np.zeros(0, np.int64)
 
 
 def windows(t_s: np.ndarray) -> np.ndarray:

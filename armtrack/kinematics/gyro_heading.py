@@ -24,12 +24,39 @@ from armtrack.quaternion import (quaternion_conjugate, quaternion_from_rotation_
 def quaternion_with_gyro_heading(t_s: np.ndarray, q: np.ndarray, w: np.ndarray, average_samples: bool) -> np.ndarray:
     """q_W<-S (n, 4) with its heading's steps replaced by the gyro's: t_s (n,) s; w (n, 3) rad/s
     in S, bias removed; average_samples: each rate is the mean over the period before it (else
-    instantaneous, integrated by the trapezoid). The first sample's heading is kept."""
-    dt = np.diff(t_s)
-    up = vertical_from_quaternion(q)  # R^T e_z: the vertical in S
-    rate = w[1:] if average_samples else 0.5 * (w[1:] + w[:-1])
-    gyro_step = np.einsum("ni,ni->n", 0.5 * (up[1:] + up[:-1]), rate) * dt
-    fused_step = rotation_vector_from_quaternion(quaternion_multiply(q[1:], quaternion_conjugate(q[:-1])))[:, 2]
-    excess = np.concatenate([[0.0], np.cumsum(fused_step - gyro_step)])
-    turn_back = quaternion_from_rotation_vector(np.outer(-excess, [0.0, 0.0, 1.0]))
-    return quaternion_multiply(turn_back, q)
+    instantaneous, integrated by the trapezoid). The first sample's heading is kept.
+    :class:`GyroHeading` fed everything at once."""
+    return GyroHeading(average_samples).push(t_s, q, w)
+
+
+class GyroHeading:
+    """:func:`quaternion_with_gyro_heading` of a recording that comes in blocks: the excess
+    heading summed from the first sample on, and the last sample, carried from block to block."""
+
+    def __init__(self, average_samples: bool):
+        self.average_samples = average_samples
+        self.last: tuple | None = None  # (t, q, w) of the last sample
+        self.excess = 0.0  # rad, the fused heading's steps beyond the gyro's, summed to the last sample
+
+    def push(self, t_s: np.ndarray, q: np.ndarray, w: np.ndarray) -> np.ndarray:
+        n = len(t_s)
+        if not n:
+            return np.zeros((0, 4))
+        if self.last is None:
+            t, qq, ww = np.asarray(t_s, float), np.asarray(q, float), np.asarray(w, float)
+        else:
+            t, qq, ww = (np.concatenate([b[None] if np.ndim(b) else np.atleast_1d(b), x]) for b, x in
+                         zip(self.last, (np.asarray(t_s, float), np.asarray(q, float), np.asarray(w, float))))
+        dt = np.diff(t)
+        up = vertical_from_quaternion(qq)  # R^T e_z: the vertical in S
+        rate = ww[1:] if self.average_samples else 0.5 * (ww[1:] + ww[:-1])
+        gyro_step = np.einsum("ni,ni->n", 0.5 * (up[1:] + up[:-1]), rate) * dt
+        fused_step = rotation_vector_from_quaternion(quaternion_multiply(qq[1:], quaternion_conjugate(qq[:-1])))[:, 2]
+        # summed on from the last sample's total, in the same order as over the whole recording
+        excess = np.cumsum(np.r_[self.excess, fused_step - gyro_step])
+        if self.last is not None:
+            excess = excess[1:]
+        self.excess = float(excess[-1])
+        self.last = (float(t[-1]), qq[-1].copy(), ww[-1].copy())
+        turn_back = quaternion_from_rotation_vector(np.outer(-excess, [0.0, 0.0, 1.0]))
+        return quaternion_multiply(turn_back, np.asarray(q, float))

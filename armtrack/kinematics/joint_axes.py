@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from armtrack.errors import InsufficientMotionError
-from armtrack.kinematics.axis_fit import angular_range, fit_samples, windows
+from armtrack.kinematics.axis_fit import FitWindows, angular_range, windows
 from armtrack.kinematics.elbow_fit import fit_elbow
 from armtrack.kinematics.hinge_fit import fit_hinge, hinge_flexion
 from armtrack.quaternion import matrix_from_quaternion
@@ -102,16 +102,24 @@ def estimate_joint_axes(t_s: np.ndarray, q1: np.ndarray, q2: np.ndarray, w1: np.
     kind: ``auto`` (decide from the motion), ``hinge`` or ``elbow``. Raises
     :class:`~armtrack.errors.InsufficientMotionError` naming the motion that is missing.
     """
+    windows_ = FitWindows()
+    windows_.push(np.asarray(t_s, float), w1, w2, q1=q1, q2=q2)
+    return joint_axes_from(windows_, kind)
+
+
+def joint_axes_from(fit: FitWindows, kind: str = "auto") -> JointAxes:
+    """The joint's axes from the windows a recording filled (:class:`~armtrack.kinematics.axis_fit.FitWindows`,
+    with columns ``q1`` and ``q2``), as :func:`estimate_joint_axes` finds them."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}")
-    t_s = np.asarray(t_s, float)
-    idx = fit_samples(t_s, w1, w2)
-    if len(idx) < 200:
+    x = fit.samples()
+    n = len(x["t"]) if x else 0
+    if n < 200:
         raise InsufficientMotionError(
-            f"the sensors hardly moved ({len(idx)} moving samples): record the joint bending and stretching "
+            f"the sensors hardly moved ({n} moving samples): record the joint bending and stretching "
             "while the whole arm turns and tilts, for about 30 s")
-    ts, r1, r2 = t_s[idx], matrix_from_quaternion(q1[idx]), matrix_from_quaternion(q2[idx])
-    ws1, ws2 = w1[idx], w2[idx]
+    ts, r1, r2 = x["t"], matrix_from_quaternion(x["q1"]), matrix_from_quaternion(x["q2"])
+    ws1, ws2 = x["w1"], x["w2"]
     j1, j2, hinge_misfit, spread, hinge_sigma = fit_hinge(ts, r1, r2, ws1, ws2)
     joint_range = angular_range(hinge_flexion(r1, r2, windows(ts), j1, j2))
     if joint_range < MIN_JOINT_RANGE:
@@ -120,7 +128,7 @@ def estimate_joint_axes(t_s: np.ndarray, q1: np.ndarray, q2: np.ndarray, w1: np.
             f"fully (at least {np.degrees(MIN_JOINT_RANGE):.0f} deg) a few times while the arm moves")
     if spread < MIN_TILT_SPREAD:
         raise _untilted(f"evidence {spread:.3f}, needs {MIN_TILT_SPREAD}")
-    hinge = JointAxes("hinge", j1, j2, 0.0, hinge_misfit, hinge_misfit, joint_range, 0.0, len(idx), spread, hinge_sigma)
+    hinge = JointAxes("hinge", j1, j2, 0.0, hinge_misfit, hinge_misfit, joint_range, 0.0, n, spread, hinge_sigma)
     if kind == "hinge" or (kind == "auto" and hinge_misfit <= HINGE_MISFIT):
         return hinge
     e1, e2, cos_alpha, misfit, pronation, flexion, sigma, evidence = fit_elbow(ts, r1, r2, j1)
@@ -139,7 +147,7 @@ def estimate_joint_axes(t_s: np.ndarray, q1: np.ndarray, q2: np.ndarray, w1: np.
     if evidence < MIN_AXIS_EVIDENCE:
         raise _untilted(f"the elbow's axes are determined to {evidence:.4f} of a residual per rad, "
                         f"needs {MIN_AXIS_EVIDENCE}")
-    return JointAxes("elbow", e1, e2, cos_alpha, misfit, hinge_misfit, flexion, pronation, len(idx), spread, sigma)
+    return JointAxes("elbow", e1, e2, cos_alpha, misfit, hinge_misfit, flexion, pronation, n, spread, sigma)
 
 
 def _untilted(evidence: str) -> InsufficientMotionError:

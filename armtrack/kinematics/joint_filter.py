@@ -27,7 +27,7 @@ import numpy as np
 
 from armtrack.errors import ArmtrackError
 from armtrack.kinematics.joint_heading import heading_offsets
-from armtrack.kinematics.joint_kernel import (ELBOW, HINGE, JointCoefficients, joint_forward, smooth_blocks)
+from armtrack.kinematics.joint_kernel import ELBOW, HINGE, JointCoefficients, joint_forward, smooth_range
 from armtrack.quaternion import matrix_from_quaternion, quaternion_conjugate, quaternion_multiply
 from armtrack.units import DEG
 
@@ -160,11 +160,16 @@ def initial_covariance(settings: JointFilterSettings, up2: np.ndarray) -> np.nda
     return settings.init_tilt_sigma**2 * np.eye(3) + (settings.init_heading_sigma**2 - settings.init_tilt_sigma**2) * np.outer(u, u)
 
 
+#: a trusted field sample stands for at most the median interval between the first this many of
+#: them (a statistic of the recording's start, the same however it is cut into blocks)
+FIELD_INTERVAL_GAPS = 100_000
+
+
 def relative_orientation(t_s: np.ndarray, w1: np.ndarray, w2: np.ndarray, up1: np.ndarray, up2: np.ndarray,
                          model: JointModel, q0: np.ndarray, settings: JointFilterSettings = JointFilterSettings(), *,
                          field1: np.ndarray | None = None, field2: np.ndarray | None = None,
                          field_ok: np.ndarray | None = None, average_samples: bool = True) -> RelativeOrientation:
-    """q_S1<-S2 at every sample (with ``settings.adapt``, two forward passes: see there).
+    """q_S1<-S2 at every sample: :class:`JointFilterStream` fed the whole recording at once.
 
     t_s (n,) s; w1, w2 (n, 3) rad/s, bias-corrected, in S1 and S2; up1, up2 (n, 3): the world's
     up in S1 and S2 from each sensor's fused attitude (R^T e_z); q0 (4,): the relative
@@ -176,54 +181,186 @@ def relative_orientation(t_s: np.ndarray, w1: np.ndarray, w2: np.ndarray, up1: n
     n = len(t)
     if n < 2:
         raise ArmtrackError("the joint filter needs at least 2 samples")
-    w1, w2 = _contiguous(w1, (3,)), _contiguous(w2, (3,))
-    u1 = _contiguous(up1 / np.linalg.norm(up1, axis=1, keepdims=True), (3,))
-    u2 = _contiguous(up2 / np.linalg.norm(up2, axis=1, keepdims=True), (3,))
-    if field_ok is None or field1 is None or field2 is None:
-        m1 = m2 = np.zeros((n, 3))
-        mag_dt = np.zeros(n)
-    else:
-        m1 = _contiguous(field1 / np.maximum(np.linalg.norm(field1, axis=1, keepdims=True), 1e-300), (3,))
-        m2 = _contiguous(field2 / np.maximum(np.linalg.norm(field2, axis=1, keepdims=True), 1e-300), (3,))
-        ok = np.asarray(field_ok, bool) & np.isfinite(m1).all(axis=1) & np.isfinite(m2).all(axis=1)
-        mag_dt = _field_intervals(t, ok)
-    j1 = np.ascontiguousarray(model.axis_upper, dtype=float)
-    j2 = np.ascontiguousarray(model.axis_forearm, dtype=float)
-    q_f, q_p = np.empty((n, 4)), np.empty((n, 4))
-    p_f, p_p = np.empty((n, 6)), np.empty((n, 6))
-    d2 = np.empty((n, 4))
-    residual, tilt_residual = np.empty(n), np.empty(n)
-    flags = np.zeros(n, np.uint8)
-    q0 = np.asarray(q0, float)
-    P0 = initial_covariance(settings, u2[0])
-    tilt_sigma, joint_sigma = settings.tilt_sigma, settings.joint_sigma
-    if settings.adapt:
-        # the error levels, met by a first forward pass over (at most) the first ADAPT_S seconds
-        m = min(n, int(np.searchsorted(t, t[0] + ADAPT_S)) + 1)
-        c = coefficients(settings, model, average_samples, tilt_sigma, joint_sigma)
-        joint_forward(t[:m], w1[:m], w2[:m], u1[:m], u2[:m], m1[:m], m2[:m], mag_dt[:m], j1, j2, c, q0, P0, 0,
-                      q_f[:m], p_f[:m], q_p[:m], p_p[:m], d2[:m], residual[:m], tilt_residual[:m], flags[:m])
-        tilt_sigma = float(np.clip(np.sqrt(np.mean(tilt_residual[:m] ** 2) / 2), settings.sigma_min, settings.sigma_max))
-        joint_sigma = float(np.clip(np.sqrt(np.mean(residual[:m] ** 2)), settings.sigma_min, settings.sigma_max))
-    c = coefficients(settings, model, average_samples, tilt_sigma, joint_sigma)
-    joint_forward(t, w1, w2, u1, u2, m1, m2, mag_dt, j1, j2, c, q0, P0, 0, q_f, p_f, q_p, p_p, d2, residual,
-                  tilt_residual, flags)
-    rate = (n - 1) / max(t[-1] - t[0], 1e-9)
-    block = max(1, int(round(settings.block_s * rate)))
-    lag = max(0, int(round(settings.lag_s * rate)))
-    q_s = np.empty((n, 4))
-    smooth_blocks(q_f, p_f, q_p, p_p, d2, block, lag, 0, n, q_s)
-    return RelativeOrientation(q_s, q_f, residual, tilt_residual, flags, tilt_sigma, joint_sigma)
+    rows = JointRows.of(t, w1, w2, up1, up2, field1, field2, field_ok)
+    stream = JointFilterStream(model, q0, settings, average_samples, rate_hz=mean_rate(n, t[0], t[-1]),
+                               start=rows.take(0, adapt_samples(t)), field_interval=field_interval(t, rows.ok))
+    parts = [stream.push(rows), stream.finish()]
+    return RelativeOrientation(*(np.concatenate([p[i] for p in parts]) for i in range(5)), stream.tilt_sigma,
+                               stream.joint_sigma)
 
 
-def _field_intervals(t: np.ndarray, ok: np.ndarray) -> np.ndarray:
+def mean_rate(n: int, t_first: float, t_last: float) -> float:
+    """Hz: a recording's sample count less one over its span (what the filter's block and lag are
+    counted in)."""
+    return (n - 1) / max(t_last - t_first, 1e-9)
+
+
+def adapt_samples(t: np.ndarray) -> int:
+    """How many of the samples at t (s, from the recording's first) the error levels are
+    measured over: those of the first ADAPT_S seconds, and the one after."""
+    return min(len(t), int(np.searchsorted(t, t[0] + ADAPT_S)) + 1)
+
+
+def field_interval(t: np.ndarray, ok: np.ndarray) -> float:
+    """The interval a trusted field sample stands for at most: the median interval between the
+    first :data:`FIELD_INTERVAL_GAPS` trusted samples (0: fewer than two)."""
+    at = np.flatnonzero(ok)[:FIELD_INTERVAL_GAPS + 1]
+    return float(np.median(np.diff(t[at]))) if len(at) >= 2 else 0.0
+
+
+@dataclass
+class JointRows:
+    """The joint filter's inputs for some samples, as its kernel takes them: t (n,) s; w1, w2
+    (n, 3) rad/s; u1, u2 (n, 3) unit up directions in S1, S2; m1, m2 (n, 3) unit fields (zeros
+    without); ok (n,) bool, where both fields are trusted."""
+
+    t: np.ndarray
+    w1: np.ndarray
+    w2: np.ndarray
+    u1: np.ndarray
+    u2: np.ndarray
+    m1: np.ndarray
+    m2: np.ndarray
+    ok: np.ndarray
+
+    NAMES = ("t", "w1", "w2", "u1", "u2", "m1", "m2", "ok")
+
+    @classmethod
+    def of(cls, t, w1, w2, up1, up2, field1=None, field2=None, field_ok=None) -> "JointRows":
+        t = np.ascontiguousarray(t, dtype=float)
+        n = len(t)
+        u1 = _contiguous(up1 / np.linalg.norm(up1, axis=1, keepdims=True), (3,))
+        u2 = _contiguous(up2 / np.linalg.norm(up2, axis=1, keepdims=True), (3,))
+        if field_ok is None or field1 is None or field2 is None:
+            m1 = m2 = np.zeros((n, 3))
+            ok = np.zeros(n, bool)
+        else:
+            m1 = _contiguous(field1 / np.maximum(np.linalg.norm(field1, axis=1, keepdims=True), 1e-300), (3,))
+            m2 = _contiguous(field2 / np.maximum(np.linalg.norm(field2, axis=1, keepdims=True), 1e-300), (3,))
+            ok = np.asarray(field_ok, bool) & np.isfinite(m1).all(axis=1) & np.isfinite(m2).all(axis=1)
+        return cls(t, _contiguous(w1, (3,)), _contiguous(w2, (3,)), u1, u2, m1, m2, ok)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def take(self, a: int, b: int | None = None) -> "JointRows":
+        return JointRows(*(getattr(self, k)[a:b] for k in self.NAMES))
+
+    def join(self, other: "JointRows") -> "JointRows":
+        return JointRows(*(np.concatenate([getattr(self, k), getattr(other, k)]) for k in self.NAMES))
+
+
+class JointFilterStream:
+    """The joint filter fed in blocks: forwards (:func:`~armtrack.kinematics.joint_kernel.joint_forward`,
+    its state carried from block to block), then the fixed-lag pass backwards over each block of
+    ``settings.block_s`` once ``settings.lag_s`` past it has been filtered. The same result
+    however the recording is cut.
+
+    model, q0, settings, average_samples: as :func:`relative_orientation`; rate_hz: the
+    recording's :func:`mean_rate`; start: the recording's first samples (:func:`adapt_samples`,
+    JointRows), over which the error levels are measured (``settings.adapt``); field_interval:
+    s, :func:`field_interval`.
+
+    Memory: a block and its lag of samples (15 s), whatever the recording's length.
+    """
+
+    def __init__(self, model: JointModel, q0, settings: JointFilterSettings, average_samples: bool, *,
+                 rate_hz: float, start: JointRows, field_interval: float):
+        self.j1 = np.ascontiguousarray(model.axis_upper, dtype=float)
+        self.j2 = np.ascontiguousarray(model.axis_forearm, dtype=float)
+        self.typical = field_interval
+        self.q = np.asarray(q0, float)
+        self.P = initial_covariance(settings, start.u2[0])
+        tilt_sigma, joint_sigma = settings.tilt_sigma, settings.joint_sigma
+        if settings.adapt:
+            # the error levels, met by a first forward pass over the recording's first ADAPT_S seconds
+            c = coefficients(settings, model, average_samples, tilt_sigma, joint_sigma)
+            first = self._forward(start, c, self.q, self.P, 0, _intervals(start, None, self.typical))[0]
+            tilt_sigma = float(np.clip(np.sqrt(np.mean(first["tilt_residual"] ** 2) / 2), settings.sigma_min,
+                                       settings.sigma_max))
+            joint_sigma = float(np.clip(np.sqrt(np.mean(first["residual"] ** 2)), settings.sigma_min,
+                                        settings.sigma_max))
+        self.tilt_sigma, self.joint_sigma = tilt_sigma, joint_sigma
+        self.c = coefficients(settings, model, average_samples, tilt_sigma, joint_sigma)
+        self.block = max(1, int(round(settings.block_s * rate_hz)))
+        self.lag = max(0, int(round(settings.lag_s * rate_hz)))
+        self.before: JointRows | None = None  # the last two samples filtered (the increments reach back)
+        self.waiting: JointRows | None = None  # the recording's first sample, until its second comes
+        self.last_trusted: float | None = None  # the stamp of the last trusted field sample
+        self.filtered: dict[str, np.ndarray] | None = None  # from the first sample not yet smoothed on
+        self.first = 0  # that sample's index in the recording
+
+    def _forward(self, rows: JointRows, c, q, P, start: int, mag_dt: np.ndarray):
+        """joint_forward over rows[start:] from the state (q, P); (outputs of those, q, P after)."""
+        n = len(rows)
+        out = {"q_f": np.empty((n, 4)), "p_f": np.empty((n, 6)), "q_p": np.empty((n, 4)), "p_p": np.empty((n, 6)),
+               "d2": np.empty((n, 4)), "residual": np.empty(n), "tilt_residual": np.empty(n),
+               "flags": np.zeros(n, np.uint8)}
+        q_end, P_end = joint_forward(rows.t, rows.w1, rows.w2, rows.u1, rows.u2, rows.m1, rows.m2, mag_dt, self.j1,
+                                     self.j2, c, q, P, start, out["q_f"], out["p_f"], out["q_p"], out["p_p"],
+                                     out["d2"], out["residual"], out["tilt_residual"], out["flags"])
+        return {k: v[start:] for k, v in out.items()}, q_end, P_end
+
+    def push(self, rows: JointRows) -> tuple:
+        """Filter these samples; returns (q, q_forward, residual, tilt_residual, flags) of the
+        samples smoothed now, in order."""
+        if self.before is None and self.waiting is not None:
+            rows = self.waiting.join(rows)
+            self.waiting = None
+        if self.before is None and len(rows) == 1:
+            self.waiting = rows  # the first sample's step is the interval to the second
+            rows = rows.take(0, 0)
+        if len(rows):
+            mag_dt = _intervals(rows, self.last_trusted, self.typical)
+            if rows.ok.any():
+                self.last_trusted = float(rows.t[np.flatnonzero(rows.ok)[-1]])
+            carried = 0 if self.before is None else len(self.before)
+            block = rows if self.before is None else self.before.join(rows)
+            out, self.q, self.P = self._forward(block, self.c, self.q, self.P, carried,
+                                                np.r_[np.zeros(carried), mag_dt])
+            self.before = block.take(max(0, len(block) - 2))
+            self.filtered = out if self.filtered is None else {k: np.concatenate([self.filtered[k], v])
+                                                               for k, v in out.items()}
+        return self._smooth(final=False)
+
+    def finish(self) -> tuple:
+        if self.waiting is not None:  # a recording of one sample
+            rows, self.waiting = self.waiting, None
+            out, self.q, self.P = self._forward(rows, self.c, self.q, self.P, 0,
+                                                _intervals(rows, self.last_trusted, self.typical))
+            self.filtered = out
+        return self._smooth(final=True)
+
+    def _smooth(self, final: bool) -> tuple:
+        parts = []
+        f = self.filtered
+        while f is not None and len(f["q_f"]):
+            a = self.first
+            block_end = (a // self.block + 1) * self.block  # blocks counted from the recording's first sample
+            have = len(f["q_f"])
+            if not final and have < block_end + self.lag - a:
+                break  # the lag past this block is not filtered yet
+            last = min(block_end + self.lag - a, have) - 1
+            q_s = np.empty((last + 1, 4))
+            smooth_range(f["q_f"], f["p_f"], f["q_p"], f["p_p"], f["d2"], 0, last, q_s)
+            k = min(block_end - a, have)
+            parts.append((q_s[:k], f["q_f"][:k], f["residual"][:k], f["tilt_residual"][:k], f["flags"][:k]))
+            f = {key: v[k:] for key, v in f.items()}
+            self.first += k
+        self.filtered = f
+        if not parts:
+            return np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(0), np.zeros(0), np.zeros(0, np.uint8)
+        return tuple(np.concatenate([p[i] for p in parts]) for i in range(5))
+
+
+def _intervals(rows: JointRows, last_trusted: float | None, typical: float) -> np.ndarray:
     """(n,) s: for each trusted field sample the interval it stands for (since the trusted one
-    before it, at most their median interval: across a gap a sample stands for itself); 0 elsewhere."""
-    out = np.zeros(len(t))
-    at = np.flatnonzero(ok)
-    if len(at) < 2:
+    before it, ``last_trusted`` for the first; at most ``typical``: across a gap a sample stands
+    for itself); 0 elsewhere."""
+    out = np.zeros(len(rows))
+    at = np.flatnonzero(rows.ok)
+    if not len(at) or typical <= 0:
         return out
-    gaps = np.diff(t[at])
-    typical = float(np.median(gaps))
-    out[at] = np.minimum(np.r_[typical, gaps], typical)
+    before = typical if last_trusted is None else rows.t[at[0]] - last_trusted
+    out[at] = np.minimum(np.r_[before, np.diff(rows.t[at])], typical)
     return out

@@ -22,8 +22,9 @@ Error state: dtheta (3), in S2 (q_true = q (x) exp(dtheta)). Per sample k:
 Every scalar update is in Joseph form. The pass backwards is the Rauch-Tung-Striebel smoother
 on the error state (as :mod:`armtrack.fusion.rts` for one sensor), run over windows: a sample's
 smoothed value uses the data up to ``lag`` samples after the end of its block, no further
-(:func:`smooth_blocks`), so that a recording read in blocks gives the same result as one read
-whole, and the estimate never waits longer than the lag for the future.
+(:class:`armtrack.kinematics.joint_filter.JointFilterStream` runs :func:`smooth_range` over
+each), so that a recording read in blocks gives the same result as one read whole, and the
+estimate never waits longer than the lag for the future.
 """
 
 from __future__ import annotations
@@ -256,24 +257,3 @@ def smooth_range(q_f, p_f, q_p, p_p, d2, first, last, q_s):
         s1 = p_f[k, 1] * z0 + p_f[k, 3] * z1 + p_f[k, 4] * z2
         s2 = p_f[k, 2] * z0 + p_f[k, 4] * z1 + p_f[k, 5] * z2
         q_s[k, 0], q_s[k, 1], q_s[k, 2], q_s[k, 3] = exp_right(q_f[k, 0], q_f[k, 1], q_f[k, 2], q_f[k, 3], s0, s1, s2)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def smooth_blocks(q_f, p_f, q_p, p_p, d2, block, lag, first, stop, out):
-    """Fixed-lag smoothing: for each block [a, a + block) of samples first .. stop-1 (blocks
-    counted from sample 0), the pass backwards from min(a + block + lag, n) - 1 down to a;
-    its values in the block go to ``out``. A sample so uses the data up to ``lag`` samples past its
-    block's end, and no further."""
-    n = q_f.shape[0]
-    work = np.empty((min(n, block + lag), 4))
-    a = (first // block) * block
-    while a < stop:
-        last = min(a + block + lag, n) - 1
-        length = last - a + 1
-        smooth_range(q_f[a:last + 1], p_f[a:last + 1], q_p[a:last + 1], p_p[a:last + 1], d2[a:last + 1],
-                     0, length - 1, work[:length])
-        lo, hi = max(a, first), min(a + block, stop)
-        for k in range(lo, hi):
-            for i in range(4):
-                out[k, i] = work[k - a, i]
-        a += block
