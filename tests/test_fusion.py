@@ -111,15 +111,15 @@ def test_kernel_matches_a_numpy_reference(heading_steers_bias):
     forwards with rest, the magnetometer's delay and the online disturbance detector (the heading's
     update optimal, or turning the heading alone), and the Rauch-Tung-Striebel pass backwards
     (textbook form, with the inverse)."""
-    import armtrack.fusion.filter as F
+    import smoother_reference as F
 
     sim = simulate(SimulationSettings(motion="static+slow", duration_s=6, seed=4, rate_hz=100, mag_rate_hz=100,
                                       disturbance_rate_per_s=0.3, disturbance_s=1.0))
     t, gyro, acc, mag = _inputs(sim, "upper_arm", compensated=False)
     s = FusionSettings(gyro_sampling="instant", mag_delay_s=0.01, field_norm_tol=0.05, mag_settle_max_s=0.5,
                        heading_steers_bias=heading_steers_bias)
-    x = F._Inputs.of(t, gyro, acc, mag, None, None, None, None)
-    fwd, field, p_store, c = F._forward_online(x, s.mag_delay_s, s, None, store=True)
+    x = F.inputs(t, gyro, acc, mag)
+    fwd, field, p_store, c = F.forward_online(x, s.mag_delay_s, s)
     ref = _reference_forward(t, gyro, acc, mag, s, c)
     np.testing.assert_allclose(fwd.q, ref["q"], atol=1e-9)
     np.testing.assert_allclose(fwd.bias, ref["b"], atol=1e-12)
@@ -128,7 +128,7 @@ def test_kernel_matches_a_numpy_reference(heading_steers_bias):
     q_s, b_s = np.empty_like(fwd.q), np.empty_like(fwd.bias)
     from armtrack.fusion.rts import rts_backward
 
-    rts_backward(x.t, x.gyro, x.gyro_sat, fwd.q, fwd.bias, p_store, c, q_s, b_s)
+    rts_backward(x["t"], x["gyro"], x["sat"], fwd.q, fwd.bias, p_store, c, q_s, b_s)
     q_ref, b_ref = _reference_rts(t, gyro, ref, s)
     np.testing.assert_allclose(q_s, q_ref, atol=1e-6)  # P kept as float32 for the pass backwards
     np.testing.assert_allclose(b_s, b_ref, atol=1e-9)
@@ -138,7 +138,7 @@ def test_kernel_matches_a_numpy_reference_for_an_arm_segment_without_lever_arms(
     """FusionSettings.free_arm in the kernel against the numpy reference: the low-pass turned with
     the corrections, the tilt noise as a density that grows with the rate, the gyro's scale error
     correlated over a movement, the bias read from the mean rate since the sensor became still."""
-    import armtrack.fusion.filter as F
+    import smoother_reference as F
     from armtrack.fusion.coefficients import NO_FIELD, coefficients
 
     sim = simulate(SimulationSettings(motion="static+fast", duration_s=4, seed=2, rate_hz=100))
@@ -146,8 +146,7 @@ def test_kernel_matches_a_numpy_reference_for_an_arm_segment_without_lever_arms(
     s = replace(FusionSettings.free_arm(), gyro_sampling="instant")
     c = coefficients(s, NO_FIELD, False, float(np.median(np.diff(t))))
     assert c.tilt_var_per_rate > 0 and c.rest_mean and c.acc_lp_strapdown
-    x = F._Inputs.of(t, gyro, acc, None, None, None, None, None)
-    fwd, _, _ = F._run_kernel(x, None, None, 0.0, c, s, None, store=False)
+    fwd = F.run_kernel(F.inputs(t, gyro, acc), c, s)
     ref = _reference_forward(t, gyro, acc, None, s, c)
     np.testing.assert_allclose(fwd.q, ref["q"], atol=1e-9)
     np.testing.assert_allclose(fwd.bias, ref["b"], atol=1e-12)

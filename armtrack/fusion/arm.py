@@ -12,11 +12,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from armtrack.arm import ArmGeometry
-from armtrack.fusion.arm_stream import ArmStream, SegmentStream, StreamOutput, samples, shares_heading
-from armtrack.fusion.filter import FusionResult, estimate_orientation
-from armtrack.fusion.lever_arm import angular_acceleration, compensate, elbow_acceleration_world
+from armtrack.fusion.arm_smoother import SmoothedArmStream, SmoothedSegmentStream
+from armtrack.fusion.arm_stream import ArmStream, SegmentStream, StreamOutput, samples
+from armtrack.fusion.block_store import MemoryStore
+from armtrack.fusion.result import FusionResult
 from armtrack.fusion.settings import FusionSettings
-from armtrack.quaternion import matrix_from_quaternion, quaternion_conjugate, quaternion_interpolate, quaternion_rotate
 
 
 @dataclass
@@ -59,19 +59,17 @@ def fuse_segment(x: SegmentInput, settings: FusionSettings, r=None, elbow_world=
                  smoother: bool = False) -> SegmentOutput:
     """Fuse one segment; with ``r`` (sensor position, m) compensate its own lever arm.
 
-    Forward, it is :class:`armtrack.fusion.arm_stream.SegmentStream` fed everything at once.
+    It is :class:`armtrack.fusion.arm_stream.SegmentStream` fed everything at once (smoothed:
+    :class:`armtrack.fusion.arm_smoother.SmoothedSegmentStream`, its blocks in memory).
     """
     if not smoother:
         stream = SegmentStream(settings, r=r, has_mag=x.mag is not None, has_elbow=elbow_world is not None)
         return _output(StreamOutput.join([stream.push(_rows(x, elbow_world)), stream.finish()]))
-    acc = x.acc
-    if r is not None:
-        acc = compensate(acc, x.gyro, angular_acceleration(x.t_s, x.gyro), r)
-    res = estimate_orientation(x.t_s, x.gyro, acc, x.mag, settings=settings, acc_world_offset=elbow_world,
-                               acc_ok=x.acc_ok, mag_ok=x.mag_ok, gyro_saturated=x.gyro_saturated, smoother=smoother)
-    if elbow_world is not None:  # the elbow's term, rotated with the fused attitude (eq. 15)
-        acc = acc - quaternion_rotate(quaternion_conjugate(res.q), elbow_world)
-    return SegmentOutput(res, np.linalg.norm(x.acc, axis=1) - settings.gravity, x.acc, acc)
+    with MemoryStore() as store:
+        smoothed = SmoothedSegmentStream(settings, store=store, r=r, has_mag=x.mag is not None,
+                                         has_elbow=elbow_world is not None)
+        smoothed.push(_rows(x, elbow_world))
+        return _output(StreamOutput.join(list(smoothed.finish())))
 
 
 def fuse_arm(upper: SegmentInput, forearm: SegmentInput, geometry: ArmGeometry, settings: FusionSettings,
@@ -80,7 +78,8 @@ def fuse_arm(upper: SegmentInput, forearm: SegmentInput, geometry: ArmGeometry, 
     field: :func:`armtrack.fusion.arm_stream.shares_heading`); ``compensated`` False: each on its
     own with :meth:`FusionSettings.uncompensated` of ``settings``.
 
-    Forward, it is :class:`armtrack.fusion.arm_stream.ArmStream` fed everything at once.
+    It is :class:`armtrack.fusion.arm_stream.ArmStream` fed everything at once (smoothed:
+    :class:`armtrack.fusion.arm_smoother.SmoothedArmStream`, its blocks in memory).
     """
     if not compensated:
         off = settings.uncompensated()
@@ -90,18 +89,11 @@ def fuse_arm(upper: SegmentInput, forearm: SegmentInput, geometry: ArmGeometry, 
         u1, f1 = stream.push(_rows(upper), _rows(forearm))
         u2, f2 = stream.finish()
         return _output(StreamOutput.join([u1, u2])), _output(StreamOutput.join([f1, f2]))
-    # the lever arms in the sensors' own frames: r_S = M^T r_seg, M = R_seg<-S (the mounts)
-    m_u = matrix_from_quaternion(np.asarray(geometry.upper_mount, float))
-    m_f = matrix_from_quaternion(np.asarray(geometry.forearm_mount, float))
-    up = fuse_segment(upper, settings, r=m_u.T @ np.asarray(geometry.upper_sensor, float), smoother=smoother)
-    if not shares_heading(upper.mag is not None, forearm.mag is not None):  # no common world for the elbow's term
-        return up, fuse_segment(forearm, settings.uncompensated(), smoother=smoother)
-    # the upper arm's state at the forearm's times
-    w1 = interpolate_rows(forearm.t_s, upper.t_s, upper.gyro - up.result.bias)
-    w1_dot = angular_acceleration(forearm.t_s, w1)
-    q1 = quaternion_interpolate(forearm.t_s, upper.t_s, up.result.q)
-    r_elbow = m_u.T @ np.array([0.0, geometry.upper_arm_length, 0.0])
-    elbow = elbow_acceleration_world(q1, w1, w1_dot, r_elbow)
-    fore = fuse_segment(forearm, settings, r=m_f.T @ np.asarray(geometry.forearm_sensor, float), elbow_world=elbow,
-                        smoother=smoother)
-    return up, fore
+    with MemoryStore() as store:
+        smoothed = SmoothedArmStream(geometry, settings, upper_mag=upper.mag is not None,
+                                     forearm_mag=forearm.mag is not None, store=store)
+        smoothed.push(_rows(upper), _rows(forearm))
+        outs: dict[str, list[StreamOutput]] = {"upper_arm": [], "forearm": []}
+        for seg, out in smoothed.finish():
+            outs[seg].append(out)
+    return _output(StreamOutput.join(outs["upper_arm"])), _output(StreamOutput.join(outs["forearm"]))

@@ -82,6 +82,10 @@ class SegmentStream:
         self.before: Rows | None = None  # waiting for their angular acceleration
         self.inside: Rows | None = None  # in the filter, not yet out
 
+    def empty(self) -> StreamOutput:
+        """An output of no samples."""
+        return self._filter(None, final=False)
+
     def push(self, rows: Rows) -> StreamOutput:
         ready = rows
         if self.derivative is not None:
@@ -137,23 +141,27 @@ def shares_heading(upper_mag: bool, forearm_mag: bool) -> bool:
     return upper_mag and forearm_mag
 
 
-class ArmStream:
-    """Upper arm, then forearm compensated with the upper arm's estimates, in blocks. Without a
-    field on both segments (:func:`shares_heading`) the forearm is fused as the baseline
-    (:meth:`FusionSettings.uncompensated`), its output in place of the compensated one."""
+def sensor_lever_arms(geometry: ArmGeometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The lever arms in the sensors' own frames, m: the upper-arm sensor's from the shoulder, the
+    forearm sensor's from the elbow, and the elbow from the shoulder in the upper-arm sensor's
+    frame (r_S = M^T r_seg, M = R_seg<-S: the mounts)."""
+    m_u = matrix_from_quaternion(np.asarray(geometry.upper_mount, float))
+    m_f = matrix_from_quaternion(np.asarray(geometry.forearm_mount, float))
+    return (m_u.T @ np.asarray(geometry.upper_sensor, float), m_f.T @ np.asarray(geometry.forearm_sensor, float),
+            m_u.T @ np.array([0.0, geometry.upper_arm_length, 0.0]))
 
-    def __init__(self, geometry: ArmGeometry, settings: FusionSettings, *, upper_mag: bool, forearm_mag: bool):
-        # the lever arms in the sensors' own frames: r_S = M^T r_seg, M = R_seg<-S (the mounts)
-        m_u = matrix_from_quaternion(np.asarray(geometry.upper_mount, float))
-        m_f = matrix_from_quaternion(np.asarray(geometry.forearm_mount, float))
-        self.upper = SegmentStream(settings, r=m_u.T @ np.asarray(geometry.upper_sensor, float), has_mag=upper_mag)
-        self.elbow = shares_heading(upper_mag, forearm_mag)
-        if self.elbow:
-            self.forearm = SegmentStream(settings, r=m_f.T @ np.asarray(geometry.forearm_sensor, float),
-                                         has_mag=forearm_mag, has_elbow=True)
-        else:
-            self.forearm = SegmentStream(settings.uncompensated(), has_mag=forearm_mag)
-        self.r_elbow = m_u.T @ np.array([0.0, geometry.upper_arm_length, 0.0])
+
+class ElbowFeed:
+    """The forearm's inputs with the elbow's acceleration (eqs. 13-14), from the upper arm's
+    estimates as they come, in order: each forearm sample is passed on once the upper arm's
+    estimates cover its time, with the upper arm's attitude and bias-free rates interpolated at
+    it, and once their derivative's window has come.
+
+    r_elbow: the elbow in the upper-arm sensor's frame, m.
+    """
+
+    def __init__(self, r_elbow: np.ndarray):
+        self.r_elbow = r_elbow
         self.w1_dot = DerivativeStream(DERIVATIVE_WINDOW_S, DERIVATIVE_POLYORDER)
         # the upper arm's estimates at its own times, kept from the one at or before the first
         # forearm sample still waiting: its attitude (sign-continuous) and bias-free rates
@@ -164,6 +172,90 @@ class ArmStream:
         self.flipped = False  # whether that one's sign is flipped in q_u
         self.waiting: Rows | None = None  # forearm samples beyond the upper arm's estimates
         self.deriving: Rows | None = None  # forearm samples waiting for w1's derivative
+        self.upper_done = False  # the upper arm's estimates are all in: they cover every forearm sample
+
+    def push(self, up: StreamOutput | None, forearm: Rows | None) -> Rows | None:
+        """The upper arm's next output (or None) and the forearm's next samples (or None): the
+        forearm's inputs now complete (``INPUTS`` and ``elbow``, m/s^2 in the world), or None."""
+        self._keep_upper(up)
+        if forearm is not None and len(forearm):
+            self.waiting = forearm if self.waiting is None else self.waiting.join(forearm)
+        if self.waiting is None or not len(self.t_u):
+            return None
+        covered = len(self.waiting) if self.upper_done else int(np.searchsorted(self.waiting["t"], self.t_u[-1],
+                                                                                side="right"))
+        return self._take(covered, final=False)
+
+    def upper_finished(self, up: StreamOutput | None) -> None:
+        """The upper arm's last output: from now on each forearm sample pushed is covered (the
+        estimates hold their last value beyond the upper arm's end, as np.interp does)."""
+        self._keep_upper(up)
+        self.upper_done = True
+
+    def finish(self, up: StreamOutput | None, forearm: Rows | None = None) -> Rows | None:
+        """The upper arm's last output and the forearm's last samples: the rest of the forearm's inputs."""
+        self._keep_upper(up)
+        if forearm is not None and len(forearm):
+            self.waiting = forearm if self.waiting is None else self.waiting.join(forearm)
+        return self._take(0 if self.waiting is None else len(self.waiting), final=True)
+
+    def _keep_upper(self, up: StreamOutput | None) -> None:
+        if up is None or not len(up):
+            return
+        q = up.result.q
+        # sign continuity across blocks, as quaternion_continuous over the whole recording
+        prev = self.last_q[None, :] if self.last_q is not None else q[:1]
+        neg = np.einsum("ij,ij->i", q, np.concatenate([prev, q[:-1]])) < 0
+        if self.last_q is None:
+            neg[0] = False
+        flip = (np.cumsum(neg) + self.flipped) % 2 == 1
+        qc = np.where(flip[:, None], -q, q)
+        self.last_q, self.flipped = q[-1].copy(), bool(flip[-1])
+        self.t_u = np.concatenate([self.t_u, up.rows["t"]])
+        self.q_u = np.concatenate([self.q_u, qc])
+        self.w_u = np.concatenate([self.w_u, up.rows["gyro"] - up.result.bias])
+
+    def _take(self, covered: int, final: bool) -> Rows | None:
+        parts = []
+        if covered:
+            rows, self.waiting = self.waiting.take(0, covered), self.waiting.take(covered)
+            t = rows["t"]
+            q1 = quaternion_normalize(np.stack([np.interp(t, self.t_u, self.q_u[:, i]) for i in range(4)], axis=1))
+            w1 = np.stack([np.interp(t, self.t_u, self.w_u[:, i]) for i in range(3)], axis=1)
+            parts.append(self._elbow(rows.with_columns(q1=q1, w1=w1), self.w1_dot.push(t, w1)))
+            if len(self.waiting):  # keep the upper arm's estimates from the one before the next forearm sample
+                j = max(0, int(np.searchsorted(self.t_u, self.waiting["t"][0], side="right")) - 1)
+                self.t_u, self.q_u, self.w_u = self.t_u[j:], self.q_u[j:], self.w_u[j:]
+        if final:
+            parts.append(self._elbow(None, self.w1_dot.finish()))
+        return Rows.joined(parts)
+
+    def _elbow(self, rows: Rows | None, w1_dot: np.ndarray) -> Rows | None:
+        waiting = rows if self.deriving is None else self.deriving.join(rows)
+        if waiting is None:
+            return None
+        k = len(w1_dot)
+        ready, self.deriving = waiting.take(0, k), waiting.take(k)
+        if not k:
+            return None
+        elbow = elbow_acceleration_world(ready["q1"], ready["w1"], w1_dot, self.r_elbow)
+        return Rows(**{name: ready[name] for name in INPUTS}, elbow=elbow)
+
+
+class ArmStream:
+    """Upper arm, then forearm compensated with the upper arm's estimates, in blocks. Without a
+    field on both segments (:func:`shares_heading`) the forearm is fused as the baseline
+    (:meth:`FusionSettings.uncompensated`), its output in place of the compensated one."""
+
+    def __init__(self, geometry: ArmGeometry, settings: FusionSettings, *, upper_mag: bool, forearm_mag: bool):
+        r_upper, r_forearm, r_elbow = sensor_lever_arms(geometry)
+        self.upper = SegmentStream(settings, r=r_upper, has_mag=upper_mag)
+        self.elbow = shares_heading(upper_mag, forearm_mag)
+        if self.elbow:
+            self.forearm = SegmentStream(settings, r=r_forearm, has_mag=forearm_mag, has_elbow=True)
+        else:
+            self.forearm = SegmentStream(settings.uncompensated(), has_mag=forearm_mag)
+        self.feed = ElbowFeed(r_elbow)
 
     def push(self, upper: Rows, forearm: Rows) -> tuple[StreamOutput, StreamOutput]:
         up = self.push_upper(upper)
@@ -186,64 +278,15 @@ class ArmStream:
     def push_forearm(self, up: StreamOutput | None, forearm: Rows | None) -> StreamOutput:
         """The forearm's samples (or None), after the upper arm's output ``up`` of the same push."""
         if not self.elbow:
-            return self.forearm.push(forearm) if forearm is not None else self.forearm._filter(None, final=False)
-        self._keep_upper(up)
-        if forearm is not None and len(forearm):
-            self.waiting = forearm if self.waiting is None else self.waiting.join(forearm)
-        if self.waiting is None or not len(self.t_u):
-            return self._forearm(0, final=False)
-        covered = int(np.searchsorted(self.waiting["t"], self.t_u[-1], side="right"))
-        return self._forearm(covered, final=False)
+            return self.forearm.push(forearm) if forearm is not None else self.forearm.empty()
+        ready = self.feed.push(up, forearm)
+        return self.forearm.push(ready) if ready is not None else self.forearm.empty()
 
     def finish_forearm(self, up: StreamOutput) -> StreamOutput:
         """The forearm's last samples, after the upper arm's last output ``up``."""
         if not self.elbow:
             return self.forearm.finish()
-        self._keep_upper(up)
-        n = 0 if self.waiting is None else len(self.waiting)
-        return self._forearm(n, final=True)
-
-    def _keep_upper(self, up: StreamOutput | None) -> None:
-        if up is None or not len(up):
-            return
-        q = up.result.q
-        # sign continuity across blocks, as quaternion_continuous over the whole recording
-        prev = self.last_q[None, :] if self.last_q is not None else q[:1]
-        neg = np.einsum("ij,ij->i", q, np.concatenate([prev, q[:-1]])) < 0
-        if self.last_q is None:
-            neg[0] = False
-        flip = (np.cumsum(neg) + self.flipped) % 2 == 1
-        qc = np.where(flip[:, None], -q, q)
-        self.last_q, self.flipped = q[-1].copy(), bool(flip[-1])
-        self.t_u = np.concatenate([self.t_u, up.rows["t"]])
-        self.q_u = np.concatenate([self.q_u, qc])
-        self.w_u = np.concatenate([self.w_u, up.rows["gyro"] - up.result.bias])
-
-    def _forearm(self, covered: int, final: bool) -> StreamOutput:
-        parts = []
-        if covered:
-            rows, self.waiting = self.waiting.take(0, covered), self.waiting.take(covered)
-            t = rows["t"]
-            q1 = quaternion_normalize(np.stack([np.interp(t, self.t_u, self.q_u[:, i]) for i in range(4)], axis=1))
-            w1 = np.stack([np.interp(t, self.t_u, self.w_u[:, i]) for i in range(3)], axis=1)
-            parts.append(self._elbow(rows.with_columns(q1=q1, w1=w1), self.w1_dot.push(t, w1)))
-            if len(self.waiting):  # keep the upper arm's estimates from the one before the next forearm sample
-                j = max(0, int(np.searchsorted(self.t_u, self.waiting["t"][0], side="right")) - 1)
-                self.t_u, self.q_u, self.w_u = self.t_u[j:], self.q_u[j:], self.w_u[j:]
-        if final:
-            parts.append(self._elbow(None, self.w1_dot.finish()))
-            parts.append(self.forearm.finish())
-        parts = [p for p in parts if p is not None and len(p)]
-        return StreamOutput.join(parts) if parts else self.forearm._filter(None, final=False)
-
-    def _elbow(self, rows: Rows | None, w1_dot: np.ndarray) -> StreamOutput | None:
-        waiting = rows if self.deriving is None else self.deriving.join(rows)
-        if waiting is None:
-            return None
-        k = len(w1_dot)
-        ready, self.deriving = waiting.take(0, k), waiting.take(k)
-        if not k:
-            return None
-        elbow = elbow_acceleration_world(ready["q1"], ready["w1"], w1_dot, self.r_elbow)
-        inputs = Rows(**{name: ready[name] for name in INPUTS}, elbow=elbow)
-        return self.forearm.push(inputs)
+        ready = self.feed.finish(up)
+        parts = [self.forearm.push(ready)] if ready is not None else []
+        parts = [p for p in parts + [self.forearm.finish()] if len(p)]
+        return StreamOutput.join(parts) if parts else self.forearm.empty()

@@ -1,6 +1,8 @@
 """The magnetometer before it steers the heading: its delay, the reference field, and disturbances.
 
-All vectorized over the recording (offline) or over its past (the causal variants):
+All vectorized over the recording (offline) or over its past (the causal variants); the offline
+ones read a recording held in blocks, in passes of bounded memory (the smoother's,
+:mod:`armtrack.fusion.smoother_stream`), and over arrays they are those passes fed one block:
 
 - :func:`estimate_delay`: how late the magnetometer reads against the gyroscope. A constant
   field seen from a turning sensor obeys dm/dt = -w x m; the lag that fits that best is the
@@ -12,14 +14,18 @@ All vectorized over the recording (offline) or over its past (the causal variant
 - :func:`disturbed`: the samples a disturbance touched, found from both ends of the recording:
   a sample far outside the reference starts a disturbance, which then extends in both
   directions as long as the field stays outside a tighter band, plus a margin; short
-  undisturbed islands inside a disturbance count as disturbed.
+  undisturbed islands inside a disturbance count as disturbed (:class:`DisturbedIntervals`
+  finds them in one pass over blocks).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
+
+from armtrack.fusion.selection import median_of_blocks
 
 #: the delays tried, in samples, the least turn rate (rad/s) of a sample that informs them, and
 #: the most samples used (offline: evenly spread over those that turn; causal: every
@@ -59,17 +65,46 @@ def estimate_delay(t_s: np.ndarray, gyro: np.ndarray, mag: np.ndarray, causal: b
             return np.zeros(n)
         tracker = DelayTracker(float(np.median(np.diff(t))))
         return tracker.delays(np.asarray(gyro, float), np.asarray(mag, float), 0, 0, n, n)
+    block = (np.asarray(gyro, float), np.asarray(mag, float))
+    return delay_of_blocks(lambda: iter([block]), n, float(np.median(np.diff(t))) if n >= 2 else 0.0)
+
+
+def delay_of_blocks(blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray]]], n: int, dt: float) -> float:
+    """:func:`estimate_delay` (offline) of a recording of ``n`` samples, nominal interval ``dt``
+    (s), whose rates and field ``blocks()`` yields in order, (k, 3) each: two passes, the first
+    counting the samples that turn, the second taking the residuals at the points picked among
+    them (each with its neighbours across blocks). Memory: a block, and the residuals of at most
+    :data:`DELAY_POINTS` points."""
     lo, hi = DELAY_BEFORE, n - DELAY_AFTER  # the samples every lag can use
     if hi - lo < DELAY_MIN_POINTS:
         return 0.0
-    dt = float(np.median(np.diff(t)))
-    w = np.asarray(gyro, float)
-    m = np.asarray(mag, float)
-    rows = lo + np.flatnonzero(np.linalg.norm(w[lo:hi], axis=1) > DELAY_MIN_RATE)
-    if len(rows) < DELAY_MIN_POINTS:
+    turning, start = 0, 0
+    for w, _ in blocks():
+        a, b = max(lo, start), min(hi, start + len(w))
+        if b > a:
+            turning += int(np.count_nonzero(np.linalg.norm(w[a - start:b - start], axis=1) > DELAY_MIN_RATE))
+        start += len(w)
+    if turning < DELAY_MIN_POINTS:
         return 0.0
-    rows = rows[np.linspace(0, len(rows) - 1, min(len(rows), DELAY_POINTS)).astype(np.int64)]
-    residual = _residuals(w, m, rows, dt)
+    # the points, as ranks among the samples that turn: evenly spread
+    picks = np.linspace(0, turning - 1, min(turning, DELAY_POINTS)).astype(np.int64)
+    parts = []  # (points, lags) each: the residuals' own layout, so that the sums below add as over arrays
+    w_held, m_held = np.zeros((0, 3)), np.zeros((0, 3))
+    offset = 0  # the recording's index of w_held[0]
+    nxt, rank = lo, 0  # the next sample to judge, and the rank of the next one that turns
+    for w, m in blocks():
+        w_held, m_held = np.concatenate([w_held, w]), np.concatenate([m_held, m])
+        end = min(hi, offset + len(w_held) - DELAY_AFTER)  # the samples whose neighbours have come
+        if end > nxt:
+            rows = nxt + np.flatnonzero(np.linalg.norm(w_held[nxt - offset:end - offset], axis=1) > DELAY_MIN_RATE)
+            i0, i1 = np.searchsorted(picks, [rank, rank + len(rows)])
+            if i1 > i0:
+                parts.append(_residuals(w_held, m_held, rows[picks[i0:i1] - rank] - offset, dt).T)
+            rank += len(rows)
+            nxt = end
+        keep = max(0, nxt - DELAY_BEFORE - offset)  # the samples before the next one to judge that it needs
+        w_held, m_held, offset = w_held[keep:], m_held[keep:], offset + keep
+    residual = np.concatenate(parts).T
     # robust: squares clipped at 3 typical residuals (a disturbance or a glitch weighs no more)
     r = residual / np.median(residual)
     cost = np.minimum(r * r, 9.0)
@@ -184,17 +219,32 @@ def field_reference(norm: np.ndarray, dip: np.ndarray) -> FieldReference:
 
     ``norm`` (n,) and ``dip`` (n,) rad: each field sample's, NaN where there is none.
     """
-    ok = np.isfinite(norm) & (norm > 0) & np.isfinite(dip)
-    norm_ok = norm[ok]
-    if not len(norm_ok):
+    block = (np.asarray(norm, float), np.asarray(dip, float))
+    return field_reference_of_blocks(lambda: iter([block]))
+
+
+def field_reference_of_blocks(blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray]]]) -> FieldReference:
+    """:func:`field_reference` of the norms and dips that ``blocks()`` yields, in passes over
+    them (the median's, the histogram's, the medians near the mode: a few each)."""
+    def norms():
+        for norm, dip in blocks():
+            yield norm[np.isfinite(norm) & (norm > 0) & np.isfinite(dip)]
+
+    median = median_of_blocks(norms)
+    if np.isnan(median):  # no field sample
         return FieldReference(1.0, 0.0)
-    median = float(np.median(norm_ok))
     edges = median * np.exp(np.arange(-0.6, 0.6, 0.005))
-    counts, _ = np.histogram(norm_ok, edges)
+    counts = sum(np.histogram(v, edges)[0] for v in norms())
     counts = np.convolve(counts, np.ones(5), "same")  # a 2.5 % wide window
     peak = 0.5 * (edges[np.argmax(counts)] + edges[np.argmax(counts) + 1])
-    near = np.abs(norm_ok - peak) <= 0.03 * peak
-    return FieldReference(float(np.median(norm_ok[near])), float(np.median(dip[ok][near])))
+
+    def near(column: int):
+        for norm, dip in blocks():
+            ok = np.isfinite(norm) & (norm > 0) & np.isfinite(dip)
+            values = (norm, dip)[column][ok]
+            yield values[np.abs(norm[ok] - peak) <= 0.03 * peak]
+
+    return FieldReference(median_of_blocks(lambda: near(0)), median_of_blocks(lambda: near(1)))
 
 
 def field_of(mag: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -212,31 +262,103 @@ def disturbed(t_s: np.ndarray, norm_dev: np.ndarray, dip_dev: np.ndarray, norm_t
     A sample beyond the gates (norm_tol, dip_tol) starts a disturbance; it extends backwards and
     forwards while the sample stays beyond ``band`` times the gates, then by ``margin_s`` s; an
     undisturbed stretch shorter than ``island_s`` s between two disturbances joins them.
+    :class:`DisturbedIntervals` fed the samples at once.
     """
     t = np.asarray(t_s, float)
-    n = len(t)
-    ratio = np.maximum(norm_dev / norm_tol, dip_dev / dip_tol)
-    ratio = np.where(np.isfinite(ratio), ratio, np.inf)
-    outside = ratio > 1.0
-    if not outside.any():
-        return outside
-    loose = ratio > band
-    # grow each seed through the connected samples beyond the band: label the runs of `loose`
-    edges = np.diff(np.r_[0, loose.astype(np.int8), 0])
-    run_start, run_end = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    seeded = np.add.reduceat(outside, run_start) > 0 if len(run_start) else np.zeros(0, bool)
-    out = np.zeros(n, bool)
-    starts, ends = run_start[seeded], run_end[seeded]
-    # margin in time on both sides, then close short islands
-    starts = np.searchsorted(t, t[starts] - margin_s, side="left")
-    ends = np.searchsorted(t, t[np.maximum(ends - 1, 0)] + margin_s, side="right")
-    keep_s, keep_e = [int(starts[0])], [int(ends[0])]
-    for s, e in zip(starts[1:].tolist(), ends[1:].tolist()):
-        if t[min(s, n - 1)] - t[keep_e[-1] - 1] <= island_s:
-            keep_e[-1] = max(keep_e[-1], e)
-        else:
-            keep_s.append(s)
-            keep_e.append(e)
-    for s, e in zip(keep_s, keep_e):
-        out[s:e] = True
-    return out
+    finder = DisturbedIntervals(norm_tol, dip_tol, band, margin_s, island_s)
+    finder.push(t, np.asarray(norm_dev, float), np.asarray(dip_dev, float))
+    return in_intervals(t, finder.finish())
+
+
+class DisturbedIntervals:
+    """:func:`disturbed`'s judgement in one pass over the field samples, in blocks: the disturbed
+    intervals, [first, last] disturbed sample's time (s) each.
+
+    A run of samples beyond ``band`` times the gates (norm_tol, a fraction of the reference
+    norm; dip_tol, rad) with one beyond the gates in it is a disturbance; it reaches from the
+    first sample at most ``margin_s`` s before the run to the last at most ``margin_s`` after
+    it. Two in a row whose samples lie at most ``island_s`` s apart are one. Each needs only
+    what is near it, so the pass keeps: the times of the last ``margin_s`` s (a run's first
+    sample looks back that far), the run still open, the disturbances whose end is not yet
+    placed (their last ``margin_s`` s) or that may still join the next, and the intervals found
+    (16 bytes each, at most one per ``island_s`` s of recording). Blocks give what one block gives.
+    """
+
+    def __init__(self, norm_tol: float, dip_tol: float, band: float, margin_s: float, island_s: float):
+        self.norm_tol, self.dip_tol, self.band = norm_tol, dip_tol, band
+        self.margin_s, self.island_s = margin_s, island_s
+        self.tail = np.zeros(0)  # the times of the last margin_s s of samples
+        self.run: tuple[float, bool] | None = None  # the open run: its disturbance's first time, seeded
+        self.waiting_first = np.zeros(0)  # closed disturbances whose last time is not yet known: first times ...
+        self.waiting_reach = np.zeros(0)  # ... and how far they reach (the run's last time + margin_s)
+        self.current: tuple[float, float] | None = None  # the last interval, which the next may still join
+        self.found: list[np.ndarray] = []  # (k, 2) each, closed
+
+    def push(self, t: np.ndarray, norm_dev: np.ndarray, dip_dev: np.ndarray) -> None:
+        """The next field samples: times (s, increasing), deviations from the reference (norm:
+        a fraction of it; dip: rad)."""
+        if not len(t):
+            return
+        ratio = np.maximum(norm_dev / self.norm_tol, dip_dev / self.dip_tol)
+        ratio = np.where(np.isfinite(ratio), ratio, np.inf)
+        outside, loose = ratio > 1.0, ratio > self.band
+        times = np.concatenate([self.tail, t])
+        held = len(self.tail)  # sample i of the block is times[held + i]
+        carried = self.run is not None
+        steps = np.diff(np.r_[np.int8(carried), loose.astype(np.int8)])
+        starts, ends = np.flatnonzero(steps == 1), np.flatnonzero(steps == -1)  # ends: exclusive
+        # the runs in the block, in order: the one carried in (from before the block), then one per start
+        begins = np.r_[0, starts] if carried else starts
+        firsts = times[np.searchsorted(times, times[held + starts] - self.margin_s, side="left")]
+        firsts = np.r_[self.run[0], firsts] if carried else firsts  # each disturbance's first sample's time
+        outside_before = np.r_[0, np.cumsum(outside)]  # outside samples before each index of the block
+        seeded = outside_before[np.r_[ends, len(t)][:len(begins)]] - outside_before[begins] > 0
+        if carried:
+            seeded[0] |= self.run[1]
+        closed = len(ends)
+        last_times = times[held + ends - 1]  # each closed run's last sample (the tail's last, at index 0)
+        self.waiting_first = np.r_[self.waiting_first, firsts[:closed][seeded[:closed]]]
+        self.waiting_reach = np.r_[self.waiting_reach, last_times[seeded[:closed]] + self.margin_s]
+        self.run = (float(firsts[closed]), bool(seeded[closed])) if len(begins) > closed else None
+        self._place(times, final=False)
+        self.tail = times[times >= times[-1] - self.margin_s]
+
+    def finish(self) -> np.ndarray:
+        """The disturbed intervals (k, 2): [first, last] disturbed sample's time, s, in order."""
+        if self.run is not None:
+            if self.run[1]:
+                self.waiting_first = np.r_[self.waiting_first, self.run[0]]
+                self.waiting_reach = np.r_[self.waiting_reach, self.tail[-1] + self.margin_s]
+            self.run = None
+        if len(self.tail):
+            self._place(self.tail, final=True)
+        if self.current is not None:
+            self.found.append(np.array([self.current]))
+            self.current = None
+        return np.concatenate(self.found) if self.found else np.zeros((0, 2))
+
+    def _place(self, times: np.ndarray, final: bool) -> None:
+        """Place the ends of the waiting disturbances that the samples up to ``times[-1]`` decide,
+        and join each to the one before where the island between them is short."""
+        k = len(self.waiting_reach) if final else int(np.searchsorted(self.waiting_reach, times[-1], side="left"))
+        if not k:
+            return
+        first = self.waiting_first[:k]
+        last = times[np.searchsorted(times, self.waiting_reach[:k], side="right") - 1]
+        self.waiting_first, self.waiting_reach = self.waiting_first[k:], self.waiting_reach[k:]
+        if self.current is not None:
+            first, last = np.r_[self.current[0], first], np.r_[self.current[1], last]
+        apart = first[1:] - last[:-1] > self.island_s  # the next starts a new interval
+        heads = np.r_[0, np.flatnonzero(apart) + 1]
+        tails = np.r_[heads[1:] - 1, len(first) - 1]
+        intervals = np.stack([first[heads], last[tails]], axis=1)
+        self.found.append(intervals[:-1])
+        self.current = (float(intervals[-1, 0]), float(intervals[-1, 1]))
+
+
+def in_intervals(t: np.ndarray, intervals: np.ndarray) -> np.ndarray:
+    """Which times lie in one of the closed ``intervals`` (k, 2), s, sorted and apart."""
+    if not len(intervals):
+        return np.zeros(len(t), bool)
+    i = np.searchsorted(intervals[:, 0], t, side="right") - 1
+    return (i >= 0) & (t <= intervals[np.maximum(i, 0), 1])

@@ -37,5 +37,16 @@ class Rows:
             return other
         return Rows(**{k: None if v is None else np.concatenate([v, other.columns[k]]) for k, v in self.columns.items()})
 
+    @staticmethod
+    def joined(parts: "list[Rows | None]") -> "Rows | None":
+        """Consecutive rows as one (None for none)."""
+        parts = [p for p in parts if p is not None]
+        if not parts:
+            return None
+        out = parts[0]
+        for p in parts[1:]:
+            out = out.join(p)
+        return out
+
     def with_columns(self, **columns) -> "Rows":
         return Rows(**{**self.columns, **columns})

@@ -5,7 +5,10 @@ dx_s(k) = G dx_s(k+1) with G = P(k|k) F^T P(k+1|k)^-1: the same model as forward
 samples trusted (the forward pass's covariances carry its decisions), so where the model holds
 the smoother is never worse than the filter. It needs the forward pass's P(k|k) (21 numbers a
 sample, :func:`armtrack.fusion.kernel.eskf_forward` with ``p_store``); the prediction is made
-again, as the forward pass made it.
+again, as the forward pass made it. The pass runs over a whole recording at once or a block at a
+time, backwards (:class:`armtrack.fusion.smoother_stream.BlockSmoother`): a block ends with the
+first sample of the block after it, whose smoothed state seeds the pass, and starts with the two
+samples before it, which the rotation increment of its first step needs.
 """
 
 from __future__ import annotations
@@ -41,10 +44,15 @@ def _cholesky_solve(A, y, L):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def rts_backward(t, gyro, gyro_sat, q_f, b_f, p_store, c: Coefficients, q_s, b_s):
+def rts_backward(t, gyro, gyro_sat, q_f, b_f, p_store, c: Coefficients, q_s, b_s, k0=0, seeded=False):
     """The pass backwards over a forward run of n samples; writes q_s (n, 4) and b_s (n, 3).
 
-    For k = n-2 .. 0: predict again from the filtered state at k (q_p, b_p, P_p), take the
+    ``seeded``: the caller has set q_s[n-1], b_s[n-1] (the smoothed state of the sample after a
+    block); else they are the forward pass's last. Rows below ``k0`` are not written: they are
+    the samples before a block, whose times and rates the rotation increment of its first step
+    reads (two of them, so that its test of the index holds as over the whole recording).
+
+    For k = n-2 .. k0: predict again from the filtered state at k (q_p, b_p, P_p), take the
     smoothed state's error against that prediction, dx = [Log(q_p^-1 (x) q_s(k+1)),
     b_s(k+1) - b_p], and carry it back: dx_s(k) = P(k|k) F^T P_p^-1 dx; then
     q_s(k) = q_f(k) (x) exp(dx_s(k)[:3]), b_s(k) = b_f(k) + dx_s(k)[3:].
@@ -56,11 +64,12 @@ def rts_backward(t, gyro, gyro_sat, q_f, b_f, p_store, c: Coefficients, q_s, b_s
     L = np.empty((6, 6))
     y = np.empty(6)
     v = np.empty(6)
-    for i in range(4):
-        q_s[n - 1, i] = q_f[n - 1, i]
-    for i in range(3):
-        b_s[n - 1, i] = b_f[n - 1, i]
-    for k in range(n - 2, -1, -1):
+    if not seeded:
+        for i in range(4):
+            q_s[n - 1, i] = q_f[n - 1, i]
+        for i in range(3):
+            b_s[n - 1, i] = b_f[n - 1, i]
+    for k in range(n - 2, k0 - 1, -1):
         m_ = 0
         for i in range(6):
             for j in range(i, 6):

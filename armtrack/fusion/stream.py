@@ -41,8 +41,9 @@ REFERENCE_WINDOW_S = 2.0
 
 
 @dataclass
-class _Pending:
-    """Samples pushed and not yet filtered (and the two before them, once a piece runs)."""
+class Samples:
+    """A stream's samples, as the kernel takes them: in the forward filter, those pushed and not
+    yet filtered (and the two before them, once a piece runs)."""
 
     t: np.ndarray
     gyro: np.ndarray
@@ -58,12 +59,16 @@ class _Pending:
     def __len__(self) -> int:
         return len(self.t)
 
-    def take(self, a: int, b: int) -> "_Pending":
-        return _Pending(*(None if getattr(self, k) is None else getattr(self, k)[a:b] for k in self.NAMES))
+    def take(self, a: int, b: int) -> "Samples":
+        return Samples(*(None if getattr(self, k) is None else getattr(self, k)[a:b] for k in self.NAMES))
 
-    def join(self, other: "_Pending") -> "_Pending":
-        return _Pending(*(None if getattr(self, k) is None else np.concatenate([getattr(self, k), getattr(other, k)])
-                          for k in self.NAMES))
+    def join(self, other: "Samples") -> "Samples":
+        return Samples(*(None if getattr(self, k) is None else np.concatenate([getattr(self, k), getattr(other, k)])
+                         for k in self.NAMES))
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The arrays by name, without those not given (None)."""
+        return {k: getattr(self, k) for k in self.NAMES if getattr(self, k) is not None}
 
 
 @dataclass
@@ -76,7 +81,51 @@ class _Piece:
     fixed_delay: float | None
     reset: bool  # the piece follows a gap: its first sample carries FLAG_RESET
     index: int = 0  # samples of the piece filtered so far
-    tail: _Pending | None = None  # the last filtered samples: the next step's increment and the delay's lags reach back
+    tail: Samples | None = None  # the last filtered samples: the next step's increment and the delay's lags reach back
+
+
+def checked_block(t_s, gyro, acc, mag, offset, acc_ok, mag_ok, sat, *, has_mag: bool, has_offset: bool,
+                  last_t: float | None) -> Samples:
+    """A block of samples as a stream takes them (the arguments of
+    :meth:`ForwardFilter.push`), checked and in the kernel's dtypes; ``last_t``: the time of the
+    sample before it (s), or None."""
+    t = np.ascontiguousarray(t_s, float)
+    n = len(t)
+    gyro = np.ascontiguousarray(gyro, float)
+    acc = np.ascontiguousarray(acc, float)
+    if gyro.shape != (n, 3) or acc.shape != (n, 3):
+        raise ArmtrackError("gyro and accelerometer must be (n, 3) each, with one row per sample time")
+    if (mag is not None) != has_mag:
+        raise ArmtrackError("give field samples with every block, or with none")
+    if (offset is not None) != has_offset:
+        raise ArmtrackError("give acc_world_offset with every block, or with none")
+    if n and not (np.diff(np.r_[last_t if last_t is not None else -np.inf, t]) > 0).all():
+        raise ArmtrackError("sample times must increase strictly (sort and de-duplicate them first)")
+    return Samples(
+        t, gyro, acc,
+        None if mag is None else np.ascontiguousarray(mag, float),
+        None if offset is None else np.ascontiguousarray(offset, float),
+        np.ones(n, np.bool_) if acc_ok is None else np.ascontiguousarray(acc_ok, np.bool_),
+        (np.ones(n, np.bool_) if mag_ok is None else np.ascontiguousarray(mag_ok, np.bool_)) & has_mag,
+        np.zeros((n, 3), np.bool_) if sat is None else np.ascontiguousarray(sat, np.bool_),
+    )
+
+
+def piece_cut(before: float | None, t: np.ndarray, done: int, gap_s: float, final: bool) -> tuple[int | None, int | None]:
+    """Where a gap longer than ``gap_s`` (s) cuts samples at times ``t`` (s) into a new piece:
+    (its index in t, or None; the index of a gap not yet decided, or None). ``before``: the time
+    of the sample before them in the running piece (None at its start), which holds ``done``
+    samples. A piece is at least two samples long, and so is the one after it (which the samples
+    to come decide, unless the recording has ended: ``final``)."""
+    lead = np.zeros(0) if before is None else np.array([before])
+    steps = np.flatnonzero(np.diff(np.r_[lead, t]) > gap_s) + 1 - len(lead)
+    for c in steps.tolist():
+        if done + c < 2:
+            continue
+        if len(t) - c >= 2:
+            return c, None
+        return None, (None if final else c)
+    return None, None
 
 
 #: filtered samples kept for the next block: the rotation increment needs 2, a delay point DELAY_BEFORE
@@ -98,7 +147,7 @@ class ForwardFilter:
         self.has_mag = has_mag
         self.has_offset = acc_world_offset
         self.q0 = q0
-        self.pending: _Pending | None = None  # pushed, not yet filtered
+        self.pending: Samples | None = None  # pushed, not yet filtered
         self.piece: _Piece | None = None
         self.pieces = 0
         self.last_t: float | None = None
@@ -122,29 +171,12 @@ class ForwardFilter:
         """The FusionResult of every sample still waiting."""
         return self._run(final=True)
 
-    def _block(self, t_s, gyro, acc, mag, offset, acc_ok, mag_ok, sat) -> _Pending:
-        t = np.ascontiguousarray(t_s, float)
-        n = len(t)
-        gyro = np.ascontiguousarray(gyro, float)
-        acc = np.ascontiguousarray(acc, float)
-        if gyro.shape != (n, 3) or acc.shape != (n, 3):
-            raise ArmtrackError("gyro and accelerometer must be (n, 3) each, with one row per sample time")
-        if (mag is not None) != self.has_mag:
-            raise ArmtrackError("give field samples with every block, or with none")
-        if (offset is not None) != self.has_offset:
-            raise ArmtrackError("give acc_world_offset with every block, or with none")
-        if n and not (np.diff(np.r_[self.last_t if self.last_t is not None else -np.inf, t]) > 0).all():
-            raise ArmtrackError("sample times must increase strictly (sort and de-duplicate them first)")
-        if n:
-            self.last_t = float(t[-1])
-        return _Pending(
-            t, gyro, acc,
-            None if mag is None else np.ascontiguousarray(mag, float),
-            None if offset is None else np.ascontiguousarray(offset, float),
-            np.ones(n, np.bool_) if acc_ok is None else np.ascontiguousarray(acc_ok, np.bool_),
-            (np.ones(n, np.bool_) if mag_ok is None else np.ascontiguousarray(mag_ok, np.bool_)) & self.has_mag,
-            np.zeros((n, 3), np.bool_) if sat is None else np.ascontiguousarray(sat, np.bool_),
-        )
+    def _block(self, t_s, gyro, acc, mag, offset, acc_ok, mag_ok, sat) -> Samples:
+        block = checked_block(t_s, gyro, acc, mag, offset, acc_ok, mag_ok, sat, has_mag=self.has_mag,
+                              has_offset=self.has_offset, last_t=self.last_t)
+        if len(block):
+            self.last_t = float(block.t[-1])
+        return block
 
     # --- filtering -------------------------------------------------------------------------
 
@@ -173,30 +205,19 @@ class ForwardFilter:
             out.append(self._filter(ready, piece_end))
         return concatenate_results(out)
 
-    def _cut(self, p: _Pending, final: bool) -> tuple[int | None, int | None]:
-        """(where a gap cuts the pending samples into a new piece, where an undecided gap lies):
-        a piece is at least two samples long, and so is the one after it (which the samples to
-        come decide, unless the recording has ended)."""
-        before = self.piece.tail.t[-1:] if self.piece is not None and self.piece.tail is not None else np.zeros(0)
-        t = np.r_[before, p.t]
-        steps = np.flatnonzero(np.diff(t) > self.settings.reinit_gap_s) + 1 - len(before)
-        done = self.piece.index if self.piece is not None else 0
-        for c in steps.tolist():
-            if done + c < 2:
-                continue
-            if len(p) - c >= 2:
-                return c, None
-            return None, (None if final else c)
-        return None, None
+    def _cut(self, p: Samples, final: bool) -> tuple[int | None, int | None]:
+        before = self.piece.tail.t[-1] if self.piece is not None and self.piece.tail is not None else None
+        return piece_cut(before, p.t, self.piece.index if self.piece is not None else 0, self.settings.reinit_gap_s,
+                         final)
 
-    def _start_ready(self, p: _Pending) -> bool:
+    def _start_ready(self, p: Samples) -> bool:
         """Enough of a piece's start for its initial attitude, reference field and nominal
         interval, and for the delays of the reference window's samples."""
         window = max(self.settings.init_window_s, REFERENCE_WINDOW_S)
         beyond = np.count_nonzero(p.t >= p.t[0] + window)
         return len(p) > NOMINAL_INTERVALS and beyond > magnetic.DELAY_AFTER
 
-    def _start(self, first: _Pending) -> None:
+    def _start(self, first: Samples) -> None:
         """A new piece from its first samples: initial attitude, coefficients, delay tracker."""
         s = self.settings
         dt = float(np.median(np.diff(first.t[: NOMINAL_INTERVALS + 1]))) if len(first) > 1 else 1.0
