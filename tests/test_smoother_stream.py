@@ -214,6 +214,9 @@ def test_the_compensated_arm_in_blocks_gives_the_whole_recording_smoother(tmp_pa
         got = _arm_in_blocks(arm, inputs, np.random.default_rng(3), count)
         if store == "disk":
             assert os.listdir(held.path) == []  # each stream's file removed once read back
+            most = SmoothedArmStream.bytes_per_sample(True, True) * max(len(x.t_s) for x in inputs.values())
+            # what it says it keeps (less what waits for a whole block when the upper arm ends)
+            assert 0.85 * most <= held.peak <= most, (held.peak, most)
     for seg, (res, eps, comp) in want.items():
         for out in (whole[seg], got[seg]):
             assert_same(out.result, res, seg)

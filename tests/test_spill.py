@@ -107,7 +107,8 @@ def test_a_quota_and_a_folder_that_cannot_be_written(tmp_path):
         DiskStore(tmp_path / "missing")
 
 
-def test_the_smoother_on_disk_frees_its_files_as_it_goes(tmp_path):
+def test_the_smoother_on_disk_keeps_what_it_says_and_frees_its_files_as_it_goes(tmp_path):
     with DiskStore(tmp_path) as store:
         assert _smooth_into(store, 10.0) == 2000
-        assert os.listdir(store.path) == []
+        assert os.listdir(store.path) == [] and store.held == 0
+        assert store.peak == 2000 * bytes_per_sample(True)

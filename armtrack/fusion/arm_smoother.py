@@ -32,6 +32,7 @@ from armtrack.fusion.lever_arm import DERIVATIVE_POLYORDER, DERIVATIVE_WINDOW_S,
 from armtrack.fusion.rows import Rows
 from armtrack.fusion.settings import FusionSettings
 from armtrack.fusion.smoother_stream import BLOCK_SAMPLES, VECTOR_BYTES, BlockSmoother, bytes_per_sample
+from armtrack.fusion.smoother_stream import input_bytes, output_bytes
 from armtrack.quaternion import quaternion_conjugate, quaternion_rotate
 
 #: bytes per sample of the forearm's samples kept until the smoothed upper arm comes: t, gyro,
@@ -58,9 +59,11 @@ class SmoothedSegmentStream:
         self.before: Rows | None = None  # waiting for their angular acceleration
 
     @staticmethod
-    def bytes_per_sample(has_mag: bool, lever_arm: bool = False, has_elbow: bool = False) -> int:
-        """What the store holds at most per sample of the segment, bytes."""
-        return bytes_per_sample(has_mag, has_elbow, VECTOR_BYTES if lever_arm else 0)
+    def bytes_per_sample(has_mag: bool, lever_arm: bool = False, has_elbow: bool = False, now: str = "most") -> int:
+        """What the store holds per sample of the segment, bytes: at ``most``, or while the
+        samples come (``inputs``), or while the output is read (``output``)."""
+        kind = {"most": bytes_per_sample, "inputs": input_bytes, "output": output_bytes}[now]
+        return kind(has_mag, has_elbow, VECTOR_BYTES if lever_arm else 0)
 
     def push(self, rows: Rows) -> None:
         if self.derivative is None:
@@ -130,10 +133,17 @@ class SmoothedArmStream:
 
     @staticmethod
     def bytes_per_sample(upper_mag: bool, forearm_mag: bool) -> int:
-        """What the store holds at most per sample of each segment (the two at one rate), bytes."""
+        """What the store holds at most per sample of each segment (the two at one rate), bytes:
+        the upper arm's passes beside the forearm's samples; or, while the upper arm's output is
+        read, the forearm's inputs coming in too; or the forearm's passes alone (the upper arm's
+        streams gone once its output is read)."""
         elbow = shares_heading(upper_mag, forearm_mag)
-        return (SmoothedSegmentStream.bytes_per_sample(upper_mag, True)
-                + SmoothedSegmentStream.bytes_per_sample(forearm_mag, elbow, elbow) + FOREARM_ROW_BYTES * elbow)
+        upper = {now: SmoothedSegmentStream.bytes_per_sample(upper_mag, True, now=now) for now in ("most", "output")}
+        fore = {now: SmoothedSegmentStream.bytes_per_sample(forearm_mag, elbow, elbow, now=now)
+                for now in ("most", "inputs")}
+        if not elbow:  # the forearm's inputs wait beside the upper arm's passes
+            return max(upper["most"] + fore["inputs"], fore["most"])
+        return max(upper["most"] + FOREARM_ROW_BYTES, upper["output"] + FOREARM_ROW_BYTES + fore["inputs"], fore["most"])
 
     def push(self, upper: Rows | None, forearm: Rows | None) -> None:
         """The next samples of either segment or both (as their topics' chunks come)."""

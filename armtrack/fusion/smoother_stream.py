@@ -61,12 +61,24 @@ INPUT_BYTES, VECTOR_BYTES = 8 + 24 + 24 + 1 + 1 + 3, 24
 FORWARD_BYTES, P_BYTES, FIELD_BYTES, SMOOTHED_BYTES = 32 + 24 + 8 + 24 + 8 + 1 + 24, 21 * 4, 16, 32 + 24
 
 
+def input_bytes(has_mag: bool, acc_world_offset: bool = False, extra: int = 0) -> int:
+    """Bytes per sample of a :class:`BlockSmoother`'s inputs in its store (``extra``: those of the
+    columns kept with each sample)."""
+    return INPUT_BYTES + VECTOR_BYTES * (has_mag + acc_world_offset) + extra
+
+
 def bytes_per_sample(has_mag: bool, acc_world_offset: bool = False, extra: int = 0) -> int:
-    """The most a :class:`BlockSmoother` keeps in its store per sample, bytes (``extra``: the
-    bytes of the columns kept with each sample): what a disk store needs, 720,000 times this per
-    hour at 200 Hz."""
-    return (INPUT_BYTES + VECTOR_BYTES * (has_mag + acc_world_offset) + extra + FORWARD_BYTES + P_BYTES
-            + FIELD_BYTES * has_mag + SMOOTHED_BYTES)
+    """The most a :class:`BlockSmoother` holds in its store at once, bytes per sample: its inputs,
+    a forward pass and its P, and the field or the smoothed states (the field goes before the pass
+    backwards; a second forward pass replaces the first). 720,000 times this per hour at 200 Hz."""
+    return input_bytes(has_mag, acc_world_offset, extra) + FORWARD_BYTES + P_BYTES + max(FIELD_BYTES * has_mag,
+                                                                                         SMOOTHED_BYTES)
+
+
+def output_bytes(has_mag: bool, acc_world_offset: bool = False, extra: int = 0) -> int:
+    """What it still holds, bytes per sample, while its estimates are read: its inputs, the
+    forward pass and the smoothed states (P goes once the pass backwards is done)."""
+    return input_bytes(has_mag, acc_world_offset, extra) + FORWARD_BYTES + SMOOTHED_BYTES
 
 
 @dataclass
@@ -167,6 +179,8 @@ class BlockSmoother:
             p = self.pending
             if self.open is None:
                 self.open = _Piece(len(self.pieces), f"{self.key}/{len(self.pieces)}")
+                if self.store.count(self.open.stream("in")):
+                    raise ValueError(f"the store already holds streams under {self.key!r}: give each smoother its own key")
                 self.pieces.append(self.open)
             cut, undecided = self._cut(p, final)
             if cut is not None or final:
@@ -228,8 +242,7 @@ class BlockSmoother:
         if not self.has_mag:
             c = coefficients(s, NO_FIELD, False, dt, smoother=True)
             self._forward(piece, c, 0.0, q0, "forward", "P")
-            self._backward(piece, c, "forward", "P")
-            return piece.stream("forward")
+            return self._backward(piece, c, "forward", "P")
         delay = s.mag_delay_s if s.mag_delay_s is not None else magnetic.delay_of_blocks(
             lambda: ((b["gyro"], b["mag"]) for b in self.store.blocks(piece.stream("in"), ("gyro", "mag"))), piece.n, dt)
         # the forward pass with the reference field of the first samples, learned on
@@ -254,16 +267,14 @@ class BlockSmoother:
                 break
         if not used:
             self.store.drop(piece.stream("field"))
-            self._backward(piece, c, "forward", "P")
-            return piece.stream("forward")
+            return self._backward(piece, c, "forward", "P")
         # the forward pass used a field judged disturbed: again, without those samples
         self.store.drop(piece.stream("forward"))
         self.store.drop(piece.stream("P"))
         c = coefficients(s, ref, False, dt, smoother=True)
         self._forward(piece, c, delay, q0, "forward2", "P2", disturbed=disturbed)
         self.store.drop(piece.stream("field"))
-        self._backward(piece, c, "forward2", "P2")
-        return piece.stream("forward2")
+        return self._backward(piece, c, "forward2", "P2")
 
     def _intervals(self, piece: _Piece) -> Iterator[np.ndarray]:
         """The piece's sample intervals, s, a block at a time (as np.diff over the whole)."""
@@ -330,9 +341,9 @@ class BlockSmoother:
                                                           "dip": np.arcsin(np.clip(field[k0:, 1], -1.0, 1.0))})
             tail = {k: x[k][n - 2:] for k in names}
 
-    def _backward(self, piece: _Piece, c: Coefficients, forward: str, covariance: str) -> None:
+    def _backward(self, piece: _Piece, c: Coefficients, forward: str, covariance: str) -> str:
         """The RTS pass over the piece, a block at a time from its end, into "smoothed" (q, bias;
-        its blocks last first)."""
+        its blocks last first); P then goes. Returns the forward pass's stream."""
         blocks = zip(self.store.blocks(piece.stream("in"), ("t", "gyro", "sat"), reverse=True),
                      self.store.blocks(piece.stream(forward), ("q", "bias"), reverse=True),
                      self.store.blocks(piece.stream(covariance), reverse=True))
@@ -359,3 +370,5 @@ class BlockSmoother:
             self.store.append(piece.stream("smoothed"), {"q": q_s[k0:k0 + m], "bias": b_s[k0:k0 + m]})
             after = (t[k0:k0 + 1], gyro[k0:k0 + 1], sat[k0:k0 + 1], q_s[k0], b_s[k0])
             current = before
+        self.store.drop(piece.stream(covariance))
+        return piece.stream(forward)

@@ -57,7 +57,9 @@ class DiskStore:
         self.folder = os.fspath(folder) or "."
         self.expected_bytes = expected_bytes
         self.what = what
-        self.written = 0
+        self.written = 0  # bytes written in all
+        self.held = 0  # bytes in the files now
+        self.peak = 0  # the most they held, bytes
         self._made = 0  # streams made so far (each file's number)
         self._streams: dict[str, _Stream] = {}
         self._lock = threading.Lock()
@@ -96,6 +98,8 @@ class DiskStore:
     def drop(self, stream: str) -> None:
         with self._lock:
             s = self._streams.pop(stream, None)
+            if s is not None:
+                self.held -= s.size
         if s is not None:
             _close_and_remove(s)
 
@@ -138,6 +142,8 @@ class DiskStore:
         s.size += done
         with self._lock:
             self.written += done
+            self.held += done
+            self.peak = max(self.peak, self.held)
 
     def _read(self, s: _Stream, offset: int, dtype: str, shape: tuple[int, ...]) -> np.ndarray:
         out = np.empty(shape, np.dtype(dtype))
