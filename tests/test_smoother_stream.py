@@ -267,9 +267,21 @@ def test_what_a_user_can_get_wrong_is_named():
         sm.push(t[50:], gyro[50:], acc[50:], np.ones((50, 3)))
     with pytest.raises(ArmtrackError, match="kept columns"):
         sm.push(t[50:], gyro[50:], acc[50:], raw=acc[50:])
-    list(sm.finish())
+    with pytest.raises(ArmtrackError, match="no input column gyroscope"):
+        sm.finish(rows=("t", "gyroscope"))
+    sm = BlockSmoother(s, has_mag=False, store=MemoryStore())
+    sm.push(t, gyro, acc)
+    assert sum(len(r) for _, r in sm.finish()) == 100
     with pytest.raises(ArmtrackError, match="has finished"):
         sm.push(t[50:], gyro[50:], acc[50:])
+    with pytest.raises(ArmtrackError, match="given once"):
+        sm.finish()
+    with pytest.raises(ValueError, match="its own key"):
+        shared = MemoryStore()
+        for _ in range(2):
+            one = BlockSmoother(s, has_mag=False, store=shared, key="imu")
+            one.push(t, gyro, acc)
+            one.finish()
     one = BlockSmoother(s, has_mag=False, store=MemoryStore())
     one.push(t[:1], gyro[:1], acc[:1])
     with pytest.raises(ArmtrackError, match="at least 2 samples"):

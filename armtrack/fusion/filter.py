@@ -1,7 +1,7 @@
 """Orientation of one IMU: strapdown plus the paper's error-state Kalman filter, forward or smoothed.
 
 Settings (:class:`~armtrack.fusion.settings.FusionSettings`) are kept apart from the
-coefficients derived from them here (:class:`~armtrack.fusion.ekf_steps.Coefficients`) and from
+coefficients derived from them (:mod:`.coefficients`, :class:`~armtrack.fusion.ekf_steps.Coefficients`) and from
 the filter state, which lives only inside the kernels (:mod:`.kernel` forwards, :mod:`.rts`
 backwards).
 

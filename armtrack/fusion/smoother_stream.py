@@ -162,11 +162,12 @@ class BlockSmoother:
         """The estimates of every sample, in order, a block at a time: (the inputs named in
         ``rows`` (those of :attr:`inputs`), their FusionResult). The passes run as the blocks
         are asked for; each piece's streams leave the store once it is given back."""
-        if not self.finished:
-            self.finished = True
-            self._settle(final=True)
-            if sum(p.n for p in self.pieces) < 2:
-                raise ArmtrackError("fusion needs at least 2 samples of gyro and accelerometer, (n, 3) each")
+        if self.finished:
+            raise ArmtrackError("the smoother has finished: its estimates are given once")
+        self.finished = True
+        self._settle(final=True)
+        if sum(p.n for p in self.pieces) < 2:
+            raise ArmtrackError("fusion needs at least 2 samples of gyro and accelerometer, (n, 3) each")
         unknown = set(rows) - set(self.inputs)
         if unknown:
             raise ArmtrackError(f"no input column {', '.join(sorted(unknown))}; there are {', '.join(self.inputs)}")
@@ -179,8 +180,6 @@ class BlockSmoother:
             p = self.pending
             if self.open is None:
                 self.open = _Piece(len(self.pieces), f"{self.key}/{len(self.pieces)}")
-                if self.store.count(self.open.stream("in")):
-                    raise ValueError(f"the store already holds streams under {self.key!r}: give each smoother its own key")
                 self.pieces.append(self.open)
             cut, undecided = self._cut(p, final)
             if cut is not None or final:
@@ -206,6 +205,8 @@ class BlockSmoother:
         """Samples of the open piece into its inputs' stream, in blocks of block_samples (the
         last one shorter: the piece's last)."""
         piece = self.open
+        if len(rows) and not piece.n and self.store.count(piece.stream("in")):
+            raise ValueError(f"the store already holds streams under {self.key!r}: give each smoother its own key")
         for a in range(0, len(rows), self.block_samples):
             block = rows.take(a, a + self.block_samples)
             self.store.append(piece.stream("in"), {k: np.ascontiguousarray(v) for k, v in block.columns.items()
