@@ -101,6 +101,16 @@ def test_streamed_equals_whole(arm, tmp_path, small_blocks, monkeypatch, compens
     assert_streams_as_whole(small, tmp_path, small_blocks, monkeypatch, compensation=compensation, cal_file=str(cal))
 
 
+@pytest.mark.parametrize("compensation", ["on", "both"])
+def test_the_smoother_streamed_equals_the_smoother_whole(arm, tmp_path, small_blocks, monkeypatch, compensation):
+    """--smoother in blocks, its blocks on disk beside the output (gone afterwards), as one block
+    of the whole recording in memory."""
+    d, small, cal = arm
+    assert_streams_as_whole(small, tmp_path, small_blocks, monkeypatch, compensation=compensation,
+                            cal_file=str(cal), smoother=True)
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".armtrack-spill")]
+
+
 def test_streamed_calibrated_topics(arm, tmp_path, small_blocks, monkeypatch):
     d, small, cal = arm
     calibrated = tmp_path / "calibrated.mcap"

@@ -150,6 +150,8 @@ def test_kinematics_in_many_blocks_equals_kinematics_in_few(fused_chain, tmp_pat
     assert rec_few.metadata_records("armtrack.joint") == rec_many.metadata_records("armtrack.joint")
     # the small-chunk file streamed: its chunks hold far fewer samples than the recording
     assert rec_many.chunk_count > 50
+    # the passes' spill files are gone
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".armtrack-spill")]
 
 
 def test_kinematics_of_the_recording_read_whole_is_the_streamed_one(fused_chain, tmp_path):

@@ -190,3 +190,15 @@ def _remove(path: str, streams: dict[str, _Stream]) -> None:
             pass
     streams.clear()
     shutil.rmtree(path, ignore_errors=True)
+
+
+def beside(output, *, expected_bytes: int | None = None, what: str = "the spill files") -> DiskStore:
+    """A DiskStore in the output's folder (so that the spill lands on the disk the user chose;
+    for stdout, ``-``, the system's temporary folder)."""
+    import tempfile
+
+    if not isinstance(output, (str, os.PathLike)) or os.fspath(output) == "-":
+        folder = tempfile.gettempdir()
+    else:
+        folder = os.path.dirname(os.path.abspath(os.fspath(output)))
+    return DiskStore(folder, expected_bytes=expected_bytes, what=what)

@@ -17,16 +17,17 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from functools import partial
 
 import numpy as np
 
 from armtrack.arm import ArmGeometry
 from armtrack.calibration.field_check import evenly_spread
 from armtrack.errors import ArmtrackError
-from armtrack.fusion.arm import SegmentInput, SegmentOutput, fuse_arm, fuse_segment
+from armtrack.fusion.arm import SegmentInput
+from armtrack.fusion.arm_smoother import SmoothedArmStream, SmoothedSegmentStream
 from armtrack.fusion.arm_stream import ArmStream, SegmentStream, StreamOutput, samples
 from armtrack.fusion.settings import FusionSettings
+from armtrack.pipeline.engine.read_ahead import read_ahead
 from armtrack.pipeline.engine.source import NeedsWholeRecording
 from armtrack.pipeline.fuse.feed import SegmentFeed, field_samples, sensor_topics
 
@@ -186,70 +187,72 @@ class FilterBank:
 
 class SmoothingBank:
     """The smoother of every segment (``fuse --smoother``), as :class:`FilterBank` is the forward
-    filter: fed the same blocks, it gives its output at :meth:`finish`, once the recording has
-    been seen. The blocks are held until then, and the segments smoothed as
-    :func:`armtrack.fusion.arm.fuse_arm` and :func:`~armtrack.fusion.arm.fuse_segment` smooth them
-    (each free IMU, the compensated arm, each uncompensated segment on its own core)."""
+    filter: fed the same blocks, it keeps them in the block store ``store`` (a
+    :class:`~armtrack.pipeline.engine.spill.DiskStore` beside the output) and gives its output at
+    :meth:`finish`, once the recording has been seen: each free IMU, the compensated arm (the
+    upper arm smoothed, then the forearm), each uncompensated segment, on other threads."""
 
-    def __init__(self, segments: list[str], has_mag: dict[str, bool], job: FuseJob):
-        self.segments = segments
-        self.job = job
-        self.arm = job.geometry is not None and set(ARM_SEGMENTS) <= set(segments)
-        self.blocks: dict[str, list[SegmentInput]] = {seg: [] for seg in segments}
+    def __init__(self, segments: list[str], has_mag: dict[str, bool], job: FuseJob, store):
+        arm = job.geometry is not None and set(ARM_SEGMENTS) <= set(segments)
+        self.arm = (SmoothedArmStream(job.geometry, job.settings, upper_mag=has_mag["upper_arm"],
+                                      forearm_mag=has_mag["forearm"], store=store, key="arm")
+                    if arm and "on" in job.modes else None)
+        self.free = {seg: SmoothedSegmentStream(job.free_for(seg, segments), store=store, has_mag=has_mag[seg],
+                                                key=f"free/{seg}") for seg in segments if not (arm and seg in ARM_SEGMENTS)}
+        self.off = ({seg: SmoothedSegmentStream(job.off_settings, store=store, has_mag=has_mag[seg], key=f"off/{seg}")
+                     for seg in ARM_SEGMENTS} if arm and "off" in job.modes else {})
+
+    @staticmethod
+    def bytes_per_sample(segments: list[str], has_mag: dict[str, bool], job: FuseJob) -> int:
+        """What the store holds at most per sample of every segment, bytes (the segments at one
+        rate; for a full disk's message)."""
+        arm = job.geometry is not None and set(ARM_SEGMENTS) <= set(segments)
+        total = SmoothedArmStream.bytes_per_sample(has_mag["upper_arm"], has_mag["forearm"]) if (
+            arm and "on" in job.modes) else 0
+        for seg in segments:
+            if not (arm and seg in ARM_SEGMENTS) or "off" in job.modes:
+                total += SmoothedSegmentStream.bytes_per_sample(has_mag[seg])
+        return total
 
     def kinds(self) -> dict[str, list[str]]:
-        out = {seg: ["free"] for seg in self.segments if not (self.arm and seg in ARM_SEGMENTS)}
-        for seg in ARM_SEGMENTS if self.arm else ():
-            out[seg] = (["compensated"] if "on" in self.job.modes else []) + (
-                ["uncompensated"] if "off" in self.job.modes else [])
+        out: dict[str, list[str]] = {seg: ["free"] for seg in self.free}
+        for seg in ARM_SEGMENTS if self.arm is not None else ():
+            out.setdefault(seg, []).append("compensated")
+        for seg in self.off:
+            out.setdefault(seg, []).append("uncompensated")
         return out
 
     def push(self, blocks: dict[str, SegmentInput | None]) -> dict:
-        for seg, b in blocks.items():
-            if b is not None:
-                self.blocks[seg].append(b)
+        rows = {seg: _rows(b) for seg, b in blocks.items() if b is not None}
+        if self.arm is not None and ("upper_arm" in rows or "forearm" in rows):
+            self.arm.push(rows.get("upper_arm"), rows.get("forearm"))
+        for seg, stream in (*self.free.items(), *self.off.items()):
+            if seg in rows:
+                stream.push(rows[seg])
         return {}
 
-    def finish(self) -> list[dict[tuple[str, str], StreamOutput]]:
-        inputs = {seg: _joined_inputs(parts) for seg, parts in self.blocks.items()}
-        job, segments = self.job, self.segments
-        tasks = {}
-        for seg in segments:
-            if not (self.arm and seg in ARM_SEGMENTS):
-                tasks[seg, "free"] = partial(fuse_segment, inputs[seg], job.free_for(seg, segments), smoother=True)
-        if self.arm and "on" in job.modes:
-            tasks["arm", "compensated"] = partial(fuse_arm, inputs["upper_arm"], inputs["forearm"], job.geometry,
-                                                  job.settings, compensated=True, smoother=True)
-        if self.arm and "off" in job.modes:
-            for seg in ARM_SEGMENTS:
-                tasks[seg, "uncompensated"] = partial(fuse_segment, inputs[seg], job.off_settings, smoother=True)
-        out: dict[tuple[str, str], StreamOutput] = {}
-        with ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:  # the kernels release the GIL
-            running = {key: pool.submit(fn) for key, fn in tasks.items()}
-            for (seg, kind), future in running.items():
-                done = future.result()
-                if seg == "arm":
-                    out["upper_arm", kind] = _stream_output(inputs["upper_arm"], done[0])
-                    out["forearm", kind] = _stream_output(inputs["forearm"], done[1])
-                else:
-                    out[seg, kind] = _stream_output(inputs[seg], done)
-        return [out]
+    def finish(self):
+        """Every smoother's output, a block at a time ({(segment, kind): output}), each smoother
+        running on its own thread a block or two ahead of the writing."""
+        runs = []
+        if self.arm is not None:
+            runs.append(((seg, "compensated"), out) for seg, out in self.arm.finish())
+        runs += [_keyed((seg, "free"), s.finish()) for seg, s in self.free.items()]
+        runs += [_keyed((seg, "uncompensated"), s.finish()) for seg, s in self.off.items()]
+        ahead = [read_ahead(run) for run in runs]
+        while ahead:  # in turn, so that every smoother runs on
+            for run in list(ahead):
+                item = next(run, None)
+                if item is None:
+                    ahead.remove(run)
+                    continue
+                key, out = item
+                yield {key: out}
 
 
-def _joined_inputs(parts: list[SegmentInput]) -> SegmentInput:
-    """The blocks of one segment as one SegmentInput."""
-    def column(name: str):
-        values = [getattr(p, name) for p in parts]
-        if all(v is None for v in values):
-            return None
-        return np.concatenate([np.zeros((len(p.t_s), 3), bool) if v is None else v for p, v in zip(parts, values)])
-
-    return SegmentInput(np.concatenate([p.t_s for p in parts]), column("gyro"), column("acc"), column("mag"),
-                        column("acc_ok"), column("mag_ok"), column("gyro_saturated"))
-
-
-def _stream_output(x: SegmentInput, out: SegmentOutput) -> StreamOutput:
-    return StreamOutput(_rows(x), out.result, out.epsilon_raw, out.compensated)
+def _keyed(key, outputs):
+    for out in outputs:
+        yield key, out
 
 
 def read_blocks(src, feeds: dict[str, SegmentFeed]):

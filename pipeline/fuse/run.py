@@ -17,6 +17,7 @@ and their output is written as it comes, beside the input's chunks copied throug
 
 from __future__ import annotations
 
+import contextlib
 import json
 from dataclasses import replace
 
@@ -32,6 +33,7 @@ from armtrack.fusion.arm_stream import shares_heading
 from armtrack.fusion.settings import FusionSettings
 from armtrack.pipeline.engine.read_ahead import read_ahead
 from armtrack.pipeline.engine.source import NeedsWholeRecording, run_streamed
+from armtrack.pipeline.engine.spill import beside
 from armtrack.pipeline.fuse import magnetometer
 from armtrack.pipeline.fuse.bank import (FLUSH_MESSAGES, FilterBank, FuseJob, SmoothingBank, read_blocks, read_fields,
                                          segment_feed)
@@ -158,8 +160,23 @@ def _fuse(src, source, output, job: FuseJob, cal, cal_text, options, smoother: b
         if not d.used:
             feeds[seg].leave_out_field()
     has_mag = {seg: feed.topics["mag"] is not None for seg, feed in feeds.items()}
+    with contextlib.ExitStack() as stack:
+        if smoother:  # the smoother's blocks wait on the disk beside the output
+            samples = max(src.count(feed.topics["imu"]) for feed in feeds.values())
+            store = stack.enter_context(beside(output, what="the smoother's spill files", expected_bytes=samples * (
+                SmoothingBank.bytes_per_sample(segments, has_mag, job))))
+            bank = SmoothingBank(segments, has_mag, job, store)
+        else:
+            bank = FilterBank(segments, has_mag, job)
+        return _run_bank(src, source, output, job, cal_text, options, progress, feeds, fields, decisions, has_mag,
+                         bank)
+
+
+def _run_bank(src, source, output, job: FuseJob, cal_text, options, progress, feeds, fields, decisions, has_mag,
+              bank) -> FuseReport:
+    rec = src.rec
+    segments = sorted(rec.segments)
     probes = {seg: d.probe for seg, d in decisions.items() if d.probe is not None}
-    bank = (SmoothingBank if smoother else FilterBank)(segments, has_mag, job)
     kinds = bank.kinds()
     names = _topic_names({seg: kinds[seg] for seg in segments})
     written = {t for _, topics in names.values() for t in topics.values()} | {f"/{seg}/fusion" for seg in names}
@@ -201,14 +218,19 @@ def _fuse(src, source, output, job: FuseJob, cal, cal_text, options, smoother: b
                       skip_attachments={CALIBRATION_ATTACHMENT} if cal_text else ()) as w:
         w.flush()  # the input's chunks start copying now, beside the reading and filtering
         held = 0
-        for blocks in read_ahead(read_blocks(src, feeds)):
-            held += write(w, bank.push(blocks))
+
+        def written_out(outputs) -> None:
+            nonlocal held
+            held += write(w, outputs)
             if held >= FLUSH_MESSAGES:
                 w.flush()
                 held = 0
+
+        for blocks in read_ahead(read_blocks(src, feeds)):
+            written_out(bank.push(blocks))
         progress("writing")
         for outputs in bank.finish():
-            write(w, outputs)
+            written_out(outputs)
         for topic in device:
             d = rec.topic(topic)
             w.write_topic(topic, d.type_name, {"t": d.t, "quaternion": d["quaternion"]}, frame_id="world")

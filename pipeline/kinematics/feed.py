@@ -66,6 +66,18 @@ class JointBlock:
     def t_s(self) -> np.ndarray:
         return self.t_ns / 1e9
 
+    def columns(self, names) -> dict[str, np.ndarray]:
+        """The block's arrays of those names that it has (for a block store)."""
+        return {k: getattr(self, k) for k in names if getattr(self, k) is not None}
+
+    @classmethod
+    def of(cls, columns: dict[str, np.ndarray]) -> "JointBlock":
+        return cls(**columns)
+
+
+#: what the passes after the first read again of each block (the gyro-alone headings are the first's)
+JOINT_COLUMNS = ("t_ns", "q1", "q2", "w1", "w2", "f1", "f2", "m1", "m2", "field_ok")
+
 
 class _Track:
     """One topic's samples, kept from the last one at or before what is still to come."""

@@ -116,7 +116,8 @@ class _Queue:
         if not k:
             return None
         joined = {key: np.concatenate([p[key] for p in self.parts]) for key in self.parts[0]}
-        self.parts = [{key: v[k:] for key, v in joined.items()}] if len(joined["t"]) > k else []
+        first = next(iter(joined.values()))
+        self.parts = [{key: v[k:] for key, v in joined.items()}] if len(first) > k else []
         return {key: v[:k] for key, v in joined.items()}
 
 
@@ -215,14 +216,17 @@ class JointTracking:
         self.picked = {"q": [], "q1": []}
         self.seen = 0
 
-    def statistics(self, b: JointBlock | None) -> None:
-        """Pass 2, a block (None: the end)."""
+    def statistics(self, b: JointBlock | None) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:
+        """Pass 2, a block (None: the end). Returns the samples the filter smoothed now: their
+        relative orientation q_S1<-S2 with their rows (``t_ns``, ``q1``, ``q2``)."""
         if b is not None and len(b):
-            self.queue.push({"t": b.t_s, "q1": b.q1, "w1": b.w1, "f1": b.f1, "w2": b.w2, "f2": b.f2})
+            self.queue.push({"t_ns": b.t_ns, "t": b.t_s, "q1": b.q1, "q2": b.q2, "w1": b.w1, "f1": b.f1, "w2": b.w2,
+                             "f2": b.f2})
             out = self.stream.push(_rows(b))
         else:
             out = self.stream.finish()
         rows = self.queue.take(len(out[0]))
+        done = []
         if rows is not None:
             q_rel = out[0]
             self.center_samples.push(rows["t"], q_rel, rows["w1"], rows["f1"], rows["w2"], rows["f2"])
@@ -230,8 +234,10 @@ class JointTracking:
             self.picked["q"].append(q_rel[at])
             self.picked["q1"].append(rows["q1"][at])
             self.seen += len(q_rel)
+            done.append((q_rel, rows))
         if b is None:
             self.center_samples.finish()
+        return done
 
     def align(self) -> None:
         """After pass 2: the centre and the mounts."""

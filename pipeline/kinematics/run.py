@@ -41,8 +41,9 @@ from armtrack.kinematics.positions import ArmKinematics, arm_kinematics
 from armtrack.quaternion import quaternion_conjugate, quaternion_multiply, rotation_angle
 from armtrack.pipeline.engine.read_ahead import read_ahead
 from armtrack.pipeline.engine.source import NeedsWholeRecording, run_streamed
+from armtrack.pipeline.engine.spill import beside
 from armtrack.pipeline.fuse import recorded_gyro_sampling
-from armtrack.pipeline.kinematics.feed import SEGMENTS, KinematicsFeed
+from armtrack.pipeline.kinematics.feed import JOINT_COLUMNS, SEGMENTS, JointBlock, KinematicsFeed
 from armtrack.pipeline.kinematics.joint import RECORD as JOINT_RECORD, JointTracking, _Queue, _rows
 from armtrack.pipeline.kinematics.pose import align_to_pose
 from armtrack.pipeline.kinematics.write import EXPORTS, ArmWriter, write_exports
@@ -178,73 +179,106 @@ def _kinematics(src, source, output, exports, *, arm_file, upper_arm_length, for
     notes: list[str] = []
     method = "none (the mounts of arm.json)"
     tracking = record = None
-    if align_pose == "motion" or elbow_constraint:
-        tracking = JointTracking(geometry, fit=align_pose == "motion", kind=joint, n=n, average_samples=average)
-        feed = KinematicsFeed(src, joint=True, average_samples=average, gyro_heading=align_pose == "motion")
-        for b in _blocks(src, feed):
-            tracking.gather(b)
-        tracking.settle(feed.gyro_heading())
-        if align_pose == "motion":
-            tracking.begin_statistics()
-            for b in _blocks(src, KinematicsFeed(src, joint=True, average_samples=average)):
-                tracking.statistics(b)
-            tracking.statistics(None)
-            tracking.align()
-        result = tracking.result()
-        notes.extend(result.notes)
-        record = result.record()
-        if result.alignment is not None:
-            a, m = result.alignment, result.model
-            geometry = replace(geometry, upper_mount=tuple(a.upper_mount.tolist()),
-                               forearm_mount=tuple(a.forearm_mount.tolist()), heading=a.heading, joint=m.kind,
-                               flexion_axis=tuple(float(v) for v in m.axis_upper),
-                               forearm_axis=tuple(float(v) for v in m.axis_forearm),
-                               axes_angle=None if m.kind == "hinge" else float(np.arccos(np.clip(m.cos_alpha, -1, 1))))
-            if a.upper_sensor is not None:
-                geometry = replace(geometry, upper_sensor=tuple(a.upper_sensor.tolist()),
-                                   forearm_sensor=tuple(a.forearm_sensor.tolist()))
-            method = "motion (the joint's axes and centre, no pose)"
-    elif align_pose != "none":
-        blocks = _blocks(src, KinematicsFeed(src, joint=fit_axes, average_samples=average))
-        result, method, pose_notes = align_to_pose(src, blocks, align_pose, pose_at, fit_axes,
-                                                   None if heading_deg is None else np.radians(heading_deg))
-        notes.extend(pose_notes)
-        geometry = replace(geometry, upper_mount=tuple(result.upper_mount.tolist()),
-                           forearm_mount=tuple(result.forearm_mount.tolist()), heading=result.heading)
-    if heading_deg is not None:
-        geometry = replace(geometry, heading=float(np.radians(heading_deg)))
-    with stage_writer(output, source, rec, _WRITTEN, skip_attachments={"arm.json"}) as w:
-        w.flush()  # the input's chunks start copying now, on another thread, beside the arm's computing
-        writer = ArmWriter(w, geometry, keep=bool(exports))
-        turn = _Turn()
-        stream = tracking.filter() if elbow_constraint else None
-        waiting = _Queue()
-        for b in _blocks(src, KinematicsFeed(src, joint=elbow_constraint, average_samples=average)):
-            if stream is None:
-                writer.write(b.t_ns, arm_kinematics(b.t_s, b.q1, b.q2, geometry), None)
-                continue
-            waiting.push({"t": b.t_ns, "q1": b.q1, "q2": b.q2})
-            _constrained(writer, waiting, stream.push(_rows(b)), geometry, turn)
-        if stream is not None:
-            _constrained(writer, waiting, stream.finish(), geometry, turn)
-            notes.append(turn.note())
-        w.add_attachment("arm.json", geometry.to_json().encode())
-        if record is not None:
-            w.add_metadata(JOINT_RECORD, record)
-        w.add_metadata(PROVENANCE, provenance("kinematics", arguments, {rec.source: src.sha256()}))
+    with beside(output, what="kinematics' spill files") as store:
+        if align_pose == "motion" or elbow_constraint:
+            tracking = JointTracking(geometry, fit=align_pose == "motion", kind=joint, n=n, average_samples=average)
+            feed = KinematicsFeed(src, joint=True, average_samples=average, gyro_heading=align_pose == "motion")
+            for b in _blocks(src, feed):  # pass 1: the statistics, and the joint's inputs kept for the next
+                tracking.gather(b)
+                store.append("joint", b.columns(JOINT_COLUMNS))
+            tracking.settle(feed.gyro_heading())
+            if align_pose == "motion":  # pass 2: the joint filter, the centre's and the mounts' samples
+                tracking.begin_statistics()
+                for b in _kept(store, "joint"):
+                    for q_rel, rows in tracking.statistics(b):
+                        store.append("arm", {"t_ns": rows["t_ns"], "q1": rows["q1"], "q2": rows["q2"], "rel": q_rel})
+                for q_rel, rows in tracking.statistics(None):
+                    store.append("arm", {"t_ns": rows["t_ns"], "q1": rows["q1"], "q2": rows["q2"], "rel": q_rel})
+                tracking.align()
+            result = tracking.result()
+            notes.extend(result.notes)
+            record = result.record()
+            if result.alignment is not None:
+                geometry, method = _aligned(geometry, result), "motion (the joint's axes and centre, no pose)"
+        elif align_pose != "none":
+            blocks = _blocks(src, KinematicsFeed(src, joint=fit_axes, average_samples=average))
+            result, method, pose_notes = align_to_pose(src, blocks, align_pose, pose_at, fit_axes,
+                                                       None if heading_deg is None else np.radians(heading_deg))
+            notes.extend(pose_notes)
+            geometry = replace(geometry, upper_mount=tuple(result.upper_mount.tolist()),
+                               forearm_mount=tuple(result.forearm_mount.tolist()), heading=result.heading)
+        if heading_deg is not None:
+            geometry = replace(geometry, heading=float(np.radians(heading_deg)))
+        with stage_writer(output, source, rec, _WRITTEN, skip_attachments={"arm.json"}) as w:
+            w.flush()  # the input's chunks start copying now, on another thread, beside the arm's computing
+            writer = ArmWriter(w, geometry, keep=bool(exports))
+            turn = _Turn()
+            # the arm is computed on another thread, a block or two ahead, while this one writes
+            for t_ns, kin, constrained in read_ahead(_arm_blocks(src, store, tracking, geometry, elbow_constraint,
+                                                                 average, turn)):
+                writer.write(t_ns, kin, constrained)
+            if elbow_constraint:
+                notes.append(turn.note())
+            w.add_attachment("arm.json", geometry.to_json().encode())
+            if record is not None:
+                w.add_metadata(JOINT_RECORD, record)
+            w.add_metadata(PROVENANCE, provenance("kinematics", arguments, {rec.source: src.sha256()}))
     report = KinematicsReport(writer.samples, geometry, method, notes)
     return report, geometry, writer.tables() if exports else None
 
 
-def _constrained(writer: ArmWriter, waiting: _Queue, out: tuple, geometry: ArmGeometry, turn: "_Turn") -> None:
-    """The arm of the samples the joint filter smoothed now: the forearm through the joint, the
-    upper arm's orientation and the joint's relative one."""
+def _kept(store, stream: str):
+    """The joint's input blocks kept in ``store``."""
+    for part in store.blocks(stream):
+        yield JointBlock.of(part)
+
+
+def _paired(waiting: _Queue, out: tuple) -> dict[str, np.ndarray] | None:
+    """The rows the joint filter smoothed now, with their relative orientation ``rel``."""
     rows = waiting.take(len(out[0]))
-    if rows is None:
+    return None if rows is None else {**rows, "rel": out[0]}
+
+
+def _aligned(geometry: ArmGeometry, result) -> ArmGeometry:
+    """The geometry with the mounts, heading, axes and sensor positions the motion gave."""
+    a, m = result.alignment, result.model
+    geometry = replace(geometry, upper_mount=tuple(a.upper_mount.tolist()),
+                       forearm_mount=tuple(a.forearm_mount.tolist()), heading=a.heading, joint=m.kind,
+                       flexion_axis=tuple(float(v) for v in m.axis_upper),
+                       forearm_axis=tuple(float(v) for v in m.axis_forearm),
+                       axes_angle=None if m.kind == "hinge" else float(np.arccos(np.clip(m.cos_alpha, -1, 1))))
+    if a.upper_sensor is not None:
+        geometry = replace(geometry, upper_sensor=tuple(a.upper_sensor.tolist()),
+                           forearm_sensor=tuple(a.forearm_sensor.tolist()))
+    return geometry
+
+
+def _arm_blocks(src, store, tracking, geometry: ArmGeometry, elbow_constraint: bool, average: bool, turn: "_Turn"):
+    """The arm, a block at a time: (stamps, ArmKinematics, the constrained forearm or None)."""
+    if elbow_constraint and store.count("arm"):  # the relative orientation pass 2 kept
+        for part in store.blocks("arm"):
+            yield from _constrained(part, geometry, turn)
+    elif elbow_constraint:  # the joint filter runs here, on the joint's inputs kept
+        stream, waiting = tracking.filter(), _Queue()
+        for b in _kept(store, "joint"):
+            waiting.push({"t_ns": b.t_ns, "q1": b.q1, "q2": b.q2})
+            yield from _constrained(_paired(waiting, stream.push(_rows(b))), geometry, turn)
+        yield from _constrained(_paired(waiting, stream.finish()), geometry, turn)
+    else:
+        blocks = _kept(store, "joint") if store.count("joint") else _blocks(
+            src, KinematicsFeed(src, joint=False, average_samples=average))
+        for b in blocks:
+            yield b.t_ns, arm_kinematics(b.t_s, b.q1, b.q2, geometry), None
+
+
+def _constrained(rows: dict[str, np.ndarray] | None, geometry: ArmGeometry, turn: "_Turn"):
+    """The arm of some samples: the forearm through the joint, the upper arm's orientation and
+    the joint's relative one (``rel``)."""
+    if rows is None or not len(rows["t_ns"]):
         return
-    q2 = quaternion_multiply(rows["q1"], out[0])
+    q2 = quaternion_multiply(rows["q1"], rows["rel"])
     turn.push(rows["q2"], q2)
-    writer.write(rows["t"], arm_kinematics(rows["t"] / 1e9, rows["q1"], q2, geometry), q2)
+    yield rows["t_ns"], arm_kinematics(rows["t_ns"] / 1e9, rows["q1"], q2, geometry), q2
 
 
 class _Turn:
