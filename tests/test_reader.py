@@ -84,3 +84,32 @@ def test_a_chunk_whose_ends_are_one_channel_still_splits_its_middle():
     np.testing.assert_array_equal(rec.topic("/a").t, ta)
     np.testing.assert_array_equal(rec.topic("/a")["vector"], va)
     np.testing.assert_array_equal(rec.topic("/b")["vector"], vb)
+
+
+def test_a_flush_behind_writes_the_bytes_a_flush_writes(tmp_path):
+    """flush_behind does a flush's work on another thread while topics are added: the same file,
+    byte for byte, and a file every reader opens (the mcap package here, as an independent one)."""
+    from mcap.reader import make_reader
+
+    rng = np.random.default_rng(12)
+    paths = {}
+    for kind in ("flush", "flush_behind"):
+        paths[kind] = tmp_path / f"{kind}.mcap"
+        with open(paths[kind], "wb") as f:
+            w = McapWriter(f, WriterSettings(chunk_size=4096))
+            for block in range(5):
+                t = (block * 100 + np.arange(100, dtype=np.int64)) * 1_000_000
+                w.write_topic("/a", "geometry_msgs/msg/Vector3Stamped", {"t": t, "vector": rng.normal(size=(100, 3))},
+                              frame_id="x")
+                if block == 2:  # a topic that first comes between flushes
+                    w.write_topic("/b", "geometry_msgs/msg/QuaternionStamped",
+                                  {"t": t, "quaternion": np.tile([1.0, 0, 0, 0], (100, 1))}, frame_id="x")
+                getattr(w, kind)()
+            w.finish()
+        rng = np.random.default_rng(12)
+    assert paths["flush"].read_bytes() == paths["flush_behind"].read_bytes()
+    with open(paths["flush_behind"], "rb") as f:
+        counts = {}
+        for _, channel, _ in make_reader(f).iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    assert counts == {"/a": 500, "/b": 100}

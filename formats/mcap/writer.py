@@ -241,6 +241,8 @@ class McapWriter:
         # after each record group (a schema, a channel, a chunk with its message indexes) is
         # written whole, what a file cut at that byte holds: close_after_fault ends a file there
         self._marks: list[Mark] = []
+        self._behind = None  # the future of a flush_behind running
+        self._behind_pool = None
 
     @property
     def position(self) -> int:
@@ -405,19 +407,20 @@ class McapWriter:
 
     # --- writing --------------------------------------------------------------------------
 
-    def _write_head(self) -> None:
-        """The magic, the header (once), and every schema and channel not yet on the stream."""
+    def _write_head(self, channels: list | None = None, schemas: int | None = None) -> None:
+        """The magic, the header (once), and every schema and channel not yet on the stream (of
+        the ``channels`` and the first ``schemas`` schema records, where given: a flush's own)."""
         out = self._out
         if not self._started:
             out.write(R.MAGIC)
             out.write(R.record(R.OP_HEADER, R.pack_string(self._profile) + R.pack_string(f"armtrack {__version__}")))
             self._started = True
             self._mark()
-        for sch in self._schema_records[self._written_schemas:]:
+        for sch in self._schema_records[self._written_schemas:schemas]:
             out.write(self._schema_record(*sch))
             self._written_schemas += 1
             self._mark()
-        for topic, c in self._channels.items():
+        for topic, c in (list(self._channels.items()) if channels is None else channels):
             if topic not in self._written_channels:
                 out.write(self._channel_record(c))
                 self._written_channels[topic] = None
@@ -436,15 +439,44 @@ class McapWriter:
         """
         if self._finished:
             raise RuntimeError("flush() after finish()")
+        self._await_behind()
         self._flush(behind=False)
 
-    def _flush(self, behind: bool) -> None:
-        self._write_head()
-        self._write_verbatim()
-        self._verbatim = []
-        self._write_chunks(behind)
-        self._sources = []
+    def flush_behind(self) -> None:
+        """:meth:`flush`, done on another thread while the caller adds the next messages: for a
+        stage's output, which is whole or discarded (atomic_output), so that nothing needs to be
+        on the disk before :meth:`finish`. One flush runs at a time (the next waits for it); its
+        error is raised by the next flush or the finish."""
+        if self._finished:
+            raise RuntimeError("flush_behind() after finish()")
+        self._await_behind()
+        from concurrent.futures import ThreadPoolExecutor
+
+        if self._behind_pool is None:
+            self._behind_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="armtrack-flush")
+        self._behind = self._behind_pool.submit(self._write_taken, self._take(), True)
+
+    def _await_behind(self) -> None:
+        if self._behind is not None:
+            behind, self._behind = self._behind, None
+            behind.result()
+
+    def _take(self) -> tuple:
+        """What a flush writes, taken from the writer now (the caller goes on adding): the
+        sources, the kept chunks, the channels and how many schema records there are."""
+        sources, self._sources = self._sources, []
+        verbatim, self._verbatim = self._verbatim, []
+        return sources, verbatim, list(self._channels.items()), len(self._schema_records)
+
+    def _write_taken(self, taken: tuple, behind: bool) -> None:
+        sources, verbatim, channels, schemas = taken
+        self._write_head(channels, schemas)
+        self._write_verbatim(verbatim)
+        self._write_chunks(behind, sources)
         self._out.stream.flush()
+
+    def _flush(self, behind: bool) -> None:
+        self._write_taken(self._take(), behind)
 
     def finish(self) -> None:
         """Write the whole file (what is left of it, after flushes). The writer cannot be used afterwards."""
@@ -452,6 +484,9 @@ class McapWriter:
             raise RuntimeError("finish() called twice")
         # The chunks written from another thread: a file finished in one go is whole or, on an
         # error, discarded (atomic_output); a flushed one (capture) keeps every mark true to the disk.
+        self._await_behind()
+        if self._behind_pool is not None:
+            self._behind_pool.shutdown()
         self._flush(behind=True)
         self._finished = True
         self._write_tail(self._out, self._schema_records, list(self._channels.values()), self._chunk_indexes,
@@ -616,7 +651,7 @@ class McapWriter:
         self._stats = _merge_stats(self._stats, (len(chan), start_t, end_t, counts))
         self._mark()
 
-    def _write_verbatim(self) -> None:
+    def _write_verbatim(self, verbatim: list) -> None:
         """Write the kept chunks as they were: a chunk kept by reference (a byte range of its
         file) with its message indexes, copied by the kernel; a chunk kept in memory with fresh
         message indexes.
@@ -625,11 +660,11 @@ class McapWriter:
         (the writer goes on after them), and :meth:`finish` waits for the copy: the kernel's
         copy runs while the stage computes and writes the rest.
         """
-        if self._verbatim and all(isinstance(c, ChunkRange) for c in self._verbatim) and self._copy_behind():
+        if verbatim and all(isinstance(c, ChunkRange) for c in verbatim) and self._copy_behind(verbatim):
             return
         sources: dict[str, int] = {}
         try:
-            for chunk in self._verbatim:
+            for chunk in verbatim:
                 if isinstance(chunk, ChunkRange):
                     if chunk.path not in sources:
                         sources[chunk.path] = os.open(chunk.path, os.O_RDONLY)
@@ -640,7 +675,7 @@ class McapWriter:
             for fd in sources.values():
                 os.close(fd)
 
-    def _copy_behind(self) -> bool:
+    def _copy_behind(self, verbatim: list) -> bool:
         """Reserve the kept ranges' place in the file, and copy them into it on another thread
         (False: the stream is no file that allows it)."""
         out = self._out
@@ -653,7 +688,7 @@ class McapWriter:
         if not out.stream.seekable() or not hasattr(os, "copy_file_range"):
             return False
         jobs = []
-        for chunk in self._verbatim:
+        for chunk in verbatim:
             n = chunk.ref.length + chunk.ref.index_length
             jobs.append((chunk.path, chunk.ref.start, origin + out.pos, n))
             self._note_range(chunk, out.pos)
@@ -710,11 +745,10 @@ class McapWriter:
         self._write_indexed_chunk(record, t0, t1, size, self.settings.compression, len(compressed),
                                   chan[a:b], log_time[a:b], rec_offs)
 
-    def _write_chunks(self, behind: bool) -> None:
+    def _write_chunks(self, behind: bool, sources: list) -> None:
         """Write every source as chunks, each chunk one topic's messages (a topic too small for
         a chunk of its own shares one with the other small topics), in log-time order within
         it; the chunks go into the file in the order of their first message."""
-        sources = self._sources
         if not sources:
             return
         plan = _PackPlan(sources)

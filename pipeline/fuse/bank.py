@@ -105,6 +105,16 @@ def read_fields(src, feeds: dict[str, SegmentFeed]) -> dict[str, tuple[np.ndarra
             for seg, feed in feeds.items() if feed.topics["mag"]}
 
 
+def kinds(segments: list[str], job: FuseJob) -> dict[str, list[str]]:
+    """Per segment, the estimates fuse makes of it (both banks alike): ``free`` (no lever arm
+    known), ``compensated`` (the arm, eqs. 9-15), ``uncompensated`` (the arm's baseline)."""
+    arm = job.geometry is not None and set(ARM_SEGMENTS) <= set(segments)
+    out: dict[str, list[str]] = {seg: ["free"] for seg in segments if not (arm and seg in ARM_SEGMENTS)}
+    for seg in ARM_SEGMENTS if arm else ():
+        out[seg] = (["compensated"] if "on" in job.modes else []) + (["uncompensated"] if "off" in job.modes else [])
+    return out
+
+
 def _rows(x: SegmentInput):
     return samples(x.t_s, x.gyro, x.acc, x.mag, x.acc_ok, x.mag_ok, x.gyro_saturated)
 
@@ -128,16 +138,6 @@ class FilterBank:
         self.running: dict = {}  # the filters' futures of the last push
         self.pool = ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1))
 
-    def kinds(self) -> dict[str, list[str]]:
-        out: dict[str, list[str]] = {}
-        for seg in self.free:
-            out.setdefault(seg, []).append("free")
-        if self.arm is not None:
-            for seg in ("upper_arm", "forearm"):
-                out.setdefault(seg, []).append("compensated")
-        for seg in self.off:
-            out.setdefault(seg, []).append("uncompensated")
-        return out
 
     def push(self, blocks: dict[str, SegmentInput | None]) -> dict[tuple[str, str], StreamOutput]:
         """Start filtering a block of each segment; returns what the filters finished of the
@@ -213,14 +213,6 @@ class SmoothingBank:
             if not (arm and seg in ARM_SEGMENTS) or "off" in job.modes:
                 total += SmoothedSegmentStream.bytes_per_sample(has_mag[seg])
         return total
-
-    def kinds(self) -> dict[str, list[str]]:
-        out: dict[str, list[str]] = {seg: ["free"] for seg in self.free}
-        for seg in ARM_SEGMENTS if self.arm is not None else ():
-            out.setdefault(seg, []).append("compensated")
-        for seg in self.off:
-            out.setdefault(seg, []).append("uncompensated")
-        return out
 
     def push(self, blocks: dict[str, SegmentInput | None]) -> dict:
         rows = {seg: _rows(b) for seg, b in blocks.items() if b is not None}

@@ -35,8 +35,8 @@ from armtrack.pipeline.engine.read_ahead import read_ahead
 from armtrack.pipeline.engine.source import NeedsWholeRecording, run_streamed
 from armtrack.pipeline.engine.spill import beside
 from armtrack.pipeline.fuse import magnetometer
-from armtrack.pipeline.fuse.bank import (FLUSH_MESSAGES, FilterBank, FuseJob, SmoothingBank, read_blocks, read_fields,
-                                         segment_feed)
+from armtrack.pipeline.fuse.bank import (FLUSH_MESSAGES, FilterBank, FuseJob, SmoothingBank, kinds, read_blocks,
+                                         read_fields, segment_feed)
 from armtrack.pipeline.fuse.magnetometer import MAGNETOMETER, FieldDecision
 from armtrack.pipeline.fuse.report import FuseReport
 from armtrack.pipeline.stage_io import LOG_TOPIC, stage_writer
@@ -160,25 +160,26 @@ def _fuse(src, source, output, job: FuseJob, cal, cal_text, options, smoother: b
         if not d.used:
             feeds[seg].leave_out_field()
     has_mag = {seg: feed.topics["mag"] is not None for seg, feed in feeds.items()}
-    with contextlib.ExitStack() as stack:
-        if smoother:  # the smoother's blocks wait on the disk beside the output
-            samples = max(src.count(feed.topics["imu"]) for feed in feeds.values())
-            store = stack.enter_context(beside(output, what="the smoother's spill files", expected_bytes=samples * (
-                SmoothingBank.bytes_per_sample(segments, has_mag, job))))
-            bank = SmoothingBank(segments, has_mag, job, store)
-        else:
-            bank = FilterBank(segments, has_mag, job)
-        return _run_bank(src, source, output, job, cal_text, options, progress, feeds, fields, decisions, has_mag,
-                         bank)
+    def make_bank(stack):
+        if not smoother:
+            return FilterBank(segments, has_mag, job)
+        # the smoother's blocks wait on the disk beside the output
+        samples = max(src.count(feed.topics["imu"]) for feed in feeds.values())
+        store = stack.enter_context(beside(output, what="the smoother's spill files", expected_bytes=samples * (
+            SmoothingBank.bytes_per_sample(segments, has_mag, job))))
+        return SmoothingBank(segments, has_mag, job, store)
+
+    return _run_bank(src, source, output, job, cal_text, options, progress, feeds, fields, decisions, has_mag,
+                     make_bank)
 
 
 def _run_bank(src, source, output, job: FuseJob, cal_text, options, progress, feeds, fields, decisions, has_mag,
-              bank) -> FuseReport:
+              make_bank) -> FuseReport:
     rec = src.rec
     segments = sorted(rec.segments)
     probes = {seg: d.probe for seg, d in decisions.items() if d.probe is not None}
-    kinds = bank.kinds()
-    names = _topic_names({seg: kinds[seg] for seg in segments})
+    made = kinds(segments, job)
+    names = _topic_names({seg: made[seg] for seg in segments})
     written = {t for _, topics in names.values() for t in topics.values()} | {f"/{seg}/fusion" for seg in names}
     if src.indexed and written & set(rec.channels):  # the copy then goes message by message
         raise NeedsWholeRecording("the input's own topics rewritten")
@@ -214,16 +215,19 @@ def _run_bank(src, source, output, job: FuseJob, cal_text, options, progress, fe
                                                                              initial=-np.inf)))
         return n
 
+    # the output first (a path that cannot be written says so before any work), the spill beside it
     with stage_writer(output, source, rec, written,
-                      skip_attachments={CALIBRATION_ATTACHMENT} if cal_text else ()) as w:
-        w.flush()  # the input's chunks start copying now, beside the reading and filtering
+                      skip_attachments={CALIBRATION_ATTACHMENT} if cal_text else ()) as w, \
+            contextlib.ExitStack() as stack:
+        w.flush_behind()  # the input's chunks start copying now, beside the reading and filtering
+        bank = make_bank(stack)
         held = 0
 
         def written_out(outputs) -> None:
             nonlocal held
             held += write(w, outputs)
             if held >= FLUSH_MESSAGES:
-                w.flush()
+                w.flush_behind()
                 held = 0
 
         for blocks in read_ahead(read_blocks(src, feeds)):

@@ -179,8 +179,12 @@ def _kinematics(src, source, output, exports, *, arm_file, upper_arm_length, for
     notes: list[str] = []
     method = "none (the mounts of arm.json)"
     tracking = record = None
-    with beside(output, what="kinematics' spill files") as store:
-        if align_pose == "motion" or elbow_constraint:
+    joint_passes = align_pose == "motion" or elbow_constraint
+    # the output first (a path that cannot be written says so before any work), the spill beside it
+    with stage_writer(output, source, rec, _WRITTEN, skip_attachments={"arm.json"}) as w, \
+            (beside(output, what="kinematics' spill files") if joint_passes else _NoStore()) as store:
+        w.flush_behind()  # the input's chunks start copying now, on another thread, beside the arm's computing
+        if joint_passes:
             tracking = JointTracking(geometry, fit=align_pose == "motion", kind=joint, n=n, average_samples=average)
             feed = KinematicsFeed(src, joint=True, average_samples=average, gyro_heading=align_pose == "motion")
             for b in _blocks(src, feed):  # pass 1: the statistics, and the joint's inputs kept for the next
@@ -209,22 +213,33 @@ def _kinematics(src, source, output, exports, *, arm_file, upper_arm_length, for
                                forearm_mount=tuple(result.forearm_mount.tolist()), heading=result.heading)
         if heading_deg is not None:
             geometry = replace(geometry, heading=float(np.radians(heading_deg)))
-        with stage_writer(output, source, rec, _WRITTEN, skip_attachments={"arm.json"}) as w:
-            w.flush()  # the input's chunks start copying now, on another thread, beside the arm's computing
-            writer = ArmWriter(w, geometry, keep=bool(exports))
-            turn = _Turn()
-            # the arm is computed on another thread, a block or two ahead, while this one writes
-            for t_ns, kin, constrained in read_ahead(_arm_blocks(src, store, tracking, geometry, elbow_constraint,
-                                                                 average, turn)):
-                writer.write(t_ns, kin, constrained)
-            if elbow_constraint:
-                notes.append(turn.note())
-            w.add_attachment("arm.json", geometry.to_json().encode())
-            if record is not None:
-                w.add_metadata(JOINT_RECORD, record)
-            w.add_metadata(PROVENANCE, provenance("kinematics", arguments, {rec.source: src.sha256()}))
+        writer = ArmWriter(w, geometry, keep=bool(exports))
+        turn = _Turn()
+        # the arm is computed on another thread, a block or two ahead, while this one writes
+        for t_ns, kin, constrained in read_ahead(_arm_blocks(src, store, tracking, geometry, elbow_constraint,
+                                                             average, turn)):
+            writer.write(t_ns, kin, constrained)
+        if elbow_constraint:
+            notes.append(turn.note())
+        w.add_attachment("arm.json", geometry.to_json().encode())
+        if record is not None:
+            w.add_metadata(JOINT_RECORD, record)
+        w.add_metadata(PROVENANCE, provenance("kinematics", arguments, {rec.source: src.sha256()}))
     report = KinematicsReport(writer.samples, geometry, method, notes)
     return report, geometry, writer.tables() if exports else None
+
+
+class _NoStore:
+    """No spill: the stage reads its input once."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return None
+
+    def count(self, stream: str) -> int:
+        return 0
 
 
 def _kept(store, stream: str):

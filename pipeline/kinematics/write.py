@@ -62,7 +62,7 @@ class ArmWriter:
         self.samples += n
         self.held += 12 * n
         if self.held >= FLUSH_MESSAGES:
-            w.flush()
+            w.flush_behind()
             self.held = 0
 
     def tables(self) -> dict[str, np.ndarray]:
