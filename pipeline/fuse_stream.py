@@ -27,11 +27,9 @@ import numpy as np
 
 from armtrack.arm import ArmGeometry
 from armtrack.calibration.field_check import evenly_spread
-from armtrack.formats.errors import FormatError
-from armtrack.formats.mcap.chunk_stream import ChunkStream, NotIndexedError
-from armtrack.formats.mcap.reader import _defs_for, read_mcap
+from armtrack.formats.mcap.chunk_stream import NotIndexedError
 from armtrack.formats.mcap.reader import _hash_in_background as hash_in_background
-from armtrack.formats.mcap.summary import ChunkRange
+from armtrack.formats.mcap.topic_blocks import chunk_steps, read_index
 from armtrack.formats.sources import is_bag_path
 from armtrack.fusion.arm import SegmentInput
 from armtrack.fusion.arm_stream import ArmStream, SegmentStream, StreamOutput, samples
@@ -86,11 +84,9 @@ def read_structure(source, segment_map, smoother: bool):
     # the hash first: it runs on another core while the structure is read and numba loads
     hashing = hash_in_background(os.fspath(source))
     try:
-        rec = read_mcap(source, (), keep_chunks=True)
-    except (FormatError, OSError):  # the whole read names it, or reads it another way
-        raise NeedsWholeRecording("not readable by chunks") from None
-    if rec.loose_messages or not rec.kept_chunks or not all(isinstance(c, ChunkRange) for c in rec.kept_chunks):
-        raise NeedsWholeRecording("no chunk index")
+        rec = read_index(source)  # the whole read names what is wrong, or reads it another way
+    except NotIndexedError as e:
+        raise NeedsWholeRecording(str(e)) from None
     try:
         mapping = resolve_segments(rec, {}, required=True)
     except Exception:  # noqa: BLE001 - the whole read gives the error, or maps from the data
@@ -138,19 +134,12 @@ def read_fields(rec, feeds: dict[str, SegmentFeed]) -> dict[str, tuple[np.ndarra
 
 
 def _chunk_steps(rec, topics: list[str], fields: dict[str, set[str]], pick: dict[str, np.ndarray] | None = None):
-    """The steps of a :class:`ChunkStream` over ``topics`` (their columns ``fields``; only the
-    messages at ``pick``'s places, where given) of the file."""
-    path = rec.kept_chunks[0].path
+    """:func:`~armtrack.formats.mcap.topic_blocks.chunk_steps`; a chunk that cannot be streamed
+    means the whole read."""
     try:
-        f = open(path, "rb")
-    except OSError as e:
-        raise FormatError(f"cannot read {path}: {e.strerror}") from None
-    with f:
-        stream = ChunkStream(f, rec.source, rec.kept_chunks, rec.channels, topics, _defs_for, fields, pick)
-        try:
-            yield from stream.steps()
-        except NotIndexedError as e:
-            raise NeedsWholeRecording(str(e)) from None
+        yield from chunk_steps(rec, topics, fields, pick)
+    except NotIndexedError as e:
+        raise NeedsWholeRecording(str(e)) from None
 
 
 def _rows(x: SegmentInput):
