@@ -16,9 +16,11 @@ from armtrack.pipeline.export import export_file
               help="Output file (- for stdout).")
 @segment_option
 def command(file: str, topic: str, fmt: str, output: str, segment_map) -> None:
-    """Export one topic of FILE as a table: t_ns, t_s, then one column per field.
+    """Export one topic of FILE as a table: t_ns, t_s, log_time_ns, then one column per field.
 
-    Vectors become .x/.y/.z columns and quaternions .w/.x/.y/.z (scalar first).
+    Vectors become .x/.y/.z columns and quaternions .w/.x/.y/.z (scalar first). Rows are in
+    log-time order. An indexed MCAP file is read a chunk at a time (memory holds a block of
+    the table, whatever the recording's length); stdin and bags are read whole.
 
     \b
     Example:
