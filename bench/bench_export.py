@@ -13,6 +13,11 @@ output removed and the disk synced before each; figures are medians over the rou
 time, user and system CPU time and peak RSS (``wait4``'s ru_maxrss of the child), and messages
 per second are the rows the command says it exported over its wall time. ``--armtrack`` times
 another install (e.g. an earlier version's, for a before and after).
+
+Then the start-up every such command pays before its first message, each in a new process of
+this Python (medians of ``--repeat``): the interpreter with numpy, pyarrow and click imported;
+export's own imports (numba among them); and those plus numba's first call of a cached kernel
+(numba loads its typing and lowering registries then, scipy.linalg among them).
 """
 
 from __future__ import annotations
@@ -81,6 +86,25 @@ def table(name: str, src: str, results: dict[str, list], repeat: int) -> dict[st
     return walls
 
 
+STARTUP = {
+    "python, numpy, pyarrow.parquet, click": "import numpy, pyarrow.parquet, click",
+    "export's imports (numba among them)": "import pyarrow.parquet, armtrack.cli.export",
+    "those and numba's first kernel call": "import numpy, pyarrow.parquet, armtrack.cli.export; "
+                                           "from armtrack.formats.mcap.records import index_messages; "
+                                           "index_messages(numpy.frombuffer(bytes(64), numpy.uint8))",
+}
+
+
+def startup(repeat: int) -> None:
+    """The start-up's parts, each in a new process (medians of ``repeat``)."""
+    print(f"\nstart-up, in a new process each (medians of {repeat})")
+    print("| what | wall s |")
+    print("| --- | ---: |")
+    for name, code in STARTUP.items():
+        walls = [run([sys.executable, "-c", code])[0] for _ in range(repeat)]
+        print(f"| {name} (`python -c \"{code}\"`) | {statistics.median(walls):.2f} |")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=5)
@@ -105,6 +129,7 @@ def main(argv=None) -> int:
                       args.long_repeat)
         for fmt in FORMATS:
             print(f"{fmt}: long / 1 h wall = {walls[fmt] / short[fmt]:.1f}x")
+    startup(args.repeat)
     return 0
 
 

@@ -147,7 +147,7 @@ def _write_pipelined(table, blocks) -> int:
             prepared = table.prepare(columns)
             n += len(columns["t_ns"])
             pending.append(pool.submit(table.encode, prepared))
-            while len(pending) > table.threads:
+            while len(pending) > table.threads + 1:  # one block queued: reading goes on while they encode
                 table.put(pending.popleft().result())
         while pending:
             table.put(pending.popleft().result())
