@@ -12,12 +12,18 @@ its time against the 1 h file's. Each command runs in a new process: ``armtrack 
 output removed and the disk synced before each; figures are medians over the rounds of the wall
 time, user and system CPU time and peak RSS (``wait4``'s ru_maxrss of the child), and messages
 per second are the rows the command says it exported over its wall time. ``--armtrack`` times
-another install (e.g. an earlier version's, for a before and after).
+another install's command (e.g. an earlier version's, for a before and after), and nothing else.
 
-Then the start-up every such command pays before its first message, each in a new process of
+Then (not with ``--armtrack``: they measure this checkout) the start-up every such command pays before its first message, each in a new process of
 this Python (medians of ``--repeat``): the interpreter with numpy, pyarrow and click imported;
-export's own imports (numba among them); and those plus numba's first call of a cached kernel
-(numba loads its typing and lowering registries then, scipy.linalg among them).
+export's own imports (numba among them); those plus numba's first call of a cached kernel
+(numba loads its typing and lowering registries then, scipy.linalg among them); and what
+``pyarrow.array`` costs the first time (it imports pandas, to look for pandas objects).
+
+Last, the parts of the work on the 1 h topic, in this process (best of ``--repeat``): reading
+the topic's chunks alone; pyarrow's Parquet writer on its 65,536-row blocks with the columns of
+one value plain and zstd-compressed (as export writes them) or as dictionaries of one entry (as
+before); and pyarrow's CSV writer with those columns as string arrays (as export) or dictionaries.
 """
 
 from __future__ import annotations
@@ -92,6 +98,8 @@ STARTUP = {
     "those and numba's first kernel call": "import numpy, pyarrow.parquet, armtrack.cli.export; "
                                            "from armtrack.formats.mcap.records import index_messages; "
                                            "index_messages(numpy.frombuffer(bytes(64), numpy.uint8))",
+    "the interpreter, and pyarrow.array's first call": "import numpy, pyarrow.parquet, click; "
+                                                      "pyarrow.array(numpy.zeros(3))",
 }
 
 
@@ -103,6 +111,74 @@ def startup(repeat: int) -> None:
     for name, code in STARTUP.items():
         walls = [run([sys.executable, "-c", code])[0] for _ in range(repeat)]
         print(f"| {name} (`python -c \"{code}\"`) | {statistics.median(walls):.2f} |")
+
+
+def parts(src: str, repeat: int) -> None:
+    """The work's parts on the 1 h topic, in this process (best of ``repeat``)."""
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.csv as pcsv
+    import pyarrow.parquet as pq
+
+    from armtrack.formats.mcap.topic_blocks import concatenate, constant_column, read_index, rows, topic_pieces
+    from armtrack.formats.tables import export as te
+
+    def best(fn) -> float:
+        times = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    rec = read_index(src)
+    next(topic_pieces(rec, TOPIC))  # numba's kernels loaded
+    read = best(lambda: sum(len(p) for p in topic_pieces(rec, TOPIC)))
+    whole = concatenate(list(topic_pieces(rec, TOPIC)))
+    blocks = [te.flat_columns(rows(whole, slice(a, a + te.BLOCK_ROWS))) for a in range(0, len(whole), te.BLOCK_ROWS)]
+    one = [name for name, col in blocks[0].items() if constant_column(col)]
+    zeros = pa.Array.from_buffers(pa.int8(), te.BLOCK_ROWS, [None, pa.py_buffer(np.zeros(te.BLOCK_ROWS, np.int8))])
+
+    def tables(one_value) -> list:
+        return [pa.Table.from_arrays([one_value(col) if name in one else te._arrow(col) for name, col in b.items()],
+                                     names=list(b)) for b in blocks]
+
+    def dictionary(values):
+        return lambda col: pa.DictionaryArray.from_arrays(zeros.slice(0, len(col)), values(col))
+
+    def parquet(tabs, **options):
+        def write():
+            w = pq.ParquetWriter(pa.BufferOutputStream(), tabs[0].schema, store_schema=False, **options)
+            for t in tabs:
+                w.write_table(t, row_group_size=t.num_rows)
+            w.close()
+        return best(write)
+
+    def csv(tabs):
+        options = pcsv.WriteOptions(include_header=False, quoting_style="none")
+        return best(lambda: [pcsv.write_csv(t, pa.BufferOutputStream(), options) for t in tabs])
+
+    plain = tables(te._Repeated())
+    as_dict = tables(dictionary(lambda col: te._arrow(col[:1])))
+    texts = te._RepeatedText()
+    as_text = tables(lambda col: texts(te._text(col[0]), len(col)))
+    as_text_dict = tables(dictionary(lambda col: texts(te._text(col[0]), 1)))
+    cid = rec.channels[TOPIC].id
+    chunks = sum(cid in c.ref.index_offsets for c in rec.kept_chunks)
+    figures = [
+        (f"read {TOPIC}'s {chunks} chunks (of {len(rec.kept_chunks)}), a chunk at a time", read),
+        ("Parquet: one-value columns plain, zstd (export)",
+         parquet(plain, use_dictionary=False, compression={n: "zstd" if n in one else "snappy" for n in blocks[0]})),
+        ("Parquet: one-value columns as dictionaries (before)", parquet(as_dict, use_dictionary=one)),
+        ("CSV: one-value columns as string arrays (export)", csv(as_text)),
+        ("CSV: one-value columns as dictionaries (before)", csv(as_text_dict)),
+    ]
+    print(f"\nthe work on {src}'s {TOPIC}: {len(whole):,} messages, {len(blocks)} blocks of {te.BLOCK_ROWS:,} rows, "
+          f"{len(one)} of {len(blocks[0])} columns of one value (in this process, best of {repeat})")
+    print("| part | s |")
+    print("| --- | ---: |")
+    for name, seconds in figures:
+        print(f"| {name} | {seconds:.3f} |")
 
 
 def main(argv=None) -> int:
@@ -129,7 +205,9 @@ def main(argv=None) -> int:
                       args.long_repeat)
         for fmt in FORMATS:
             print(f"{fmt}: long / 1 h wall = {walls[fmt] / short[fmt]:.1f}x")
-    startup(args.repeat)
+    if args.armtrack == "armtrack":
+        startup(args.repeat)
+        parts(src, args.repeat)
     return 0
 
 
