@@ -69,7 +69,9 @@ def assert_streams_as_whole(runner, cli, monkeypatch, counted, tmp_path, src, to
             a, b, c = (pq.read_table(p) for p in (small, one, piped))
             assert a.equals(b) and a.equals(c), topic  # names, types, every value of every row
             assert a.num_rows == N
-            assert pq.ParquetFile(small).metadata.num_row_groups > 5
+            meta = pq.ParquetFile(small).metadata
+            sizes = [meta.row_group(i).num_rows for i in range(meta.num_row_groups)]
+            assert len(sizes) > 5 and max(sizes) < 2 * 250  # a block and a chunk at most, never the topic
         whole_tables[fmt] = small
     return whole_tables
 
