@@ -18,12 +18,10 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 
-from armtrack.formats.errors import FormatError
-from armtrack.formats.mcap.chunk_stream import ALL, ChunkStream, NotIndexedError, Step
-from armtrack.formats.mcap.reader import Recording, _defs_for, read_mcap
+from armtrack.formats.mcap.chunk_stream import ALL, NotIndexedError, Step
+from armtrack.formats.mcap.reader import Recording
 from armtrack.formats.mcap.reader import _hash_in_background as hash_in_background
-from armtrack.formats.mcap.summary import ChunkRange
-from armtrack.formats.mcap.topic_data import TopicData
+from armtrack.formats.mcap.topic_blocks import chunk_steps, read_index, rows
 from armtrack.formats.sources import is_bag_path
 from armtrack.pipeline.segments import own_layout, resolve_segments
 from armtrack.pipeline.stage_io import is_stdin, read_stage_input
@@ -61,18 +59,10 @@ class IndexedSource:
               pick: dict[str, np.ndarray] | None = None) -> Iterator[Step]:
         """The Steps of ``topics`` (only their columns ``fields``; only the messages at ``pick``'s
         places, where given), chunk by chunk in time order."""
-        path = self.rec.kept_chunks[0].path
         try:
-            f = open(path, "rb")
-        except OSError as e:
-            raise FormatError(f"cannot read {path}: {e.strerror}") from None
-        with f:
-            stream = ChunkStream(f, self.rec.source, self.rec.kept_chunks, self.rec.channels, list(topics), _defs_for,
-                                 fields, pick)
-            try:
-                yield from stream.steps()
-            except NotIndexedError as e:
-                raise NeedsWholeRecording(str(e)) from None
+            yield from chunk_steps(self.rec, list(topics), fields, pick)
+        except NotIndexedError as e:
+            raise NeedsWholeRecording(str(e)) from None
 
 
 class WholeSource:
@@ -99,17 +89,9 @@ class WholeSource:
     def steps(self, topics, fields: dict[str, set[str]] | None = None,
               pick: dict[str, np.ndarray] | None = None) -> Iterator[Step]:
         topics = list(topics)
-        pieces = {t: _picked(self.rec.topics[t], (pick or {}).get(t)) for t in topics if t in self.rec.topics}
+        pieces = {t: self.rec.topics[t] if t not in (pick or {}) else rows(self.rec.topics[t], np.asarray(pick[t]))
+                  for t in topics if t in self.rec.topics}
         yield Step(pieces, dict.fromkeys(topics, ALL))
-
-
-def _picked(data: TopicData, places) -> TopicData:
-    if places is None:
-        return data
-    places = np.asarray(places, np.int64)
-    strings = {k: (v[places] if isinstance(v, np.ndarray) else v) for k, v in data.strings.items()}
-    return TopicData(data.topic, data.type_name, data.log_time[places], {k: v[places] for k, v in data.columns.items()},
-                     strings)
 
 
 def open_indexed(source, segment_map=(), *, required: bool = True) -> IndexedSource:
@@ -119,11 +101,9 @@ def open_indexed(source, segment_map=(), *, required: bool = True) -> IndexedSou
         raise NeedsWholeRecording("not a plain indexed MCAP file")
     hashing = hash_in_background(os.fspath(source))  # on another core while the structure is read
     try:
-        rec = read_mcap(source, (), keep_chunks=True)
-    except (FormatError, OSError):  # the whole read names it, or reads it another way
-        raise NeedsWholeRecording("not readable by chunks") from None
-    if rec.loose_messages or not rec.kept_chunks or not all(isinstance(c, ChunkRange) for c in rec.kept_chunks):
-        raise NeedsWholeRecording("no chunk index")
+        rec = read_index(source)
+    except NotIndexedError as e:  # the whole read names what is wrong, or reads it another way
+        raise NeedsWholeRecording(str(e)) from None
     try:
         mapping = resolve_segments(rec, {}, required=required)
     except Exception:  # noqa: BLE001 - the whole read gives the error, or maps from the data
