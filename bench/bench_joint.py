@@ -1,7 +1,7 @@
 """The joint without a pose: armtrack beside qmt's pipeline on two-sensor chains, in one run.
 
     cd /tmp && python3 /path/to/armtrack/bench/bench_joint.py [--seeds 1 2] [--duration 120] [--json OUT]
-                                                              [--recording FILE.mcap ...] [--quick]
+                                                              [--recording FILE.mcap ...] [--quick] [--kinds elbow]
 
 Cases: simulated chains (``armtrack simulate --motion joint --mounts random --geometry unknown``,
 modern profile, raw: no calibration), every combination of
@@ -214,6 +214,7 @@ def main(argv=None) -> int:
     p.add_argument("--duration", type=float, default=120.0)
     p.add_argument("--recording", nargs="*", default=[], help="real recordings with truth (MCAP)")
     p.add_argument("--quick", action="store_true", help="100 Hz only")
+    p.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS), help="hinge, elbow or both")
     p.add_argument("--sensors", nargs="+", choices=SENSORS, default=list(SENSORS), help="6D, 9D or both")
     p.add_argument("--json", help="write every figure here")
     args = p.parse_args(argv)
@@ -222,7 +223,7 @@ def main(argv=None) -> int:
     from armtrack.errors import ArmtrackError
     rows, failed = [], []
     with tempfile.TemporaryDirectory() as work:
-        for kind, (mount, wobble), sensors, rate, seed in itertools.product(KINDS, MOUNTS.items(), args.sensors, rates, args.seeds):
+        for kind, (mount, wobble), sensors, rate, seed in itertools.product(args.kinds, MOUNTS.items(), args.sensors, rates, args.seeds):
             raw = os.path.join(work, "raw.mcap")
             simulate_case(raw, kind, wobble, sensors, rate, seed, args.duration)
             truth = _true_axes(read_mcap(raw, []), kind)

@@ -355,3 +355,19 @@ def test_without_an_arm_json_the_mounts_come_from_the_motion(chains):
     (d / "plain_arm.json").write_text(ArmGeometry().to_json())
     r = _run(runner, cli, "kinematics", d / "hinge6_fused.mcap", "--arm", d / "plain_arm.json", "-o", d / "plain.mcap")
     assert "alignment: none (the mounts of arm.json)" in r.stderr.splitlines()[0]
+
+
+def test_of_elbow_fits_the_motion_cannot_tell_apart_the_one_nearest_90_degrees_wins():
+    """A strapped elbow gave two solutions 0.5 % apart in cost, 74 and 90 deg between the axes
+    (the first put the flexion 6.6 deg off): within the cost's own spread the anatomy decides;
+    beyond it the cost does."""
+    from types import SimpleNamespace
+
+    from armtrack.kinematics.elbow_fit import _most_likely
+
+    t = np.arange(0, 120, 0.01)  # 60 windows of 2 s: a spread of sqrt(2 / 240), 9 %
+    fit = lambda cost, apart_deg: SimpleNamespace(cost=cost, x=np.r_[0, 0, 0, 0, np.cos(np.radians(apart_deg))])  # noqa: E731
+    near, far = fit(2.930, 89.8), fit(2.915, 73.8)
+    assert _most_likely([near, far], t) is near
+    assert _most_likely([fit(3.3, 89.8), far], t) is far  # 13 % dearer: the motion tells
+    assert _most_likely([far], t) is far

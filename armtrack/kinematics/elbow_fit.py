@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from armtrack.kinematics.axis_fit import (angles, angular_range, axis_uncertainty, spherical, spherical_derivatives,
-                                          turn_about, turned, unit, windows)
+from armtrack.kinematics.axis_fit import (CORRELATION_S, WINDOW_S, angles, angular_range, axis_uncertainty, spherical,
+                                          spherical_derivatives, turn_about, turned, unit, windows)
 
 def _fibonacci_hemisphere(n: int) -> np.ndarray:
     """About n unit vectors spread evenly over the upper hemisphere (an axis and its negative are one)."""
@@ -72,14 +72,13 @@ def fit_elbow(t_s: np.ndarray, r1: np.ndarray, r2: np.ndarray, j1_hint: np.ndarr
             cost = _elbow_cost_grid(u, r2[coarse] @ j2, win[coarse], 0.0, coarse_grid).min(axis=1).sum()
             candidates.append((cost, j1, j2))
     candidates.sort(key=lambda c: c[0])
-    best = None
+    fits = []
     for _, j1, j2 in candidates[:3]:
         deltas = grid[_elbow_cost_grid(r1 @ j1, r2 @ j2, win, 0.0, grid).argmin(axis=1)]
         p0 = np.r_[angles(j1), angles(j2), 0.0, deltas]
-        fit = least_squares(_elbow_residual, p0, jac=_elbow_jacobian, args=(r1, r2, win), loss="soft_l1",
-                            f_scale=0.05, tr_solver="lsmr")
-        if best is None or fit.cost < best.cost:
-            best = fit
+        fits.append(least_squares(_elbow_residual, p0, jac=_elbow_jacobian, args=(r1, r2, win), loss="soft_l1",
+                                  f_scale=0.05, tr_solver="lsmr"))
+    best = _most_likely(fits, t_s)
     j1, j2 = spherical(best.x[:2]), spherical(best.x[2:4])
     # a residual of the cosine is an angle's (near 90 deg apart): rad
     misfit = float(np.sqrt(np.mean(best.fun**2)))
@@ -90,3 +89,17 @@ def fit_elbow(t_s: np.ndarray, r1: np.ndarray, r2: np.ndarray, j1_hint: np.ndarr
     flexion = turn_about(np.einsum("nji,nj->ni", r1, turned(r2 @ j2, delta)), j1)
     return (j1, j2, float(best.x[4]), misfit, angular_range(pronation), angular_range(flexion),
             *axis_uncertainty(best.jac, best.cost, t_s, n_shared=5))
+
+
+def _most_likely(fits: list, t_s: np.ndarray):
+    """Of the fits, the one of least cost; but where others cost no more than the cost's own
+    spread (the motion cannot tell them apart), the one whose axes are nearest 90 deg apart,
+    as an elbow's are. The spread of a sum of squares over N independent residuals is
+    sqrt(2 / N) of it; the fitted samples' errors are correlated over CORRELATION_S, so N is the
+    span they cover over CORRELATION_S. (A strapped elbow, 100 Hz: 73.8 deg apart at a cost 0.5 %
+    below the 89.8 deg solution's, whose flexion was 2.8 deg off against 6.6.)"""
+    least = min(fits, key=lambda f: f.cost)
+    covered = len(np.unique(windows(t_s))) * WINDOW_S
+    spread = np.sqrt(2.0 / max(covered / CORRELATION_S, 1.0))
+    alike = [f for f in fits if f.cost <= least.cost * (1.0 + spread)]
+    return min(alike, key=lambda f: (abs(f.x[4]), f.cost))
