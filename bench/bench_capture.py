@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--live-s", type=float, default=10.0)
     args = p.parse_args(argv)
-    from armtrack.pipeline.capture import capture_file
+    from armtrack.pipeline.capture.run import capture_file
     from armtrack.formats.wire.binary import FrameParser
 
     print(f"command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")

@@ -100,23 +100,39 @@ def fuse_inputs(path, cal: bool, nine: bool):
     true attitude; and the fuse job (its settings)."""
     from armtrack.calibration.cal_json import load_calibration
     from armtrack.fusion.arm import interpolate_rows
-    from armtrack.pipeline import fuse as fuse_stage
-    from armtrack.pipeline.stage_io import read_stage_input
+    from armtrack.pipeline.engine.source import open_whole
+    from armtrack.pipeline.fuse.bank import read_blocks, read_fields, segment_feed
+    from armtrack.pipeline.fuse.feed import field_samples
+    from armtrack.pipeline.fuse.run import _decisions, _job
     from armtrack.quaternion import quaternion_interpolate
-    rec = read_stage_input(path, None)
+    src = open_whole(path, None)  # the recording whole (its truth too): one block a segment
+    rec = src.rec
     truth_cal = json.loads(rec.attachment("truth_calibration.json").data.decode())
     cal_dict = load_calibration(json.dumps(truth_cal), "truth_calibration.json") if cal else None
-    job = fuse_stage._job(rec, "both", None, "armtrack", "auto")
+    job = _job(rec, "both", None, "armtrack", "auto")
     segments = sorted(rec.segments)
-    found = {seg: fuse_stage._field(rec, seg, cal_dict) for seg in segments}
-    fields = {seg: picked for seg, (_, picked, _) in found.items() if picked is not None}
-    decisions = fuse_stage._decisions(fields, "auto" if nine else "ignore", {seg: f[2] for seg, f in found.items()})
+    feeds = {seg: segment_feed(src, seg, cal_dict) for seg in segments}
+    every = {}  # each segment's field samples as the filter takes them (VQF 9D gets them too)
+    for seg, feed in feeds.items():
+        if feed.topics["mag"]:
+            m = rec.topic(feed.topics["mag"])
+            every[seg] = field_samples(feed.topics["mag"], m.t, m["magnetic_field"], feed.cal)
+    fields = read_fields(src, feeds) if nine else {seg: (None, None) for seg in every}
+    decisions = _decisions(fields, "auto" if nine else "ignore", {seg: f.corrected for seg, f in feeds.items()})
+    for seg, d in decisions.items():
+        if not d.used:
+            feeds[seg].leave_out_field()
+    inputs = {}
+    for blocks in read_blocks(src, feeds):
+        for seg, b in blocks.items():
+            if b is not None:
+                inputs[seg] = b  # the whole recording comes as one block
     out = {}
     for seg in SEGMENTS:
         used = seg in decisions and decisions[seg].used
-        x = fuse_stage._segment_input(rec, seg, cal_dict, found[seg][0] if used else None)
+        x = inputs[seg]
         t_ns = np.rint(x.t_s * 1e9).astype(np.int64)
-        vqf_mag = interpolate_rows(t_ns, *found[seg][0]) if nine and found[seg][0] is not None else None
+        vqf_mag = interpolate_rows(t_ns, *every[seg]) if nine and seg in every else None
         b_true = np.zeros(3) if cal else np.asarray(truth_cal["segments"][seg]["gyroscope"]["bias"], float)
         truth = rec.topic(f"/truth/{seg}/orientation")
         out[seg] = (x, vqf_mag, b_true, quaternion_interpolate(t_ns, truth.t, truth["quaternion"]), used)

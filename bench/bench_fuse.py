@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     from vqf import VQF, offlineVQF
 
     from armtrack.pipeline.fuse import fuse_file
-    from armtrack.pipeline.simulate import write_simulation
+    from armtrack.pipeline.recordings.simulate import write_simulation
     from armtrack.fusion.filter import estimate_orientation
     from armtrack.simulation.simulator import SimulationSettings, simulate
 

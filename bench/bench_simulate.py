@@ -28,7 +28,7 @@ def main(argv=None) -> int:
     p.add_argument("--motion", default="fast")
     args = p.parse_args(argv)
 
-    from armtrack.pipeline.simulate import write_simulation
+    from armtrack.pipeline.recordings.simulate import write_simulation
     from armtrack.simulation.simulator import SimulationSettings, simulate
 
     settings = SimulationSettings(motion=args.motion, duration_s=args.hours * 3600, rate_hz=args.rate,

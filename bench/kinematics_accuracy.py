@@ -32,12 +32,12 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     from armtrack.arm import ArmGeometry
-    from armtrack.pipeline.calibrate import apply_file, fit_file
+    from armtrack.pipeline.calibrate.run import apply_file, fit_file
     from armtrack.pipeline.evaluate import evaluate_file
     from armtrack.pipeline.fuse import fuse_file
     from armtrack.pipeline.kinematics import kinematics_file
     from armtrack.formats.mcap.reader import read_mcap
-    from armtrack.pipeline.simulate import write_simulation
+    from armtrack.pipeline.recordings.simulate import write_simulation
     from armtrack.formats.mcap.writer import McapWriter
     from armtrack.quaternion import quaternion_from_rotation_vector
     from armtrack.simulation.simulator import SimulationSettings, simulate

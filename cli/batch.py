@@ -10,8 +10,8 @@ from click.core import ParameterSource
 from armtrack.cli.progress import BatchProgress
 from armtrack.errors import ArmtrackError
 from armtrack.formats import remote
-from armtrack.pipeline.batch import expand_inputs, failed_summary, failure_lines, output_paths, run_batch, write_summary
-from armtrack.pipeline.stages import stage
+from armtrack.pipeline.batch.run import expand_inputs, failed_summary, failure_lines, output_paths, run_batch, write_summary
+from armtrack.pipeline.batch.stages import stage
 
 
 def batch_options(what: str):
@@ -30,7 +30,7 @@ def batch_options(what: str):
 
 def chosen_engine(jobs: int | None, scheduler: str | None):
     """--jobs or --scheduler (an explicit --jobs beats the environment's scheduler)."""
-    from armtrack.pipeline.batch_engines import engine_for
+    from armtrack.pipeline.batch.engines import engine_for
 
     source = click.get_current_context().get_parameter_source("scheduler")
     if scheduler and jobs is not None:

@@ -4,9 +4,9 @@ import click
 
 from armtrack.calibration.fit import CalibrationSettings
 from armtrack.cli.options import RECORDING, segment_option
-from armtrack.pipeline.allan import allan_file
+from armtrack.pipeline.calibrate.allan import allan_file
 from armtrack.cli.batch import batch_options, run_files
-from armtrack.pipeline.calibrate import fit_file
+from armtrack.pipeline.calibrate.run import fit_file
 from armtrack.calibration.magnetometer import MODELS
 from armtrack.units import STANDARD_GRAVITY
 

@@ -6,7 +6,7 @@ from armtrack.cli.progress import Progress
 from armtrack.device.profiles import PROFILES
 from armtrack.errors import ArmtrackError
 from armtrack.device.wire_profile import WireProfile
-from armtrack.pipeline.capture import PROTOCOLS, capture_file, capture_port
+from armtrack.pipeline.capture.run import PROTOCOLS, capture_file, capture_port
 
 
 @click.command("capture")

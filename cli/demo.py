@@ -3,7 +3,7 @@
 import click
 
 from armtrack.cli.progress import Progress
-from armtrack.pipeline.demo import run_demo
+from armtrack.pipeline.recordings.demo import run_demo
 
 
 @click.command("demo")

@@ -4,7 +4,7 @@ import click
 
 from armtrack.device.profiles import PROFILES
 from armtrack.device.wire_profile import WireProfile
-from armtrack.pipeline.emulate import Faults, emulate
+from armtrack.pipeline.capture.emulate import Faults, emulate
 
 
 @click.command("emulate")

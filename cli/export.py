@@ -4,7 +4,7 @@ import click
 
 from armtrack.cli.options import RECORDING, segment_option
 from armtrack.formats.tables.export import FORMATS, format_for
-from armtrack.pipeline.export import export_file
+from armtrack.pipeline.recordings.export import export_file
 
 
 @click.command("export")

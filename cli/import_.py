@@ -6,7 +6,7 @@ from armtrack.device.timing import REPEATED_STAMPS
 from armtrack.errors import ArmtrackError
 from armtrack.formats.tables.csv_import import import_sources
 from armtrack.formats.tables.presets import PRESETS, export_sources
-from armtrack.pipeline.merge import SYNC, import_and_merge, parse_clock_options
+from armtrack.pipeline.recordings.merge import SYNC, import_and_merge, parse_clock_options
 
 _PRESET_HELP = "A known layout: " + "; ".join(f"{p.name}: {p.description}" for p in PRESETS.values()) + \
     " (see docs/import.md)."

@@ -3,7 +3,7 @@
 import click
 
 from armtrack.cli.options import RECORDING
-from armtrack.pipeline.info import info_file
+from armtrack.pipeline.recordings.info import info_file
 
 
 @click.command("info")

@@ -3,7 +3,7 @@
 import click
 
 from armtrack.cli.options import RECORDING
-from armtrack.pipeline.merge import SYNC, merge_files, parse_clock_options
+from armtrack.pipeline.recordings.merge import SYNC, merge_files, parse_clock_options
 
 
 @click.command("merge")

@@ -8,7 +8,7 @@ import click
 from armtrack.arm import JOINT_KINDS, ArmGeometry
 from armtrack.cli.progress import Progress
 from armtrack.device.profiles import PROFILES
-from armtrack.pipeline.simulate import TAP_MARGIN_S, add_taps, write_simulation, write_split_simulation
+from armtrack.pipeline.recordings.simulate import TAP_MARGIN_S, add_taps, write_simulation, write_split_simulation
 from armtrack.simulation.motion import MOTIONS
 from armtrack.errors import ArmtrackError
 from armtrack.simulation.simulator import MOUNT_CHOICES, SEGMENTS, SimulationSettings, mount_from_xyz_angles, simulate

@@ -23,7 +23,7 @@ from armtrack.kinematics.joint_angles import GIMBAL_LOCK_DEG
 from armtrack.metrics import (JointAngleErrors, OrientationErrors, RelativeOrientationErrors, align_to,
                               evaluate_orientation, joint_angle_errors, relative_orientation,
                               relative_orientation_errors)
-from armtrack.pipeline.stage_io import read_input
+from armtrack.pipeline.engine.stage_io import read_input
 from armtrack.pipeline.truth import (TruthAlignment, alignment_dict, alignment_lines, align_truth,
                                      parse_truth_options, sensor_in_mocap_world, truth_topics)
 
@@ -111,7 +111,7 @@ def evaluate_file(source, truth=(), segment_map=()) -> Evaluation:
 
     truth: ``--truth`` values (:mod:`armtrack.pipeline.truth`): a motion-capture reference per
     segment, aligned in time and frames first; without, the file's ``/truth/<segment>/...`` topics.
-    segment_map: ``--segment`` values (:mod:`armtrack.pipeline.segments`).
+    segment_map: ``--segment`` values (:mod:`armtrack.pipeline.engine.segments`).
     """
     truth_map = parse_truth_options(truth)
     decoded, raw = truth_topics(truth_map)

@@ -233,7 +233,7 @@ def test_jobs_and_scheduler_conflict(study):
 
 def test_an_unreachable_scheduler(study, monkeypatch):
     pytest.importorskip("distributed")
-    from armtrack.pipeline import batch_engines
+    from armtrack.pipeline.batch import engines as batch_engines
 
     monkeypatch.setattr(batch_engines, "CONNECT_TIMEOUT_S", 1)
     r = _invoke("fuse", study / "recs", "-o", study / "x", "--scheduler", "tcp://127.0.0.1:9")
@@ -245,7 +245,7 @@ def test_an_unreachable_scheduler(study, monkeypatch):
 
 def test_the_progress_line():
     from armtrack.cli.progress import BatchProgress
-    from armtrack.pipeline.batch import Outcome
+    from armtrack.pipeline.batch.run import Outcome
 
     class Terminal(io.StringIO):
         def isatty(self):

@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from armtrack.device.wire_profile import WireProfile
-from armtrack.pipeline.emulate import Faults, emulate, frame_stream
+from armtrack.pipeline.capture.emulate import Faults, emulate, frame_stream
 from armtrack.formats.mcap.reader import read_mcap
 from armtrack.formats.wire.binary import FRAME_SIZE, FrameParser, crc16_ccitt, encode_frames
 
@@ -71,7 +71,7 @@ def test_faults_are_rejected_counted_and_resynchronised(simulated, runner, cli):
     d = simulated
     faults = Faults(junk_rate=0.05, bit_flip_rate=0.03, drop_rate=0.02, seed=7)
     sent = emulate(d / "sim.mcap", d / "bad.bin", faults=faults)
-    from armtrack.pipeline.capture import capture_file
+    from armtrack.pipeline.capture.run import capture_file
 
     got = capture_file(d / "bad.bin", d / "bad.mcap")
     assert sent.junk_bytes > 1000 and sent.corrupted > 30 and sent.dropped > 20
@@ -272,7 +272,7 @@ def test_reconnect_continues_in_the_same_file(simulated, tmp_path):
 
 
 def test_csv_protocol_round_trip_and_junk_lines(simulated, tmp_path, runner, cli):
-    from armtrack.pipeline.capture import capture_file
+    from armtrack.pipeline.capture.run import capture_file
 
     d = simulated
     r = runner.invoke(cli, ["emulate", str(d / "sim.mcap"), "--protocol", "csv", "-o", str(tmp_path / "clean.txt")])

@@ -19,7 +19,7 @@ from armtrack.formats.mcap.reader import read_mcap
 from armtrack.formats.mcap.writer import McapWriter, WriterSettings
 from armtrack.formats.sources import read_recording
 from armtrack.formats.tables import export as table_export
-from armtrack.pipeline import export as export_stage
+from armtrack.pipeline.recordings import export as export_stage
 from conftest import write_two_imus
 
 N = 3000

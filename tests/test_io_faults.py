@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from armtrack.pipeline.capture import CaptureFaultError, capture_file
+from armtrack.pipeline.capture.run import CaptureFaultError, capture_file
 from armtrack.formats.io_faults import io_fault
 from armtrack.formats.mcap.reader import read_mcap
 from armtrack.device.wire_profile import WireProfile
@@ -177,7 +177,7 @@ def test_capture_command_prints_one_error_line_with_what_was_kept(session, tmp_p
 
 
 def test_live_capture_on_a_pty_stops_reading_at_a_full_disk_and_keeps_what_it_wrote(session, tmp_path):
-    from armtrack.pipeline.emulate import frame_stream
+    from armtrack.pipeline.capture.emulate import frame_stream
 
     data, module, _, _ = frame_stream(session / "sim.mcap", WireProfile.from_device("paper"))
     master, slave = os.openpty()

@@ -23,8 +23,8 @@ from armtrack.formats.mcap.reader import Recording
 from armtrack.formats.mcap.reader import _hash_in_background as hash_in_background
 from armtrack.formats.mcap.topic_blocks import chunk_steps, read_index, rows
 from armtrack.formats.sources import is_bag_path
-from armtrack.pipeline.segments import own_layout, resolve_segments
-from armtrack.pipeline.stage_io import is_stdin, read_stage_input
+from armtrack.pipeline.engine.segments import own_layout, resolve_segments
+from armtrack.pipeline.engine.stage_io import is_stdin, read_stage_input
 
 
 class NeedsWholeRecording(Exception):

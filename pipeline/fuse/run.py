@@ -1,7 +1,7 @@
 """``armtrack fuse``: read the sensor topics, fuse every segment, write orientations.
 
 Inputs, per segment (any ``/<segment>/imu``, or a bag's topics mapped as
-:mod:`armtrack.pipeline.segments` says): ``/<segment>/imu/calibrated`` and
+:mod:`armtrack.pipeline.engine.segments` says): ``/<segment>/imu/calibrated`` and
 ``/<segment>/mag/calibrated`` when the file has them, else the raw topics corrected with
 ``cal.json`` when given. The arm geometry comes from ``arm.json`` (attachment, or a file).
 Both arm segments with a known geometry are lever-arm compensated; both without one (two
@@ -39,7 +39,7 @@ from armtrack.pipeline.fuse.bank import (FLUSH_MESSAGES, FilterBank, FuseJob, Sm
                                          read_fields, segment_feed)
 from armtrack.pipeline.fuse.magnetometer import MAGNETOMETER, FieldDecision
 from armtrack.pipeline.fuse.report import FuseReport
-from armtrack.pipeline.stage_io import LOG_TOPIC, stage_writer
+from armtrack.pipeline.engine.stage_io import LOG_TOPIC, stage_writer
 
 COMPENSATION = ("on", "off", "both")
 CALIBRATION_ATTACHMENT = "calibration.json"
@@ -86,7 +86,7 @@ def fuse_file(source, output, *, compensation: str = "both", cal_file: str | Non
 
     magnetometer: ``auto`` (each segment's field used where it looks calibrated,
         :mod:`armtrack.pipeline.fuse.magnetometer`), ``use`` or ``ignore``.
-    segment_map: ``--segment`` values (``NAME=IMU_TOPIC,MAG_TOPIC``), :mod:`armtrack.pipeline.segments`.
+    segment_map: ``--segment`` values (``NAME=IMU_TOPIC,MAG_TOPIC``), :mod:`armtrack.pipeline.engine.segments`.
     """
     progress = progress or (lambda step: None)
     progress("reading")

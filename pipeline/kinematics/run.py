@@ -47,7 +47,7 @@ from armtrack.pipeline.kinematics.feed import JOINT_COLUMNS, SEGMENTS, JointBloc
 from armtrack.pipeline.kinematics.joint import RECORD as JOINT_RECORD, JointTracking, _Queue, _rows
 from armtrack.pipeline.kinematics.pose import align_to_pose
 from armtrack.pipeline.kinematics.write import EXPORTS, ArmWriter, write_exports
-from armtrack.pipeline.stage_io import stage_writer
+from armtrack.pipeline.engine.stage_io import stage_writer
 
 ALIGN = ("auto", "none", "motion", *POSES)
 #: what --align motion fits (armtrack.kinematics.joint_axes.KINDS)
@@ -107,7 +107,7 @@ def kinematics_file(source, output, *, arm_file: str | None = None, upper_arm_le
     elbow_constraint: the forearm through the joint (the joint filter), not its own heading.
     joint: with ``motion``, the joint to fit: ``auto`` (from the motion), ``hinge`` or ``elbow``.
     exports: optional extra files, ``{"csv": path, "sto": path, "trc": path}`` (None: not written).
-    segment_map: ``--segment`` values, for a bag's IMU topics (:mod:`armtrack.pipeline.segments`).
+    segment_map: ``--segment`` values, for a bag's IMU topics (:mod:`armtrack.pipeline.engine.segments`).
     """
     if align_pose not in ALIGN:
         raise ArmtrackError(f"--align must be one of {', '.join(ALIGN)}")

@@ -20,7 +20,7 @@ from armtrack.formats.remote import display_name
 from armtrack.quaternion import quaternion_interpolate
 from armtrack.metrics import observation_tilt_error
 from armtrack.pipeline.evaluate import Evaluation, evaluate_recording
-from armtrack.pipeline.stage_io import read_input
+from armtrack.pipeline.engine.stage_io import read_input
 from armtrack.pipeline.truth import TruthAlignment, align_truth, alignment_dict, parse_truth_options, truth_topics
 from armtrack.units import G
 
@@ -75,7 +75,7 @@ def read_report_data(source, truth=(), segment_map=()) -> ReportData:
     """The report's series and summary from ``source``.
 
     truth: ``--truth`` values, a motion-capture reference per segment (:mod:`armtrack.pipeline.truth`);
-    segment_map: ``--segment`` values (:mod:`armtrack.pipeline.segments`).
+    segment_map: ``--segment`` values (:mod:`armtrack.pipeline.engine.segments`).
     """
     truth_map = parse_truth_options(truth)
     decoded, raw = truth_topics(truth_map)

@@ -6,7 +6,7 @@ import html
 import os
 
 from armtrack.formats import remote
-from armtrack.pipeline.batch import SUMMARY_CSV, Outcome, write_text
+from armtrack.pipeline.batch.run import SUMMARY_CSV, Outcome, write_text
 from armtrack.pipeline.report.page import PAGE_STYLE, _fmt
 
 #: the study page, in the batch's output folder

@@ -20,7 +20,7 @@ from armtrack.formats.io_faults import io_fault
 from armtrack.pipeline.report.data import read_report_data
 from armtrack.pipeline.report.figures import all_figures
 from armtrack.pipeline.report.page import report_page, summary_rows
-from armtrack.pipeline.stages import REPORT_MARKER as MARKER
+from armtrack.pipeline.batch.stages import REPORT_MARKER as MARKER
 
 PAPER = {  # Zhang et al. 2010, section 5 (Figs. 6-7): the published headline
     "epsilon_raw_peak_g": "about 0.7 g",
@@ -119,7 +119,7 @@ def _write_pdf(path: str, figures: dict[str, bytes]) -> None:
 
 
 def run_report(source: str, target: str, options: dict) -> tuple[str, dict]:
-    """The report stage of a batch (armtrack.pipeline.stages): its text, and its summary's figures."""
+    """The report stage of a batch (armtrack.pipeline.batch.stages): its text, and its summary's figures."""
     result = report_file(source, target, **options)
     return result.to_text(), summary_figures(result.summary)
 

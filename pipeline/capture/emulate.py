@@ -19,7 +19,7 @@ from armtrack.errors import ArmtrackError
 from armtrack.device.wire_profile import WireProfile
 from armtrack.formats.io_faults import io_fault, is_broken_pipe
 from armtrack.formats.output import atomic_output
-from armtrack.pipeline.stage_io import read_input
+from armtrack.pipeline.engine.stage_io import read_input
 from armtrack.formats.wire.binary import FLAG_MAG_FRESH, FRAME_SIZE, encode_frames
 from armtrack.formats.wire.csv_lines import encode_lines
 

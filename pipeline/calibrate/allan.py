@@ -8,7 +8,7 @@ import numpy as np
 
 from armtrack.errors import ArmtrackError
 from armtrack.formats.output import atomic_output
-from armtrack.pipeline.stage_io import read_input
+from armtrack.pipeline.engine.stage_io import read_input
 from armtrack.calibration.allan import AllanDeviation, allan_deviation
 from armtrack.calibration.static_intervals import static_intervals
 
@@ -32,7 +32,7 @@ class AllanReport:
 def allan_file(source, segment: str | None, output, whole: bool = False, segment_map=()) -> AllanReport:
     """Allan deviation of ``segment``'s gyro over its longest still interval (or the whole file).
 
-    segment_map: ``--segment`` values (:mod:`armtrack.pipeline.segments`).
+    segment_map: ``--segment`` values (:mod:`armtrack.pipeline.engine.segments`).
     """
     rec = read_input(source, lambda t: t.endswith("/imu") and not t.startswith("/truth/"), segment_map)
     segments = sorted(rec.segments)

@@ -9,7 +9,7 @@ and a topic whose table changes shape on the way are read whole, and written by 
 
 ``/<segment>/imu`` and ``/<segment>/mag`` of a recording whose sensors have other names (a ROS 2
 bag) are the segment's sensors as every stage sees them: mapped by ``--segment`` or found
-(:mod:`armtrack.pipeline.segments`), in SI units and in time order.
+(:mod:`armtrack.pipeline.engine.segments`), in SI units and in time order.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from armtrack.formats.mcap.chunk_stream import NotIndexedError
 from armtrack.formats.mcap.topic_blocks import in_log_time_order, read_index, topic_pieces
 from armtrack.formats.sources import is_bag_path, read_recording
 from armtrack.formats.tables.export import FORMATS, NeedsWholeTopic, write_blocks, write_topic_table
-from armtrack.pipeline.stage_io import is_stdin, read_input
+from armtrack.pipeline.engine.stage_io import is_stdin, read_input
 
 
 def export_file(source, topic: str, fmt: str, output, segment_map=()) -> int:

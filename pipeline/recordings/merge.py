@@ -32,8 +32,8 @@ from armtrack.formats.mcap.reader import _defs_for, read_mcap
 from armtrack.formats.mcap.ros2msg import normalize_type_name
 from armtrack.formats.mcap.writer import McapWriter
 from armtrack.formats.output import atomic_output
-from armtrack.pipeline.segments import RECORD, own_layout, resolve_segments, segments_record
-from armtrack.pipeline.stage_io import LOG_TOPIC
+from armtrack.pipeline.engine.segments import RECORD, own_layout, resolve_segments, segments_record
+from armtrack.pipeline.engine.stage_io import LOG_TOPIC
 from armtrack.timesync.clock import ClockMap, fit_clock
 from armtrack.timesync.motion import MIN_SPAN_S, MIN_WINDOWS, motion_lags, robust_line, window_weights
 from armtrack.timesync.taps import find_taps, tap_residual

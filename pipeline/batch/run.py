@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, field
 from armtrack.errors import ArmtrackError
 from armtrack.formats import remote
 from armtrack.formats.bag.folder import is_bag_folder
-from armtrack.pipeline.stages import stage, stem
+from armtrack.pipeline.batch.stages import stage, stem
 
 #: the batch summary's files, beside the outputs
 SUMMARY_CSV = "batch.csv"

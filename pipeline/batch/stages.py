@@ -76,7 +76,7 @@ def run_kinematics(source: str, target: str, options: dict) -> tuple[str, dict]:
 
 
 def run_apply(source: str, target: str, options: dict) -> tuple[str, dict]:
-    from armtrack.pipeline.calibrate import apply_file
+    from armtrack.pipeline.calibrate.run import apply_file
 
     counts = apply_file(source, target, **options)
     return "\n".join(f"{topic}: {n} messages" for topic, n in counts.items()), {f"{t}.messages": n for t, n in counts.items()}
@@ -108,15 +108,15 @@ def run_evaluate(source: str, target: str | None, options: dict) -> tuple[str, d
 REPORT_MARKER = ".armtrack-report"
 
 STAGES = {
-    "fuse": Stage("fuse", ".mcap", "armtrack.pipeline.stages:run_fuse", mcap=True, inputs=("cal_file", "arm_file")),
+    "fuse": Stage("fuse", ".mcap", "armtrack.pipeline.batch.stages:run_fuse", mcap=True, inputs=("cal_file", "arm_file")),
     "report": Stage("report", "", "armtrack.pipeline.report.write:run_report", marker=REPORT_MARKER,
                     page="armtrack.pipeline.report.study:write_study_page"),
-    "kinematics": Stage("kinematics", ".mcap", "armtrack.pipeline.stages:run_kinematics", mcap=True,
+    "kinematics": Stage("kinematics", ".mcap", "armtrack.pipeline.batch.stages:run_kinematics", mcap=True,
                         inputs=("arm_file",), local_options={"arm_out": "--arm-out", "csv": "--csv", "sto": "--sto",
                                                        "trc": "--trc"}),
-    "calibrate apply": Stage("calibrate apply", ".mcap", "armtrack.pipeline.stages:run_apply", mcap=True,
+    "calibrate apply": Stage("calibrate apply", ".mcap", "armtrack.pipeline.batch.stages:run_apply", mcap=True,
                              inputs=("cal_file",)),
-    "evaluate": Stage("evaluate", ".json", "armtrack.pipeline.stages:run_evaluate"),
+    "evaluate": Stage("evaluate", ".json", "armtrack.pipeline.batch.stages:run_evaluate"),
 }
 
 

@@ -1,7 +1,7 @@
 """``armtrack calibrate fit`` and ``apply``: recordings in, cal.json out, and back.
 
 fit reads every ``/<segment>/imu`` (with ``/<segment>/imu/saturated`` and ``/<segment>/mag``; a
-bag's topics as :mod:`armtrack.pipeline.segments` maps them)
+bag's topics as :mod:`armtrack.pipeline.engine.segments` maps them)
 and writes cal.json (:mod:`armtrack.calibration.cal_json`). apply writes ``/<segment>/imu/calibrated``
 and ``/<segment>/mag/calibrated`` beside the raw topics, which it copies through untouched, and
 attaches the calibration as ``calibration.json``.
@@ -24,7 +24,7 @@ from armtrack.formats.io_faults import io_fault
 from armtrack.formats.output import atomic_output
 from armtrack.formats.mcap.provenance import PROVENANCE, provenance
 from armtrack.formats.mcap.schemas import no_orientation_covariance
-from armtrack.pipeline.stage_io import read_input, read_stage_input, stage_writer
+from armtrack.pipeline.engine.stage_io import read_input, read_stage_input, stage_writer
 from armtrack.units import MILLI_G
 
 ATTACHMENT = "calibration.json"
@@ -144,7 +144,7 @@ def fit_file(source, output, settings: CalibrationSettings | None = None, *, ski
     """Fit every segment of ``source``; write cal.json to ``output`` (path or -).
 
     start_s / end_s: fit only the samples this many seconds after each module's first sample.
-    segment_map: ``--segment`` values (:mod:`armtrack.pipeline.segments`).
+    segment_map: ``--segment`` values (:mod:`armtrack.pipeline.engine.segments`).
     """
     if start_s is not None and end_s is not None and end_s <= start_s:
         raise ArmtrackError(f"--end ({end_s:g} s) must come after --start ({start_s:g} s)")

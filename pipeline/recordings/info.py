@@ -6,8 +6,8 @@ import re
 
 from armtrack.errors import ArmtrackError
 from armtrack.formats.mcap.inspect import FileInfo, describe
-from armtrack.pipeline.segments import IMU, own_layout
-from armtrack.pipeline.stage_io import is_stdin, read_input
+from armtrack.pipeline.engine.segments import IMU, own_layout
+from armtrack.pipeline.engine.stage_io import is_stdin, read_input
 
 
 def info_file(source) -> FileInfo:

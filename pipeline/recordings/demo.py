@@ -15,12 +15,12 @@ from dataclasses import dataclass
 
 from armtrack.errors import ArmtrackError
 from armtrack.simulation.simulator import SimulationSettings, simulate
-from armtrack.pipeline.calibrate import apply_file, fit_file
+from armtrack.pipeline.calibrate.run import apply_file, fit_file
 from armtrack.pipeline.fuse import fuse_file
 from armtrack.pipeline.kinematics import kinematics_file
 from armtrack.pipeline.report.write import ReportResult, report_file
-from armtrack.pipeline.merge import MergeReport, merge_files
-from armtrack.pipeline.simulate import TAP_MARGIN_S, add_taps, write_simulation, write_split_simulation
+from armtrack.pipeline.recordings.merge import MergeReport, merge_files
+from armtrack.pipeline.recordings.simulate import TAP_MARGIN_S, add_taps, write_simulation, write_split_simulation
 
 STEPS = ("simulate", "calibrate fit", "calibrate apply", "fuse", "kinematics", "report", "merge")
 #: the forearm's clock in the two-clock part: offset s, drift ppm (the upper arm's is the reference)

@@ -1,7 +1,7 @@
 """What every stage does with its input, and what a stage that adds topics does with its output.
 
 A stage reads the topics it needs from an MCAP file or a ROS 2 bag (:func:`read_input`), with
-every segment's sensors mapped to armtrack's names (:mod:`armtrack.pipeline.segments`). A stage
+every segment's sensors mapped to armtrack's names (:mod:`armtrack.pipeline.engine.segments`). A stage
 that writes a recording keeps the input's chunks (and for stdin, which has no second pass, its
 raw messages too), then writes a file with the input's topics carried through and its own
 added. The input's chunks are copied as they are, unless the stage rewrites one of the input's
@@ -22,7 +22,7 @@ from armtrack.formats.mcap.log_records import log_record
 from armtrack.formats.mcap.writer import McapWriter
 from armtrack.formats.output import atomic_output
 from armtrack.formats.sources import read_recording
-from armtrack.pipeline.segments import (RECORD, SENSOR_TYPES, apply_segments, own_layout, parse_segment_options,
+from armtrack.pipeline.engine.segments import (RECORD, SENSOR_TYPES, apply_segments, own_layout, parse_segment_options,
                                         resolve_segments, segments_record)
 
 LOG_TOPIC = "/armtrack/log"

@@ -15,7 +15,7 @@ import uuid
 from collections.abc import Iterable, Iterator
 
 from armtrack.errors import ArmtrackError
-from armtrack.pipeline.batch import Outcome, Task, run_task
+from armtrack.pipeline.batch.run import Outcome, Task, run_task
 
 #: how long to wait for a Dask scheduler to answer, s
 CONNECT_TIMEOUT_S = 10
@@ -117,7 +117,7 @@ def _absolute(task: Task) -> Task:
     from dataclasses import replace
 
     from armtrack.formats import remote
-    from armtrack.pipeline.stages import stage
+    from armtrack.pipeline.batch.stages import stage
 
     def absolute(path):
         return path if not path or path == "-" or remote.is_url(path) else os.path.abspath(remote.local_path(path))
