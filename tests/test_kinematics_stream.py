@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from armtrack.formats.mcap.reader import read_mcap
+from armtrack.formats.mcap.writer import McapWriter, WriterSettings
 from armtrack.kinematics.axis_fit import FitWindows, fit_samples
 from armtrack.kinematics.gyro_heading import GyroHeading, quaternion_with_gyro_heading
 from armtrack.kinematics.joint_center import CenterSamples
@@ -166,3 +167,36 @@ def test_kinematics_of_the_recording_read_whole_is_the_streamed_one(fused_chain,
     for topic in a:
         for name, col in a[topic].columns.items():
             np.testing.assert_array_equal(b[topic][name], col, err_msg=f"{topic} {name}")
+
+
+def test_a_last_chunk_that_spans_the_recording_keeps_the_arm_in_time_order(tmp_path):
+    """A fused file's last flush puts each topic's tail beside a message at its start (the log):
+    that chunk starts first and is read before the middle ones. The arm still comes in time
+    order, every stamp once (it once came with a jump back, and the last stamp twice)."""
+    from armtrack.arm import ArmGeometry
+    from armtrack.formats.mcap.log_records import log_record
+
+    rng = np.random.default_rng(31)
+    n = 2010
+    t = 1_000_000_000 + np.arange(n, dtype=np.int64) * 5_000_000
+    q = {seg: quaternion_normalize(rng.normal(0, 0.05, (n, 4)) + [1.0, 0, 0, 0]) for seg in ("upper_arm", "forearm")}
+    src = tmp_path / "fused.mcap"
+    with open(src, "wb") as f:
+        w = McapWriter(f, WriterSettings(chunk_size=8 * 1024))
+        for a, b in ((0, 1000), (1000, 2000), (2000, n)):
+            for seg in q:
+                w.write_topic(f"/{seg}/orientation", "geometry_msgs/msg/QuaternionStamped",
+                              {"t": t[a:b], "quaternion": q[seg][a:b]}, frame_id="world")
+            if b == n:  # the tail beside a message at the start: one chunk of small topics
+                w.write_messages("/armtrack/log", "rcl_interfaces/msg/Log", [log_record(int(t[0]), "a note", "test")],
+                                 t[:1])
+                w.add_attachment("arm.json", ArmGeometry().to_json().encode())
+                w.finish()
+            else:
+                w.flush()
+    chunks = read_mcap(src, (), keep_chunks=True).kept_chunks
+    assert sorted(c.ref.start_time for c in chunks)[:2] == [t[0], t[0]]  # the last chunk starts at the start
+    out = tmp_path / "k.mcap"
+    kinematics_file(str(src), str(out), align_pose="none")
+    elbow = read_mcap(out, ["/arm/elbow"]).topic("/arm/elbow")
+    np.testing.assert_array_equal(elbow.t, t)

@@ -90,16 +90,21 @@ class _Track:
 
     def push(self, t: np.ndarray, **cols) -> None:
         if self.cols:
+            late = len(t) and len(self.t) and t[0] < self.t[-1]
             self.t = np.concatenate([self.t, t])
             self.cols = {k: np.concatenate([v, cols[k]]) for k, v in self.cols.items()}
+            if late:  # a chunk read after one that starts later (a file's last chunk may span it all)
+                order = np.argsort(self.t, kind="stable")
+                self.t, self.cols = self.t[order], {k: v[order] for k, v in self.cols.items()}
         else:
             self.t, self.cols = np.asarray(t, np.int64), dict(cols)
 
     def covered(self) -> int:
-        """Stamps up to here have their samples on both sides (or the topic has ended)."""
+        """Stamps up to here have their samples on both sides (or the topic has ended): the last
+        sample held, where every message up to it has come (the step's ``known``)."""
         if self.topic is None or self.known == ALL:
             return ALL
-        return int(self.t[-1]) if len(self.t) else -1
+        return min(int(self.t[-1]), int(self.known)) if len(self.t) else -1
 
     def at(self, t_new: np.ndarray, name: str) -> np.ndarray:
         """The column ``name`` linearly interpolated at t_new (each component; the ends held)."""
