@@ -334,7 +334,12 @@ def quaternion_mean(q: np.ndarray) -> np.ndarray:
     """The mean rotation (4,), w >= 0, of unit quaternions (k, 4): the principal eigenvector of
     sum q q^T, which q and -q feed alike (Markley et al., 2007). For rotations about one axis it is
     the rotation by the circular mean of their angles."""
-    _, vecs = np.linalg.eigh(q.T @ q)
+    return quaternion_mean_of_scatter(q.T @ q)
+
+
+def quaternion_mean_of_scatter(scatter: np.ndarray) -> np.ndarray:
+    """:func:`quaternion_mean` from sum q q^T (4, 4) alone, which blocks of samples sum up."""
+    _, vecs = np.linalg.eigh(scatter)
     m = vecs[:, -1]
     return m if m[0] >= 0 else -m
 

@@ -12,17 +12,19 @@ onto their sensors (tau, B), related in the mocap's own world (no world rotation
 
 from __future__ import annotations
 
+import copy
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from armtrack.fusion.arm import interpolate_rows
+from armtrack.error_sums import JointSums, OrientationSums, RelativeSums, Squares
 from armtrack.errors import ArmtrackError
 from armtrack.kinematics.joint_angles import GIMBAL_LOCK_DEG
-from armtrack.metrics import (JointAngleErrors, OrientationErrors, RelativeOrientationErrors, align_to,
-                              evaluate_orientation, joint_angle_errors, relative_orientation,
-                              relative_orientation_errors)
+from armtrack.metrics import JointAngleErrors, OrientationErrors, RelativeOrientationErrors, align_to, relative_orientation
+from armtrack.pipeline.engine.read_ahead import read_ahead
+from armtrack.pipeline.engine.source import WholeSource, run_streamed
+from armtrack.pipeline.joined import Follow, Joined, JoinedBlock, run_joined, topics_of
 from armtrack.pipeline.stage_io import read_input
 from armtrack.pipeline.truth import (TruthAlignment, alignment_dict, alignment_lines, align_truth,
                                      parse_truth_options, sensor_in_mocap_world, truth_topics)
@@ -112,12 +114,20 @@ def evaluate_file(source, truth=(), segment_map=()) -> Evaluation:
     truth: ``--truth`` values (:mod:`armtrack.pipeline.truth`): a motion-capture reference per
     segment, aligned in time and frames first; without, the file's ``/truth/<segment>/...`` topics.
     segment_map: ``--segment`` values (:mod:`armtrack.pipeline.segments`).
+
+    Streamed (:mod:`armtrack.pipeline.engine.source`): an indexed file in two passes over its
+    blocks (the figures; then, with the mean errors known, the offset-free ones), in memory that
+    does not grow with the recording. With ``truth`` the recording is read whole: the
+    alignment of a motion-capture reference takes every sample.
     """
     truth_map = parse_truth_options(truth)
+    if not truth_map:
+        return run_streamed(lambda src: Scoring(src).evaluation(), source, evaluated_topic, segment_map,
+                            required=False)
     decoded, raw = truth_topics(truth_map)
-    rec = read_input(source, lambda t: evaluated_topic(t) or t in decoded, segment_map,
-                     required=bool(truth_map), raw=sorted(raw))
-    alignments, references = align_truth(rec, truth_map) if truth_map else ([], {})
+    rec = read_input(source, lambda t: evaluated_topic(t) or t in decoded, segment_map, required=True,
+                     raw=sorted(raw))
+    alignments, references = align_truth(rec, truth_map)
     # tau and B are the segment's, whichever estimate they were found with: take the first
     mocap = {}
     for ta in alignments:
@@ -136,78 +146,226 @@ def evaluate_recording(rec, references: dict | None = None, mocap: dict[str, Tru
     reference as read), for the relative orientation; without, that is not scored where a
     segment's reference is a motion-capture one.
     """
-    references = references or {}
-    rows = []
-    for topic in sorted(rec.topics):
-        parts = topic.strip("/").split("/")
-        if topic.startswith("/truth/") or len(parts) < 2 or parts[1] != "orientation":
-            continue
-        truth = f"/truth/{parts[0]}/orientation"
-        if topic not in references and truth not in rec.topics:
-            continue
-        est, ref = rec.topic(topic), references.get(topic) or rec.topic(truth)
-        mask = None
-        movement = f"/truth/{parts[0]}/movement"
-        if movement in rec.topics and topic not in references:
-            mv = rec.topic(movement)
-            mask = np.interp(ref.t, mv.t, mv["data"].astype(float)) > 0.5
-        rows.append((topic, evaluate_orientation(est.t, est["quaternion"], ref.t, ref["quaternion"], mask=mask)))
-    positions = []
-    for topic in ("/arm/elbow", "/arm/wrist"):
-        if topic in rec.topics and f"/truth{topic}" in rec.topics:
-            est, ref = rec.topic(topic), rec.topic(f"/truth{topic}")
-            err = np.linalg.norm(est["point"] - interpolate_rows(est.t, ref.t, ref["point"]), axis=1)
-            positions.append((topic, PositionErrors(float(np.sqrt(np.mean(err**2))), float(err.max()), len(err))))
-    joints = _joint_errors(rec) if "/arm/joint_angles" in rec.topics and "/truth/arm/joint_angles" in rec.topics else []
-    mocap_segments = {t.split("/")[1] for t in references}
-    relative = _relative_pairs(rec, mocap_segments, mocap or {})
-    if not rows and not positions and not joints and not relative:
-        raise ArmtrackError(
-            f"{rec.source} has no orientation topic with a /truth/<segment>/orientation twin; "
-            f"run armtrack fuse on a file with reference data first"
-        )
-    if not (any(e.n_samples for _, e in rows) or positions or joints or any(p.errors for p in relative)):
-        skipped: dict[str, list[str]] = {}  # one reason, once, for the pairs it stops
-        for p in relative:
-            skipped.setdefault(p.skipped, []).append(p.distal)
-        reasons = [f"{', '.join(topics)} relative to the upper arm: {why}" for why, topics in skipped.items()]
-        if rows:
-            reasons.insert(0, f"no sample of {', '.join(t for t, _ in rows)} falls where its truth has one")
-        raise ArmtrackError(f"{rec.source}: nothing to score: {'; '.join(reasons)}")
-    return Evaluation(rows, positions, joints, relative=relative)
+    return Scoring(whole_with_references(rec, references), set(references or {}), mocap).evaluation()
 
 
-def _estimates(rec, segment: str) -> list[str]:
-    """``/<segment>/orientation`` and its variants (``.../constrained``, ``.../uncompensated``, ...) in ``rec``."""
-    main = f"/{segment}/orientation"
-    return sorted(t for t in rec.topics if t == main or t.startswith(main + "/"))
+def whole_with_references(rec, references: dict | None) -> WholeSource:
+    """``rec`` as a one-step source, each estimate's own reference in it as ``/truth<estimate>``."""
+    whole = copy.copy(rec)
+    whole.topics = {**rec.topics, **{f"/truth{t}": d for t, d in (references or {}).items()}}
+    return WholeSource(whole)
 
 
-def _relative_pairs(rec, mocap_segments: set[str], mocap: dict[str, TruthAlignment]) -> list[RelativePair]:
-    """Each forearm estimate relative to its upper-arm estimate, against the truths' relative
-    orientation (module docstring). Considered where the file has a forearm estimate, an
-    upper-arm estimate or truth, and a truth for either segment; a pair that cannot be scored
-    says why."""
-    distal, proximal = _estimates(rec, DISTAL), _estimates(rec, PROXIMAL)
-    segments = (PROXIMAL, DISTAL)
-    file_truth = {seg: f"/truth/{seg}/orientation" in rec.topics and seg not in mocap_segments for seg in segments}
-    has_truth = {seg: file_truth[seg] or seg in mocap_segments for seg in segments}
-    if not distal or not (proximal or has_truth[PROXIMAL]) or not any(has_truth.values()):
-        return []
-    reason = _relative_truth_problem(mocap_segments, mocap, file_truth)
-    out = []
-    for d in distal:
-        same = f"/{PROXIMAL}/orientation" + d[len(f"/{DISTAL}/orientation"):]
-        p = same if same in proximal else f"/{PROXIMAL}/orientation" if f"/{PROXIMAL}/orientation" in proximal else None
-        if p is None:
-            out.append(RelativePair(d, None, skipped=f"no upper-arm estimate (/{PROXIMAL}/orientation) to relate it "
-                                                     f"to: fuse the file with both sensors"))
-        elif reason:
-            out.append(RelativePair(d, p, skipped=reason))
-        else:
-            # no problem: both references are motion capture, or neither is
-            out.append(_relative_pair(rec, d, p, mocap if PROXIMAL in mocap_segments else None))
-    return out
+def _unit(q: np.ndarray) -> np.ndarray:
+    """Quaternion rows normalized, NaN where not finite (as :func:`align_to` gives its reference)."""
+    return align_to(np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros(len(q), np.int64), q)[1]
+
+
+class Scoring:
+    """Evaluate's figures of a source (:mod:`armtrack.pipeline.engine.source`), streamed.
+
+    referenced: the estimate topics that have their own reference (``/truth<estimate>``, a
+    motion-capture one) rather than their segment's ``/truth/<segment>/orientation``; mocap: as
+    :func:`evaluate_recording` takes it. offset_free: make the second pass (the offset-free
+    figures of the joint; without, those are NaN).
+    """
+
+    def __init__(self, src, referenced: set[str] = frozenset(), mocap: dict | None = None, offset_free: bool = True):
+        self.src = src
+        self.names = {t for t in src.names() if evaluated_topic(t)}
+        self.referenced = set(referenced)
+        self.mocap = mocap or {}
+        self.offset_free = offset_free
+        self.rows = {}  # estimate -> (reference topic, movement topic or None)
+        for topic in sorted(self.names):
+            parts = topic.strip("/").split("/")
+            if topic.startswith("/truth/") or len(parts) < 2 or parts[1] != "orientation":
+                continue
+            ref = f"/truth{topic}" if topic in self.referenced else f"/truth/{parts[0]}/orientation"
+            if ref not in self.names:
+                continue
+            movement = f"/truth/{parts[0]}/movement"
+            self.rows[topic] = (ref, movement if movement in self.names and topic not in self.referenced else None)
+        self.positions = [t for t in ("/arm/elbow", "/arm/wrist") if t in self.names and f"/truth{t}" in self.names]
+        self.joints = "/arm/joint_angles" in self.names and "/truth/arm/joint_angles" in self.names
+        self.pairs = self._pairs()
+        self.sums: dict = {}
+
+    # what is scored
+    def _pairs(self) -> list[RelativePair]:
+        """Each forearm estimate relative to its upper-arm estimate, against the truths' relative
+        orientation (module docstring). Considered where the file has a forearm estimate, an
+        upper-arm estimate or truth, and a truth for either segment; a pair that cannot be scored
+        says why (its errors are filled in by the passes)."""
+        mocap_segments = {t.split("/")[1] for t in self.referenced}
+        self.relative_mocap = PROXIMAL in mocap_segments
+        distal, proximal = self._estimates(DISTAL), self._estimates(PROXIMAL)
+        segments = (PROXIMAL, DISTAL)
+        file_truth = {seg: f"/truth/{seg}/orientation" in self.names and seg not in mocap_segments for seg in segments}
+        has_truth = {seg: file_truth[seg] or seg in mocap_segments for seg in segments}
+        if not distal or not (proximal or has_truth[PROXIMAL]) or not any(has_truth.values()):
+            return []
+        reason = _relative_truth_problem(mocap_segments, self.mocap, file_truth)
+        out = []
+        for d in distal:
+            same = f"/{PROXIMAL}/orientation" + d[len(f"/{DISTAL}/orientation"):]
+            p = same if same in proximal else f"/{PROXIMAL}/orientation" if f"/{PROXIMAL}/orientation" in proximal else None
+            if p is None:
+                out.append(RelativePair(d, None, skipped=f"no upper-arm estimate (/{PROXIMAL}/orientation) to relate "
+                                                         f"it to: fuse the file with both sensors"))
+            else:
+                out.append(RelativePair(d, p, skipped=reason))  # no reason: scored by the passes
+        return out
+
+    def _estimates(self, segment: str) -> list[str]:
+        """``/<segment>/orientation`` and its variants (``.../constrained``, ``.../uncompensated``, ...)."""
+        main = f"/{segment}/orientation"
+        return sorted(t for t in self.names if t == main or t.startswith(main + "/"))
+
+    # the passes
+    def joins(self, second: bool = False) -> list:
+        """(Joined, consume) pairs of a pass: the first gives every figure, the second the offset-free ones."""
+        out = []
+        if not second:
+            for topic, (ref, movement) in self.rows.items():
+                follows = {"est": Follow(topic, "quaternion", "slerp")}
+                if movement:
+                    follows["movement"] = Follow(movement, "data")
+                sums = self.sums.setdefault(topic, OrientationSums())
+                out.append((Joined(ref, ("quaternion",), follows), self._row(sums)))
+            for topic in self.positions:
+                sums = self.sums.setdefault(topic, Squares())
+                out.append((Joined(topic, ("point",), {"truth": Follow(f"/truth{topic}", "point")}), self._position(sums)))
+        if self.joints:
+            joined = Joined("/arm/joint_angles", ("position",),
+                            {"truth": Follow("/truth/arm/joint_angles", "position", unwrap=True)})
+            out.append((joined, self._joint(joined, second)))
+        for pair in self.pairs:
+            if pair.skipped is None:
+                follows = {"prox": Follow(pair.proximal, "quaternion", "slerp")}
+                if not self.relative_mocap:
+                    for seg in (PROXIMAL, DISTAL):
+                        follows[seg] = Follow(f"/truth/{seg}/orientation", "quaternion", "slerp")
+                        if f"/truth/{seg}/movement" in self.names:
+                            follows[f"movement {seg}"] = Follow(f"/truth/{seg}/movement", "data")
+                joined = Joined(pair.distal, ("quaternion",), follows)
+                sums = self.sums.setdefault(("relative", pair.distal), RelativeSums())
+                out.append((joined, self._relative(sums, second)))
+        return out
+
+    def _row(self, sums: OrientationSums):
+        def consume(b: JoinedBlock):
+            mask = b.values["movement"] > 0.5 if "movement" in b.values else None
+            sums.add(b.values["est"], _unit(b.clock["quaternion"]), mask)
+        return consume
+
+    @staticmethod
+    def _position(sums: Squares):
+        def consume(b: JoinedBlock):
+            err = np.linalg.norm(b.clock["point"] - b.values["truth"], axis=1)
+            sums.add(err)
+        return consume
+
+    def _joint(self, joined: Joined, second: bool):
+        def consume(b: JoinedBlock):
+            names_est = list(joined.strings["name"])
+            names_ref = list(joined.followers["truth"].strings["name"]) if joined.followers["truth"].strings else []
+            idx = {n: i for i, n in enumerate(names_ref)}
+            if not idx:
+                return
+            truth = b.values["truth"]
+            lock = np.sin(np.radians(GIMBAL_LOCK_DEG))
+            chain_ok = np.cos(truth[:, idx["shoulder_elevation"]]) >= lock if "shoulder_elevation" in idx else None
+            isb_ok = np.sin(truth[:, idx["shoulder_isb_elevation"]]) >= lock if "shoulder_isb_elevation" in idx else None
+            paired = {"shoulder_horizontal": chain_ok, "shoulder_rotation": chain_ok,
+                      "shoulder_isb_plane_of_elevation": isb_ok, "shoulder_isb_axial_rotation": isb_ok}
+            inside = b.inside["truth"]
+            for i, name in enumerate(names_est):
+                if name not in idx:
+                    continue
+                ok = paired.get(name)
+                sums = self.sums.setdefault(("joint", name), JointSums())
+                (sums.residual if second else sums.add)(b.clock["position"][:, i], truth[:, idx[name]],
+                                                        inside if ok is None else inside & ok)
+        return consume
+
+    def _relative(self, sums: RelativeSums, second: bool):
+        def consume(b: JoinedBlock):
+            q_dist = _unit(b.clock["quaternion"])
+            if self.relative_mocap:
+                q_true = relative_orientation(*(sensor_in_mocap_world(self.mocap[seg], b.t) for seg in (PROXIMAL, DISTAL)))
+                mask = None
+            else:
+                q_true = relative_orientation(b.values[PROXIMAL], b.values[DISTAL])
+                mask = np.ones(len(b), bool)
+                for seg in (PROXIMAL, DISTAL):
+                    if f"movement {seg}" in b.values:
+                        mask &= b.values[f"movement {seg}"] > 0.5
+            (sums.residual if second else sums.add)(relative_orientation(b.values["prox"], q_dist), q_true, mask)
+        return consume
+
+    def _pass(self, joins: list) -> None:
+        steps = self.src.steps(sorted(topics_of(joins)), topics_of(joins))
+        run_joined(read_ahead(steps), joins)
+
+    def evaluation(self) -> Evaluation:
+        """Both passes, and the figures."""
+        first = self.joins()
+        self._pass(first)
+        for sums in self.sums.values():
+            if isinstance(sums, (JointSums, RelativeSums)):
+                sums.settle()
+        if self.offset_free and (self.joints or any(p.skipped is None for p in self.pairs)):
+            self._pass(self.joins(second=True))
+        return self._result(first)
+
+    def _result(self, joins: list) -> Evaluation:
+        source = self.src.rec.source
+        rows = [(t, self.sums[t].result()) for t in self.rows]
+        positions = [(t, PositionErrors(s.rmse(), s.max(), s.n)) for t in self.positions for s in (self.sums[t],)]
+        joints = [(key[1], s.result()) for key, s in self.sums.items()
+                  if isinstance(key, tuple) and key[0] == "joint" and s.error.n]
+        spans = {}
+        for joined, _ in joins:
+            spans[joined.clock] = (joined.first, joined.last)
+            for fl in joined.followers.values():
+                spans[fl.follow.topic] = (fl.first, fl.last)
+        relative = []
+        for p in self.pairs:
+            if p.skipped is None:
+                e = self.sums["relative", p.distal].result()
+                p = replace(p, errors=e) if e.samples else replace(p, skipped=self._no_overlap(p, spans))
+            relative.append(p)
+        if not rows and not positions and not joints and not relative:
+            raise ArmtrackError(
+                f"{source} has no orientation topic with a /truth/<segment>/orientation twin; "
+                f"run armtrack fuse on a file with reference data first"
+            )
+        if not (any(e.n_samples for _, e in rows) or positions or joints or any(p.errors for p in relative)):
+            skipped: dict[str, list[str]] = {}  # one reason, once, for the pairs it stops
+            for p in relative:
+                skipped.setdefault(p.skipped, []).append(p.distal)
+            reasons = [f"{', '.join(topics)} relative to the upper arm: {why}" for why, topics in skipped.items()]
+            if rows:
+                reasons.insert(0, f"no sample of {', '.join(t for t, _ in rows)} falls where its truth has one")
+            raise ArmtrackError(f"{source}: nothing to score: {'; '.join(reasons)}")
+        return Evaluation(rows, positions, joints, relative=relative)
+
+    def _no_overlap(self, pair: RelativePair, spans: dict) -> str:
+        """Why no sample counted: the spans (s) of the estimates and truths, which do not meet."""
+        def span(first_last):
+            first, last = first_last
+            return f"{first / 1e9:.3f} to {last / 1e9:.3f} s" if first is not None else "empty"
+
+        parts = [f"{topic} {span(spans.get(topic, (None, None)))}" for topic in (pair.proximal, pair.distal)]
+        for seg in (PROXIMAL, DISTAL):
+            if self.relative_mocap:
+                m = self.mocap[seg]
+                t = m.t_ref_ns - int(round(m.alignment.offset_s * 1e9))
+                parts.append(f"{seg} truth {span((t[0], t[-1]) if len(t) else (None, None))} (on the IMU's clock)")
+            else:
+                parts.append(f"{seg} truth {span(spans.get(f'/truth/{seg}/orientation', (None, None)))}")
+        return "the estimates and the truths have no sample in common in time (" + "; ".join(parts) + ")"
 
 
 def _relative_truth_problem(mocap_segments: set[str], mocap: dict[str, TruthAlignment], file_truth: dict) -> str | None:
@@ -232,62 +390,3 @@ def _relative_truth_problem(mocap_segments: set[str], mocap: dict[str, TruthAlig
         if not file_truth[seg]:
             return f"no /truth/{seg}/orientation; name a reference with --truth {seg}=TOPIC"
     return None
-
-
-def _relative_pair(rec, distal: str, proximal: str, mocap: dict[str, TruthAlignment] | None) -> RelativePair:
-    """The relative orientation of ``distal`` in ``proximal`` scored at ``distal``'s samples."""
-    est, prox = rec.topic(distal), rec.topic(proximal)
-    q_prox, q_dist = align_to(prox.t, prox["quaternion"], est.t, est["quaternion"])
-    if mocap is not None:
-        q_true = relative_orientation(*(sensor_in_mocap_world(mocap[seg], est.t) for seg in (PROXIMAL, DISTAL)))
-        mask = None
-    else:
-        truths = [rec.topic(f"/truth/{seg}/orientation") for seg in (PROXIMAL, DISTAL)]
-        q_true = relative_orientation(*(align_to(tr.t, tr["quaternion"], est.t, q_dist)[0] for tr in truths))
-        mask = np.ones(len(est.t), bool)
-        for seg in (PROXIMAL, DISTAL):
-            if f"/truth/{seg}/movement" in rec.topics:
-                mv = rec.topic(f"/truth/{seg}/movement")
-                mask &= np.interp(est.t, mv.t, mv["data"].astype(float)) > 0.5
-    errors = relative_orientation_errors(relative_orientation(q_prox, q_dist), q_true, mask)
-    if errors.samples:
-        return RelativePair(distal, proximal, errors)
-    return RelativePair(distal, proximal, skipped=_no_overlap(rec, distal, proximal, mocap))
-
-
-def _no_overlap(rec, distal: str, proximal: str, mocap) -> str:
-    """Why no sample counted: the spans (s) of the estimates and truths, which do not meet."""
-    def span(t):
-        return f"{t[0] / 1e9:.3f} to {t[-1] / 1e9:.3f} s" if len(t) else "empty"
-
-    spans = [f"{topic} {span(rec.topic(topic).t)}" for topic in (proximal, distal)]
-    for seg in (PROXIMAL, DISTAL):
-        t = mocap[seg].t_ref_ns - int(round(mocap[seg].alignment.offset_s * 1e9)) if mocap else \
-            rec.topic(f"/truth/{seg}/orientation").t
-        spans.append(f"{seg} truth {span(t)}" + (" (on the IMU's clock)" if mocap else ""))
-    return "the estimates and the truths have no sample in common in time (" + "; ".join(spans) + ")"
-
-
-def _joint_errors(rec) -> list[tuple[str, JointAngleErrors]]:
-    """Per joint, the wrapped angle error against the truth; the pairs that gimbal lock joins
-    (chain: horizontal and rotation; ISB: plane of elevation and axial rotation) are scored only
-    where the truth is outside the lock."""
-    est, ref = rec.topic("/arm/joint_angles"), rec.topic("/truth/arm/joint_angles")
-    names_est, names_ref = list(est.strings["name"]), list(ref.strings["name"])
-    idx = {n: i for i, n in enumerate(names_ref)}
-    truth = interpolate_rows(est.t, ref.t, np.unwrap(ref["position"], axis=0))
-    lock = np.sin(np.radians(GIMBAL_LOCK_DEG))
-    chain_ok = np.cos(truth[:, idx["shoulder_elevation"]]) >= lock if "shoulder_elevation" in idx else None
-    isb_ok = np.sin(truth[:, idx["shoulder_isb_elevation"]]) >= lock if "shoulder_isb_elevation" in idx else None
-    paired = {"shoulder_horizontal": chain_ok, "shoulder_rotation": chain_ok,
-              "shoulder_isb_plane_of_elevation": isb_ok, "shoulder_isb_axial_rotation": isb_ok}
-    inside = (est.t >= ref.t[0]) & (est.t <= ref.t[-1])
-    out = []
-    for i, name in enumerate(names_est):
-        if name not in idx:
-            continue
-        ok = paired.get(name)
-        e = joint_angle_errors(est["position"][:, i], truth[:, idx[name]], inside if ok is None else inside & ok)
-        if e.samples:
-            out.append((name, e))
-    return out
