@@ -33,7 +33,8 @@ class Squares:
         self.n = 0
 
     def add(self, err: np.ndarray) -> None:
-        """err (k,): the samples that count, all finite."""
+        """err (k,): the samples that count, all finite (summed in float64 whatever they are stored in)."""
+        err = np.asarray(err, float)
         if len(err):
             self.sum2 += float(np.dot(err, err))
             self.peak = max(self.peak, float(np.max(np.abs(err))))

@@ -167,7 +167,8 @@ class Scoring:
     referenced: the estimate topics that have their own reference (``/truth<estimate>``, a
     motion-capture one) rather than their segment's ``/truth/<segment>/orientation``; mocap: as
     :func:`evaluate_recording` takes it. offset_free: make the second pass (the offset-free
-    figures of the joint; without, those are NaN).
+    figures of the joint); without (the report's summary, which shows none), the joint angles'
+    offset-free figures are NaN and the relative orientation is not scored.
     """
 
     def __init__(self, src, referenced: set[str] = frozenset(), mocap: dict | None = None, offset_free: bool = True):
@@ -186,9 +187,10 @@ class Scoring:
                 continue
             movement = f"/truth/{parts[0]}/movement"
             self.rows[topic] = (ref, movement if movement in self.names and topic not in self.referenced else None)
+        self.relative_mocap = False
         self.positions = [t for t in ("/arm/elbow", "/arm/wrist") if t in self.names and f"/truth{t}" in self.names]
         self.joints = "/arm/joint_angles" in self.names and "/truth/arm/joint_angles" in self.names
-        self.pairs = self._pairs()
+        self.pairs = self._pairs() if offset_free else []
         self.sums: dict = {}
 
     # what is scored
@@ -312,6 +314,11 @@ class Scoring:
         """Both passes, and the figures."""
         first = self.joins()
         self._pass(first)
+        return self.conclude(first)
+
+    def conclude(self, first: list) -> Evaluation:
+        """The figures, once the first pass has fed ``first`` (:meth:`joins`): the second pass
+        made here."""
         for sums in self.sums.values():
             if isinstance(sums, (JointSums, RelativeSums)):
                 sums.settle()

@@ -155,7 +155,7 @@ class Joined:
             if self.strings is None:
                 self.strings, self.first = p.strings, int(p.t[0])
             self.last = int(p.t[-1])
-            new = {c: p[c] for c in self.columns}
+            new = {c: p[c] for c in self.columns if c in p.columns}
             if len(self.t):
                 self.t = np.concatenate([self.t, p.t])
                 self.cols = {c: np.concatenate([self.cols[c], new[c]]) for c in self.columns}

@@ -1,9 +1,13 @@
 """What ``armtrack report`` shows: the series and the summary numbers, read from a fused or kinematics file.
 
 Every number comes from the library: epsilon from ``/<segment>/fusion`` (what fuse computed),
-orientation, position and joint errors from :func:`armtrack.pipeline.evaluate.evaluate_file`
-(the BROAD metric), and the accelerometer's implied attitude from
+orientation, position and joint errors from :class:`armtrack.pipeline.evaluate.Scoring`
+(the BROAD metric, as ``armtrack evaluate``), and the accelerometer's implied attitude from
 :mod:`armtrack.fusion.observation` and :func:`armtrack.metrics.observation_tilt_error`.
+
+One pass over the recording's blocks (:mod:`armtrack.pipeline.joined`): each figure's series
+keeps only the samples it draws, at places known from the index up front (:func:`thinned`),
+and the summary is made of running sums, so the memory is the same at any length.
 """
 
 from __future__ import annotations
@@ -13,22 +17,31 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from armtrack.fusion.arm import interpolate_rows
 from armtrack.calibration.cal_json import apply_sensor, segment_block, validate_calibration
+from armtrack.calibration.static_intervals import static_intervals
+from armtrack.error_sums import Squares
 from armtrack.errors import ArmtrackError
 from armtrack.formats.remote import display_name
-from armtrack.quaternion import quaternion_interpolate
 from armtrack.metrics import observation_tilt_error
-from armtrack.pipeline.evaluate import Evaluation, evaluate_recording
+from armtrack.pipeline.engine.read_ahead import read_ahead
+from armtrack.pipeline.engine.source import run_streamed
+from armtrack.pipeline.evaluate import Evaluation, Scoring, evaluated_topic, whole_with_references
+from armtrack.pipeline.joined import Follow, Joined, JoinedBlock, run_joined, topics_of
 from armtrack.pipeline.stage_io import read_input
 from armtrack.pipeline.truth import TruthAlignment, align_truth, alignment_dict, parse_truth_options, truth_topics
 from armtrack.units import G
 
+#: a figure draws at most 2 MAX_POINTS samples of a series (:func:`thinned`)
+MAX_POINTS = 6000
+#: the calibration figure's static intervals are found in the first this many IMU samples
+#: (30 min at 200 Hz: a calibration is made at the start), so that the figure's memory is bounded
+STATIC_SAMPLES = 360_000
 
 
 @dataclass
 class SegmentSeries:
-    """One segment's series on its fusion samples (t_s from the first sample)."""
+    """One segment's series at the fusion samples a figure draws (:func:`thinned`; t_s from the
+    recording's first fusion sample)."""
 
     name: str
     t_s: np.ndarray
@@ -59,9 +72,14 @@ class ReportData:
     alignments: list[TruthAlignment] = field(default_factory=list)  # a --truth reference's
 
 
-def _peak_rms(x: np.ndarray) -> tuple[float, float]:
-    x = x[np.isfinite(x)]
-    return (float(np.abs(x).max()), float(np.sqrt(np.mean(x**2)))) if len(x) else (float("nan"), float("nan"))
+def thinned(n: int) -> np.ndarray:
+    """The places of the ``n`` samples a figure draws: every ``max(1, n // MAX_POINTS)``-th, so
+    that a figure holds between MAX_POINTS and 2 MAX_POINTS samples at any length."""
+    return np.arange(0, n, _step(n))
+
+
+def _step(n: int) -> int:
+    return max(1, n // MAX_POINTS)
 
 
 def _reported(topic: str) -> bool:
@@ -76,122 +94,271 @@ def read_report_data(source, truth=(), segment_map=()) -> ReportData:
 
     truth: ``--truth`` values, a motion-capture reference per segment (:mod:`armtrack.pipeline.truth`);
     segment_map: ``--segment`` values (:mod:`armtrack.pipeline.segments`).
+
+    Streamed (:mod:`armtrack.pipeline.engine.source`): one pass over an indexed file's blocks;
+    the summary from running sums, the figures' series from the samples they draw
+    (:func:`thinned`, whose places the index gives before the first block). With ``truth`` the
+    recording is read whole: the alignment of a motion-capture reference takes every sample.
     """
     truth_map = parse_truth_options(truth)
+    if not truth_map:
+        return run_streamed(lambda src: _report_data(src), source, _read, segment_map, required=False)
     decoded, raw = truth_topics(truth_map)
-    rec = read_input(source, lambda t: _reported(t) or t in decoded, segment_map, required=bool(truth_map),
-                     raw=sorted(raw))
-    alignments, references = align_truth(rec, truth_map) if truth_map else ([], {})
-    segments = sorted(t.split("/")[1] for t in rec.topics if t.count("/") == 2 and t.endswith("/fusion"))
+    rec = read_input(source, lambda t: _reported(t) or t in decoded, segment_map, required=True, raw=sorted(raw))
+    alignments, references = align_truth(rec, truth_map)
+    return _report_data(whole_with_references(rec, references), set(references), alignments)
+
+
+def _read(topic: str) -> bool:
+    return _reported(topic) or evaluated_topic(topic)
+
+
+def _report_data(src, referenced: set[str] = frozenset(), alignments=()) -> ReportData:
+    rec = src.rec
+    names = {t for t in src.names() if _read(t)}
+    segments = sorted(t.split("/")[1] for t in names if t.count("/") == 2 and t.endswith("/fusion"))
     if not segments:
         raise ArmtrackError(f"{rec.source} has no /<segment>/fusion topic: run armtrack fuse on it first "
                             f"(the report reads a fused or kinematics file)")
     cal = None
     if rec.attachment("calibration.json") is not None:
         cal = validate_calibration(json.loads(rec.attachment("calibration.json").data), "calibration.json")
-    data = ReportData(rec.source, {}, None, None, cal, alignments=alignments)
+    data = ReportData(rec.source, {}, None, None, cal, alignments=list(alignments))
     data.provenance = [dict(values) for name, values in rec.metadata if name == "armtrack.provenance"]
-    t0 = min(rec.topic(f"/{s}/fusion").t[0] for s in segments)
-    for seg in segments:
-        fusion = rec.topic(f"/{seg}/fusion")
-        t_ns = fusion.t
-        comp = fusion["specific_force_compensated"] if "specific_force_compensated" in fusion.columns else None
-        if comp is not None and not np.isfinite(comp).any():
-            comp = None
-        mag = None
-        for name, calibrated in ((f"/{seg}/mag/calibrated", True), (f"/{seg}/mag", False)):
-            if name in rec.topics and len(rec.topic(name)) >= 2:
-                m = rec.topic(name)
-                values = m["magnetic_field"]
-                if not calibrated:
-                    values = apply_sensor(values, segment_block(cal, seg).get("magnetometer"), "magnetometer")
-                good = np.isfinite(values).all(axis=1)
-                mag = interpolate_rows(t_ns, m.t[good], values[good])
-                break
-
-        def quats(topic):
-            if topic not in rec.topics:
-                return None
-            td = rec.topic(topic)
-            return quaternion_interpolate(t_ns, td.t, td["quaternion"])
-
-        eps_c = fusion["epsilon_compensated"]
-        data.segments[seg] = SegmentSeries(
-            seg, (t_ns - t0) / 1e9, fusion["epsilon_raw"], eps_c if np.isfinite(eps_c).any() else None,
-            _specific_force(rec, seg, fusion, cal), comp, mag,
-            quats(f"/{seg}/orientation"), quats(f"/{seg}/orientation/uncompensated"),
-            quats(f"/truth/{seg}/orientation"),
-            "compensated" if comp is not None else "without compensation",
-            quats(f"/{seg}/orientation/device"),
-            {key: quaternion_interpolate(t_ns, references[topic].t, references[topic]["quaternion"])
-             for key, topic in (("uncompensated", f"/{seg}/orientation/uncompensated"),
-                                ("device", f"/{seg}/orientation/device")) if topic in references})
-        imu_name = f"/{seg}/imu"
-        if imu_name in rec.topics:
-            imu = rec.topic(imu_name)
-            data.raw[seg] = {"t_s": (imu.t - t0) / 1e9, "gyro": imu["angular_velocity"],
-                             "acc": imu["linear_acceleration"],
-                             "mag": rec.topic(f"/{seg}/mag")["magnetic_field"] if f"/{seg}/mag" in rec.topics else None}
+    streams = [SegmentStream(src, names, seg, cal, referenced) for seg in segments]
+    raws = [RawStream(src, names, seg, (cal or {}).get("segments", {}).get(seg)) for seg in segments
+            if cal is not None and (cal["segments"].get(seg) or None) and f"/{seg}/imu" in names]
+    arm = ArmStream(src, names) if "/arm/wrist" in names else None
+    scoring = None
+    if any(s.truth for s in streams):
+        scoring = Scoring(src, referenced, offset_free=False)
+    joins = [j for part in (*streams, *raws, arm) if part is not None for j in part.joins()]
+    scored = scoring.joins() if scoring is not None else []
+    everything = joins + scored
+    run_joined(read_ahead(src.steps(sorted(topics_of(everything)), topics_of(everything))), everything)
+    t0 = min((s.t0 for s in streams if s.t0 is not None), default=0)
+    for s in streams:
+        data.segments[s.seg] = s.series(t0)
+    data.raw = {r.seg: r.series(t0) for r in raws}
+    if arm is not None:
+        data.arm = arm.series(t0)
     try:
-        data.evaluation = (evaluate_recording(rec, references)
-                           if any(s.truth is not None for s in data.segments.values()) else None)
+        data.evaluation = scoring.conclude(scored) if scoring is not None else None
     except ArmtrackError:
         data.evaluation = None
-    if "/arm/wrist" in rec.topics:
-        wrist = rec.topic("/arm/wrist")
-        arm = {"t_s": (wrist.t - t0) / 1e9, "wrist": wrist["point"], "elbow": rec.topic("/arm/elbow")["point"]}
-        if "/truth/arm/wrist" in rec.topics:
-            for key in ("wrist", "elbow"):
-                ref = rec.topic(f"/truth/arm/{key}")
-                arm[f"true_{key}"] = interpolate_rows(wrist.t, ref.t, ref["point"])
-        if "/arm/joint_angles" in rec.topics:
-            ja = rec.topic("/arm/joint_angles")
-            arm["joint_names"] = list(ja.strings["name"])
-            arm["joints"] = ja["position"]
-            if "/truth/arm/joint_angles" in rec.topics:
-                tj = rec.topic("/truth/arm/joint_angles")
-                idx = {n: i for i, n in enumerate(tj.strings["name"])}
-                cols = [idx.get(n) for n in arm["joint_names"]]
-                truth = interpolate_rows(ja.t, tj.t, np.unwrap(tj["position"], axis=0))
-                arm["true_joints"] = np.column_stack([truth[:, c] if c is not None else np.full(len(ja.t), np.nan)
-                                                      for c in cols])
-        data.arm = arm
-    data.summary = summarize(data)
+    data.summary = summarize(data, {s.seg: s.summary() for s in streams})
     return data
 
 
-def _specific_force(rec, seg: str, fusion, cal) -> np.ndarray | None:
-    """The specific force as fuse fused it, at the fusion's samples: a fusion topic of an earlier
-    armtrack kept it; now it is the IMU's, calibrated (the topic, or calibration.json)."""
-    if "specific_force" in fusion.columns:
-        return fusion["specific_force"]
-    for name, calibrated in ((f"/{seg}/imu/calibrated", True), (f"/{seg}/imu", False)):
-        if name in rec.topics:
-            imu = rec.topic(name)
-            acc = imu["linear_acceleration"]
-            if not calibrated:
-                acc = apply_sensor(acc, segment_block(cal, seg).get("accelerometer"), "accelerometer")
-            if len(imu.t) == len(fusion.t) and np.array_equal(imu.t, fusion.t):
-                return np.asarray(acc, float)
-            return interpolate_rows(fusion.t, imu.t, np.asarray(acc, float))
-    return None
+class _Thinned:
+    """The samples at a clock's :func:`thinned` places, gathered from its blocks."""
+
+    def __init__(self, n: int):
+        self.step = _step(n)
+        self.parts: dict[str, list] = {}
+
+    def add(self, b: JoinedBlock, **columns) -> None:
+        keep = b.index % self.step == 0
+        for key, values in columns.items():
+            if values is not None:
+                self.parts.setdefault(key, []).append(np.asarray(values)[keep])
+
+    def get(self, key: str):
+        parts = self.parts.get(key)
+        return np.concatenate(parts) if parts else None
 
 
-def summarize(data: ReportData) -> dict:
-    """The summary table: epsilon, observation and orientation errors per segment; arm errors."""
+def _peak_rms(s: Squares, scale: float = 1.0) -> tuple[float, float]:
+    return (s.max() / scale, s.rmse() / scale) if s.n else (float("nan"), float("nan"))
+
+
+def _finite(x: np.ndarray) -> np.ndarray:
+    return x[np.isfinite(x)]
+
+
+def _calibrated(block: dict, sensor: str, column: str, drop_nonfinite: bool = False):
+    """A prepare for :class:`Follow`: the column corrected as ``block`` (cal.json) says."""
+    def prepare(piece):
+        values = apply_sensor(piece[column], block.get(sensor), sensor)
+        if drop_nonfinite:
+            good = np.isfinite(values).all(axis=1)
+            return piece.t[good], values[good]
+        return piece.t, np.asarray(values, float)
+    return prepare
+
+
+class SegmentStream:
+    """One segment's series and summary, at its fusion's samples."""
+
+    QUATERNIONS = ("fused", "uncompensated", "truth", "device")
+
+    def __init__(self, src, names: set[str], seg: str, cal: dict | None, referenced: set[str]):
+        self.seg = seg
+        self.fusion = f"/{seg}/fusion"
+        # the columns a fusion topic may have (one of an earlier armtrack kept the specific force)
+        self.columns = ("epsilon_raw", "epsilon_compensated", "specific_force", "specific_force_compensated")
+        follows: dict[str, Follow] = {}
+        # the IMU's, calibrated, for a fusion topic that did not keep the specific force (used
+        # only where it did not: which it did is known from its first block)
+        for name, calibrated in ((f"/{seg}/imu/calibrated", True), (f"/{seg}/imu", False)):
+            if name in names:
+                block = {} if calibrated else segment_block(cal, seg)
+                follows["acc"] = Follow(name, "linear_acceleration",
+                                        prepare=_calibrated(block, "accelerometer", "linear_acceleration"))
+                break
+        for name, calibrated in ((f"/{seg}/mag/calibrated", True), (f"/{seg}/mag", False)):
+            if name in names and src.count(name) >= 2:
+                block = {} if calibrated else segment_block(cal, seg)
+                follows["mag"] = Follow(name, "magnetic_field",
+                                        prepare=_calibrated(block, "magnetometer", "magnetic_field", True))
+                break
+        for key, topic in zip(self.QUATERNIONS, (f"/{seg}/orientation", f"/{seg}/orientation/uncompensated",
+                                                 f"/truth/{seg}/orientation", f"/{seg}/orientation/device")):
+            if topic in names:
+                follows[key] = Follow(topic, "quaternion", "quaternion")
+        for key, topic in (("ref uncompensated", f"/{seg}/orientation/uncompensated"),
+                           ("ref device", f"/{seg}/orientation/device")):
+            if topic in referenced:
+                follows[key] = Follow(f"/truth{topic}", "quaternion", "quaternion")
+        self.truth = "truth" in follows
+        self.joined = Joined(self.fusion, self.columns, follows)
+        self.thin = _Thinned(src.count(self.fusion))
+        self.sums = {k: Squares() for k in ("eps_raw", "eps_comp", "obs_raw", "obs_comp")}
+        self.comp_finite = self.eps_comp_finite = self.force_seen = False
+        self.t0: int | None = None
+
+    def joins(self):
+        return [(self.joined, self.push)]
+
+    def push(self, b: JoinedBlock) -> None:
+        if self.t0 is None:
+            self.t0 = int(b.t[0])
+        c, v = b.clock, b.values
+        eps_raw, eps_comp = c["epsilon_raw"], c.get("epsilon_compensated")
+        self.sums["eps_raw"].add(_finite(eps_raw))
+        if eps_comp is not None:
+            self.sums["eps_comp"].add(_finite(eps_comp))
+            self.eps_comp_finite |= bool(np.isfinite(eps_comp).any())
+        force = c["specific_force"] if "specific_force" in c else v.get("acc")
+        self.force_seen |= force is not None
+        comp = c.get("specific_force_compensated")
+        if comp is not None:
+            self.comp_finite |= bool(np.isfinite(comp).any())
+        if self.truth and force is not None:
+            self.sums["obs_raw"].add(_finite(observation_tilt_error(force, v["truth"])))
+            if comp is not None:
+                self.sums["obs_comp"].add(_finite(observation_tilt_error(comp, v["truth"])))
+        self.thin.add(b, t=b.t, eps_raw=eps_raw, eps_comp=eps_comp, force=force, comp=comp,
+                      **{k: v.get(k) for k in (*self.QUATERNIONS, "mag", "ref uncompensated", "ref device")})
+
+    def series(self, t0: int) -> SegmentSeries:
+        g = self.thin.get
+        comp = g("comp") if self.comp_finite else None
+        t = g("t")
+        return SegmentSeries(
+            self.seg, (t - t0) / 1e9 if t is not None else np.zeros(0), g("eps_raw"),
+            g("eps_comp") if self.eps_comp_finite else None, g("force"), comp, g("mag"),
+            g("fused"), g("uncompensated"), g("truth"), "compensated" if comp is not None else "without compensation",
+            g("device"), {key: g(f"ref {key}") for key in ("uncompensated", "device") if g(f"ref {key}") is not None})
+
+    def summary(self) -> dict:
+        """epsilon (g) and the accelerometer's attitude error (deg): peak and RMS over every sample."""
+        row: dict = {}
+        row["epsilon_raw_peak_g"], row["epsilon_raw_rms_g"] = _peak_rms(self.sums["eps_raw"], G)
+        if self.eps_comp_finite:
+            row["epsilon_compensated_peak_g"], row["epsilon_compensated_rms_g"] = _peak_rms(self.sums["eps_comp"], G)
+        if self.truth and self.force_seen:
+            deg = np.radians(1.0)
+            row["observation_error_raw_peak_deg"], row["observation_error_raw_rms_deg"] = _peak_rms(self.sums["obs_raw"], deg)
+            if self.comp_finite:
+                row["observation_error_compensated_peak_deg"], row["observation_error_compensated_rms_deg"] = (
+                    _peak_rms(self.sums["obs_comp"], deg))
+        return row
+
+
+class RawStream:
+    """A segment's raw IMU and magnetometer for the calibration figure: the samples drawn, and
+    the static intervals of the first :data:`STATIC_SAMPLES` IMU samples."""
+
+    def __init__(self, src, names: set[str], seg: str, block: dict):
+        self.seg, self.block = seg, block
+        self.imu = Joined(f"/{seg}/imu", ("angular_velocity", "linear_acceleration"), {})
+        self.thin = _Thinned(src.count(f"/{seg}/imu"))
+        self.mag = Joined(f"/{seg}/mag", ("magnetic_field",), {}) if f"/{seg}/mag" in names else None
+        self.mag_thin = _Thinned(src.count(f"/{seg}/mag"))
+        self.head: dict[str, list] = {"t": [], "gyro": [], "acc": []}
+        self.kept = 0
+
+    def joins(self):
+        out = [(self.imu, self.push)]
+        if self.mag is not None:
+            out.append((self.mag, lambda b: self.mag_thin.add(b, mag=b.clock["magnetic_field"])))
+        return out
+
+    def push(self, b: JoinedBlock) -> None:
+        gyro, acc = b.clock["angular_velocity"], b.clock["linear_acceleration"]
+        self.thin.add(b, t=b.t, gyro=gyro)
+        take = min(len(b), STATIC_SAMPLES - self.kept)
+        if take > 0:
+            for key, values in (("t", b.t), ("gyro", gyro), ("acc", acc)):
+                self.head[key].append(np.asarray(values[:take], float if key != "t" else np.int64))
+            self.kept += take
+
+    def series(self, t0: int) -> dict:
+        t = np.concatenate(self.head["t"]) if self.head["t"] else np.zeros(0, np.int64)
+        iv = static_intervals((t - t0) / 1e9, np.concatenate(self.head["gyro"]) if self.kept else np.zeros((0, 3)),
+                              np.concatenate(self.head["acc"]) if self.kept else np.zeros((0, 3)))
+        t_s = (t - t0) / 1e9
+        thin_t = self.thin.get("t")
+        return {"t_s": (thin_t - t0) / 1e9 if thin_t is not None else np.zeros(0), "gyro": self.thin.get("gyro"),
+                "mag": self.mag_thin.get("mag"),
+                "static_s": np.column_stack([t_s[iv.start], t_s[iv.stop - 1]]) if len(iv) else np.zeros((0, 2))}
+
+
+class ArmStream:
+    """The arm's series at ``/arm/wrist``'s samples: the elbow, the truth, the joint angles."""
+
+    def __init__(self, src, names: set[str]):
+        follows = {"elbow": Follow("/arm/elbow", "point")}
+        for key in ("wrist", "elbow"):
+            if f"/truth/arm/{key}" in names and "/truth/arm/wrist" in names:
+                follows[f"true_{key}"] = Follow(f"/truth/arm/{key}", "point")
+        if "/arm/joint_angles" in names:
+            follows["joints"] = Follow("/arm/joint_angles", "position")
+            if "/truth/arm/joint_angles" in names:
+                follows["true_joints"] = Follow("/truth/arm/joint_angles", "position", unwrap=True)
+        self.joined = Joined("/arm/wrist", ("point",), follows)
+        self.thin = _Thinned(src.count("/arm/wrist"))
+
+    def joins(self):
+        return [(self.joined, lambda b: self.thin.add(b, t=b.t, wrist=b.clock["point"], **b.values))]
+
+    def series(self, t0: int) -> dict:
+        g = self.thin.get
+        t = g("t")
+        arm = {"t_s": (t - t0) / 1e9 if t is not None else np.zeros(0), "wrist": g("wrist"), "elbow": g("elbow")}
+        for key in ("true_wrist", "true_elbow"):
+            if key in self.joined.followers:
+                arm[key] = g(key)
+        joints = self.joined.followers.get("joints")
+        if joints is not None and joints.strings is not None:
+            arm["joint_names"] = list(joints.strings["name"])
+            arm["joints"] = g("joints")
+            truth = self.joined.followers.get("true_joints")
+            if truth is not None and truth.strings is not None:
+                idx = {n: i for i, n in enumerate(truth.strings["name"])}
+                values = g("true_joints")
+                arm["true_joints"] = np.column_stack([values[:, idx[n]] if n in idx else np.full(len(values), np.nan)
+                                                      for n in arm["joint_names"]])
+        return arm
+
+
+def summarize(data: ReportData, rows: dict[str, dict]) -> dict:
+    """The summary table: epsilon, observation and orientation errors per segment (``rows``: each
+    segment's own figures); arm errors."""
     out: dict = {"source": display_name(data.source), "segments": {}}
     for seg, s in data.segments.items():
-        row: dict = {}
-        row["epsilon_raw_peak_g"], row["epsilon_raw_rms_g"] = (v / G for v in _peak_rms(s.epsilon_raw))
-        if s.epsilon_compensated is not None:
-            row["epsilon_compensated_peak_g"], row["epsilon_compensated_rms_g"] = (
-                v / G for v in _peak_rms(s.epsilon_compensated))
-        if s.truth is not None and s.specific_force is not None:
-            raw = np.degrees(observation_tilt_error(s.specific_force, s.truth))
-            row["observation_error_raw_peak_deg"], row["observation_error_raw_rms_deg"] = _peak_rms(raw)
-            if s.compensated is not None:
-                comp = np.degrees(observation_tilt_error(s.compensated, s.truth))
-                row["observation_error_compensated_peak_deg"], row["observation_error_compensated_rms_deg"] = _peak_rms(comp)
+        row = dict(rows[seg])
         if data.evaluation is not None:
             for topic, e in data.evaluation.rows:
                 if topic == f"/{seg}/orientation":

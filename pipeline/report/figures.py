@@ -3,7 +3,7 @@
 Figure names: ``epsilon_<segment>`` (the paper's Figs. 6a/7a), ``attitude_<segment>`` (Figs.
 6b-c/7b-c: course, pitch and roll from the raw and the compensated acceleration),
 ``orientation_error_<segment>``, ``joint_errors``, ``position_error``, ``trajectories``,
-``calibration_<segment>``. Long series are thinned to at most MAX_POINTS for drawing only.
+``calibration_<segment>``. The series come thinned, as drawn (:func:`armtrack.pipeline.report.data.thinned`).
 """
 
 from __future__ import annotations
@@ -14,11 +14,9 @@ import numpy as np
 
 from armtrack.metrics import orientation_error
 from armtrack.fusion.observation import attitude_from_vectors, course_pitch_roll, course_pitch_roll_of_quaternions
-from armtrack.calibration.static_intervals import static_intervals
 from armtrack.pipeline.report.data import ReportData, SegmentSeries
 from armtrack.units import G
 
-MAX_POINTS = 6000
 DPI = 110
 JOINTS_SHOWN = ("elbow_flexion", "forearm_pronation", "shoulder_isb_elevation", "shoulder_flexion", "shoulder_abduction")
 
@@ -30,10 +28,6 @@ def _pyplot():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def _thin(n: int) -> np.ndarray:
-    return np.arange(0, n, max(1, n // MAX_POINTS))
 
 
 def _png(fig) -> bytes:
@@ -61,30 +55,28 @@ def _time_figure(t: np.ndarray, curves, unit: str, ylabel: str, title: str, heig
 
 
 def epsilon_figure(s: SegmentSeries) -> bytes:
-    k = _thin(len(s.t_s))
-    curves = [("raw", s.epsilon_raw[k] / G, "tab:red")]
+    curves = [("raw", s.epsilon_raw / G, "tab:red")]
     if s.epsilon_compensated is not None:
-        curves.append(("compensated", s.epsilon_compensated[k] / G, "tab:blue"))
+        curves.append(("compensated", s.epsilon_compensated / G, "tab:blue"))
     figure = "6a" if s.name == "upper_arm" else "7a"
-    return _time_figure(s.t_s[k], curves, "g", "epsilon = |a| - g (g)",
+    return _time_figure(s.t_s, curves, "g", "epsilon = |a| - g (g)",
                         f"{s.name}: motion acceleration left in the accelerometer (paper Fig. {figure})")
 
 
 def attitude_figure(s: SegmentSeries) -> bytes:
     plt = _pyplot()
-    k = _thin(len(s.t_s))
-    series = [("from raw acceleration", course_pitch_roll(attitude_from_vectors(s.specific_force[k], None if s.mag is None else s.mag[k])), "tab:red")]
+    series = [("from raw acceleration", course_pitch_roll(attitude_from_vectors(s.specific_force, None if s.mag is None else s.mag)), "tab:red")]
     if s.compensated is not None:
         series.append(("from compensated acceleration",
-                       course_pitch_roll(attitude_from_vectors(s.compensated[k], None if s.mag is None else s.mag[k])), "tab:blue"))
+                       course_pitch_roll(attitude_from_vectors(s.compensated, None if s.mag is None else s.mag)), "tab:blue"))
     if s.truth is not None:
-        series.append(("truth", course_pitch_roll_of_quaternions(s.truth[k]), "black"))
+        series.append(("truth", course_pitch_roll_of_quaternions(s.truth), "black"))
     elif s.fused is not None:
-        series.append(("fused", course_pitch_roll_of_quaternions(s.fused[k]), "black"))
+        series.append(("fused", course_pitch_roll_of_quaternions(s.fused), "black"))
     fig, axes = plt.subplots(3, 1, figsize=(9, 6.5), sharex=True)
     for i, name in enumerate(("course", "pitch", "roll")):
         for label, values, color in series:
-            axes[i].plot(*broken_at_wraps(s.t_s[k], np.degrees(values[:, i])), lw=0.7 if color != "black" else 1.0,
+            axes[i].plot(*broken_at_wraps(s.t_s, np.degrees(values[:, i])), lw=0.7 if color != "black" else 1.0,
                          color=color, label=label, ls="-" if color != "black" else "--")
         axes[i].set_ylabel(f"{name} (deg)")
         axes[i].grid(alpha=0.3)
@@ -103,40 +95,36 @@ def broken_at_wraps(t: np.ndarray, deg: np.ndarray, limit: float = 180.0) -> tup
 
 
 def orientation_error_figure(s: SegmentSeries) -> bytes:
-    k = _thin(len(s.t_s))
-    curves = [(label, np.degrees(orientation_error(q[k], s.references.get(key, s.truth)[k])[0]), color)
+    curves = [(label, np.degrees(orientation_error(q, s.references.get(key, s.truth))[0]), color)
               for key, label, q, color in (
                   ("fused", "compensated" if s.compensated is not None else "fused", s.fused, "tab:blue"),
                   ("uncompensated", "uncompensated", s.uncompensated, "tab:red"),
                   ("device", "the device's own fusion", s.device, "tab:gray")) if q is not None]
-    return _time_figure(s.t_s[k], curves, "deg", "orientation error (deg)", f"{s.name}: fused orientation against the truth")
+    return _time_figure(s.t_s, curves, "deg", "orientation error (deg)", f"{s.name}: fused orientation against the truth")
 
 
 def joint_error_figure(arm: dict) -> bytes:
-    k = _thin(len(arm["t_s"]))
     names = arm["joint_names"]
-    curves = [(name, np.degrees((arm["joints"][k, names.index(name)] - arm["true_joints"][k, names.index(name)]
+    curves = [(name, np.degrees((arm["joints"][:, names.index(name)] - arm["true_joints"][:, names.index(name)]
                                  + np.pi) % (2 * np.pi) - np.pi), None) for name in JOINTS_SHOWN if name in names]
-    return _time_figure(arm["t_s"][k], curves, "deg", "joint angle error (deg)", "joint angles against the truth", 3.5)
+    return _time_figure(arm["t_s"], curves, "deg", "joint angle error (deg)", "joint angles against the truth", 3.5)
 
 
 def position_error_figure(arm: dict) -> bytes:
-    k = _thin(len(arm["t_s"]))
-    curves = [(name, np.linalg.norm(arm[name][k] - arm[f"true_{name}"][k], axis=1) * 100, color)
+    curves = [(name, np.linalg.norm(arm[name] - arm[f"true_{name}"], axis=1) * 100, color)
               for name, color in (("wrist", "tab:purple"), ("elbow", "tab:green"))]
-    return _time_figure(arm["t_s"][k], curves, "cm", "position error (cm)", "elbow and wrist positions against the truth")
+    return _time_figure(arm["t_s"], curves, "cm", "position error (cm)", "elbow and wrist positions against the truth")
 
 
 def trajectory_figure(arm: dict) -> bytes:
     plt = _pyplot()
-    k = _thin(len(arm["t_s"]))
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.8))
     views = (("front (x east, z up)", 0, 2), ("side (y north, z up)", 1, 2), ("top (x east, y north)", 0, 1))
     for ax, (title, i, j) in zip(axes, views):
         for name, color in (("elbow", "tab:green"), ("wrist", "tab:purple")):
-            ax.plot(arm[name][k, i], arm[name][k, j], lw=0.6, color=color, label=name)
+            ax.plot(arm[name][:, i], arm[name][:, j], lw=0.6, color=color, label=name)
             if f"true_{name}" in arm:
-                ax.plot(arm[f"true_{name}"][k, i], arm[f"true_{name}"][k, j], lw=0.6, color="black", ls=":",
+                ax.plot(arm[f"true_{name}"][:, i], arm[f"true_{name}"][:, j], lw=0.6, color="black", ls=":",
                         label=f"{name}, truth")
         ax.plot([0], [0], "ko", ms=4)
         ax.set(title=title, xlabel="m", ylabel="m")
@@ -155,7 +143,6 @@ def calibration_figure(seg: str, raw: dict, block: dict) -> bytes:
     fig.subplots_adjust(wspace=0.35)
     if raw.get("mag") is not None and "magnetometer" in block:
         m = raw["mag"][np.isfinite(raw["mag"]).all(axis=1)]
-        k = _thin(len(m))
         before = m - m.mean(axis=0)
         before /= np.median(np.linalg.norm(before, axis=1))
         after = apply_sensor(m, block["magnetometer"], "magnetometer")
@@ -163,19 +150,17 @@ def calibration_figure(seg: str, raw: dict, block: dict) -> bytes:
         for pos, (values, title) in enumerate(((before, "magnetometer before (centred on the mean)"),
                                                (after, "after hard and soft iron"))):
             ax = fig.add_subplot(1, 3, pos + 1, projection="3d")
-            ax.scatter(values[k, 0], values[k, 1], values[k, 2], s=1, alpha=0.4)
+            ax.scatter(values[:, 0], values[:, 1], values[:, 2], s=1, alpha=0.4)
             ax.set_title(title, fontsize=9)
             ax.set_box_aspect((1, 1, 1))
     ax = fig.add_subplot(1, 3, 3)
     t, gyro = raw["t_s"], raw["gyro"]
     if "gyroscope" in block or "accelerometer" in block:
         gyro = apply_sensor(gyro, block.get("gyroscope"), "gyroscope")
-    iv = static_intervals(t, raw["gyro"], raw["acc"])
-    k = _thin(len(t))
-    ax.plot(t[k], np.degrees(np.linalg.norm(gyro[k], axis=1)), lw=0.6)
-    for a, b in zip(iv.start, iv.stop):
-        ax.axvspan(t[a], t[b - 1], color="tab:green", alpha=0.25, lw=0)
-    ax.set(xlabel="time (s)", ylabel="|rate| (deg/s)", title=f"{len(iv)} static intervals found (green)")
+    ax.plot(t, np.degrees(np.linalg.norm(gyro, axis=1)), lw=0.6)
+    for a, b in raw["static_s"]:
+        ax.axvspan(a, b, color="tab:green", alpha=0.25, lw=0)
+    ax.set(xlabel="time (s)", ylabel="|rate| (deg/s)", title=f"{len(raw['static_s'])} static intervals found (green)")
     ax.set_yscale("symlog", linthresh=1.0)
     ax.grid(alpha=0.3)
     fig.suptitle(f"{seg}: calibration")
