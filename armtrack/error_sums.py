@@ -36,7 +36,7 @@ class Squares:
         """err (k,): the samples that count, all finite (summed in float64 whatever they are stored in)."""
         err = np.asarray(err, float)
         if len(err):
-            self.sum2 += float(np.dot(err, err))
+            self.sum2 += float((err * err).sum())  # not np.dot: BLAS threads spin on a busy machine
             self.peak = max(self.peak, float(np.max(np.abs(err))))
             self.n += len(err)
 

@@ -14,6 +14,11 @@ stamps still to come, and is interpolated on those as on the whole topic:
 
 A column may be unwrapped (``np.unwrap`` over the whole topic, carried across blocks) before
 it is interpolated.
+
+A chunk may hold a topic's samples from much later than the next chunk's (a writer's last flush
+spans the whole recording): each topic's samples wait, sorted, until the step's ``known`` says
+every sample before them has come (their log time at or below it), and only then join the
+topic, in time order.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from armtrack.errors import ArmtrackError
 from armtrack.formats.mcap.chunk_stream import ALL
 from armtrack.fusion.arm import interpolate_rows
 from armtrack.metrics import align_to
@@ -35,21 +41,22 @@ KINDS = ("rows", "quaternion", "slerp")
 @dataclass(frozen=True)
 class Follow:
     """A topic followed at the clock's stamps: its column ``column`` interpolated as ``kind``
-    (:data:`KINDS`); ``prepare``: TopicData -> (t, values) (rows already dropped, units turned),
-    instead of the column as read; ``unwrap``: the values unwrapped along the topic first."""
+    (:data:`KINDS`); ``prepare``: the piece (TopicData) -> the values (units turned, a
+    calibration applied) instead of the column as read; ``finite_rows``: rows with a non-finite
+    value left out; ``unwrap``: the values unwrapped along the topic first."""
 
     topic: str
     column: str
     kind: str = "rows"
     prepare: Callable | None = None
+    finite_rows: bool = False
     unwrap: bool = False
-    fields: frozenset = frozenset()  # the columns read (the column's, unless prepare needs others)
 
 
 @dataclass
 class JoinedBlock:
-    """The clock's samples ``t`` (k,) int64 ns at places ``index`` (k,) of the clock topic (as
-    read), its columns ``clock``, each follower's values ``values[key]`` at ``t``, and
+    """The clock's samples ``t`` (k,) int64 ns at places ``index`` (k,) of the clock topic (in
+    time order), its columns ``clock``, each follower's values ``values[key]`` at ``t``, and
     ``inside[key]``: where ``t`` lies within the follower's span."""
 
     t: np.ndarray
@@ -81,31 +88,96 @@ class _Unwrap:
         return out
 
 
+class _Waiting:
+    """One topic's samples that have come but may not yet join it: sorted by stamp, given on in
+    time order once every sample before them has come."""
+
+    def __init__(self, topic: str):
+        self.topic = topic
+        self.t = np.zeros(0, np.int64)
+        self.log = np.zeros(0, np.int64)
+        self.cols: dict[str, np.ndarray] = {}
+        self.last: int | None = None  # the last stamp given on
+        self.first: int | None = None
+
+    def push(self, t: np.ndarray, log: np.ndarray, cols: dict[str, np.ndarray]) -> None:
+        t, log = np.asarray(t, np.int64), np.asarray(log, np.int64)
+        if not len(t):
+            return
+        later = len(self.t) and t[0] < self.t[-1]
+        self.t, self.log = np.concatenate([self.t, t]), np.concatenate([self.log, log])
+        self.cols = {k: np.concatenate([self.cols[k], v]) if k in self.cols else v for k, v in cols.items()}
+        if later or np.any(np.diff(t) < 0):
+            order = np.argsort(self.t, kind="stable")
+            self.t, self.log = self.t[order], self.log[order]
+            self.cols = {k: v[order] for k, v in self.cols.items()}
+
+    def take(self, known: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """The samples, in time order, up to the first whose log time is past ``known``."""
+        if known == ALL:
+            n = len(self.t)
+        else:
+            late = np.flatnonzero(self.log > known)
+            n = int(late[0]) if len(late) else len(self.t)
+        t, cols = self.t[:n], {k: v[:n] for k, v in self.cols.items()}
+        self.t, self.log = self.t[n:], self.log[n:]
+        self.cols = {k: v[n:] for k, v in self.cols.items()}
+        if n:
+            _in_order(self.topic, t, self.last)
+            self.first = int(t[0]) if self.first is None else self.first
+            self.last = int(t[-1])
+        return t, cols
+
+
+def _in_order(topic: str, t: np.ndarray, last: int | None) -> None:
+    """A topic's stamps rise: else no value between its samples is defined."""
+    full = t if last is None else np.concatenate([[last], t])
+    bad = np.flatnonzero(np.diff(full) <= 0)
+    if len(bad):
+        raise ArmtrackError(f"{topic} holds the stamp {full[bad[0] + 1] / 1e9:.6f} s twice or out of order "
+                            f"(after {full[bad[0]] / 1e9:.6f} s); write the topic again with the stage that made it")
+
+
 class _Follower:
     def __init__(self, follow: Follow):
         self.follow = follow
+        self.waiting = _Waiting(follow.topic)
         self.track = _Track(follow.topic)
         self.sign = _Sign() if follow.kind == "quaternion" else None
         self.unwrap = _Unwrap() if follow.unwrap else None
-        self.first: int | None = None
-        self.last: int | None = None
         self.strings: dict | None = None  # the first piece's
+
+    @property
+    def first(self) -> int | None:
+        return self.waiting.first
+
+    @property
+    def last(self) -> int | None:
+        return self.waiting.last
 
     def push(self, piece) -> None:
         f = self.follow
         if self.strings is None:
             self.strings = piece.strings
-        t, v = f.prepare(piece) if f.prepare is not None else (piece.t, piece[f.column])
+        v = np.asarray(f.prepare(piece) if f.prepare is not None else piece[f.column], float)
+        t, log = piece.t, piece.log_time
+        if f.finite_rows:
+            good = np.isfinite(v.reshape(len(v), -1)).all(axis=1)
+            t, log, v = t[good], log[good], v[good]
+        self.waiting.push(t, log, {"v": v})
+
+    def settle(self, known: int) -> None:
+        """Samples that every one before has come join the track, in order."""
+        self.track.known = known
+        t, cols = self.waiting.take(known)
         if not len(t):
             return
-        v = np.asarray(v, float)
+        v = cols["v"]
         if self.sign is not None:
             v = self.sign.push(v)
         if self.unwrap is not None:
             v = self.unwrap.push(v)
-        self.track.push(np.asarray(t, np.int64), v=v)
-        self.first = int(t[0]) if self.first is None else self.first
-        self.last = int(t[-1])
+        self.track.push(t, v=v)
 
     def at(self, t: np.ndarray) -> np.ndarray:
         tr, kind = self.track, self.follow.kind
@@ -127,56 +199,63 @@ class _Follower:
 
 
 class Joined:
-    """The clock topic ``clock`` (its columns ``columns``) and the followers ``follows`` (key ->
-    :class:`Follow`; a follower whose topic the source lacks is left out by the caller)."""
+    """The clock topic ``clock`` (its columns ``columns``, those it has) and the followers
+    ``follows`` (key -> :class:`Follow`; a follower whose topic the source lacks is left out by
+    the caller)."""
 
     def __init__(self, clock: str, columns, follows: dict[str, Follow]):
         self.clock = clock
         self.columns = tuple(columns)
         self.followers = {key: _Follower(f) for key, f in follows.items()}
+        self.waiting = _Waiting(clock)
         self.t = np.zeros(0, np.int64)
         self.cols: dict[str, np.ndarray] = {}
         self.given = 0  # clock samples handed on
         self.strings: dict | None = None  # the clock's first piece's
-        self.first: int | None = None  # the clock's first and last stamps so far
-        self.last: int | None = None
+
+    @property
+    def first(self) -> int | None:
+        return self.waiting.first
+
+    @property
+    def last(self) -> int | None:
+        return self.waiting.last
 
     def topics(self) -> dict[str, set[str]]:
         """Topic -> the columns read of it."""
         out: dict[str, set[str]] = {self.clock: set(self.columns)}
         for fl in self.followers.values():
-            f = fl.follow
-            out.setdefault(f.topic, set()).update(f.fields or {f.column})
+            out.setdefault(fl.follow.topic, set()).add(fl.follow.column)
         return out
 
     def push(self, pieces: dict, known: dict[str, int]) -> JoinedBlock | None:
         p = pieces.get(self.clock)
         if p is not None and len(p):
             if self.strings is None:
-                self.strings, self.first = p.strings, int(p.t[0])
-            self.last = int(p.t[-1])
-            new = {c: p[c] for c in self.columns if c in p.columns}
-            if len(self.t):
-                self.t = np.concatenate([self.t, p.t])
-                self.cols = {c: np.concatenate([self.cols[c], new[c]]) for c in self.columns}
-            else:
-                self.t, self.cols = np.asarray(p.t, np.int64), new
+                self.strings = p.strings
+            self.waiting.push(p.t, p.log_time, {c: p[c] for c in self.columns if c in p.columns})
         for fl in self.followers.values():
             q = pieces.get(fl.follow.topic)
             if q is not None and len(q):
                 fl.push(q)
-            fl.track.known = known.get(fl.follow.topic, fl.track.known)
-        return self._take(final=False)
+        return self._take(known)
 
     def finish(self) -> JoinedBlock | None:
-        for fl in self.followers.values():
-            fl.track.known = ALL
-        return self._take(final=True)
+        return self._take(None)
 
-    def _take(self, final: bool) -> JoinedBlock | None:
+    def _take(self, known: dict[str, int] | None) -> JoinedBlock | None:
+        def known_of(topic):
+            return ALL if known is None else known.get(topic, -1)
+
+        t, cols = self.waiting.take(known_of(self.clock))
+        if len(t):
+            self.t = np.concatenate([self.t, t]) if len(self.t) else t
+            self.cols = {c: np.concatenate([self.cols[c], v]) for c, v in cols.items()} if self.cols else cols
+        for fl in self.followers.values():
+            fl.settle(known_of(fl.follow.topic))
         if not len(self.t):
             return None
-        limit = ALL if final else min((fl.track.covered() for fl in self.followers.values()), default=ALL)
+        limit = min((fl.track.covered() for fl in self.followers.values()), default=ALL)
         stop = len(self.t) if limit == ALL else int(np.searchsorted(self.t, limit, side="right"))
         if stop == 0:
             return None

@@ -176,14 +176,10 @@ def _finite(x: np.ndarray) -> np.ndarray:
     return x[np.isfinite(x)]
 
 
-def _calibrated(block: dict, sensor: str, column: str, drop_nonfinite: bool = False):
+def _calibrated(block: dict, sensor: str, column: str):
     """A prepare for :class:`Follow`: the column corrected as ``block`` (cal.json) says."""
     def prepare(piece):
-        values = apply_sensor(piece[column], block.get(sensor), sensor)
-        if drop_nonfinite:
-            good = np.isfinite(values).all(axis=1)
-            return piece.t[good], values[good]
-        return piece.t, np.asarray(values, float)
+        return apply_sensor(piece[column], block.get(sensor), sensor)
     return prepare
 
 
@@ -210,7 +206,7 @@ class SegmentStream:
             if name in names and src.count(name) >= 2:
                 block = {} if calibrated else segment_block(cal, seg)
                 follows["mag"] = Follow(name, "magnetic_field",
-                                        prepare=_calibrated(block, "magnetometer", "magnetic_field", True))
+                                        prepare=_calibrated(block, "magnetometer", "magnetic_field"), finite_rows=True)
                 break
         for key, topic in zip(self.QUATERNIONS, (f"/{seg}/orientation", f"/{seg}/orientation/uncompensated",
                                                  f"/truth/{seg}/orientation", f"/{seg}/orientation/device")):
