@@ -334,9 +334,9 @@ class Scoring:
                   if isinstance(key, tuple) and key[0] == "joint" and s.error.n]
         spans = {}
         for joined, _ in joins:
-            spans[joined.clock] = (joined.first, joined.last)
+            spans[joined.clock] = joined.span()
             for fl in joined.followers.values():
-                spans[fl.follow.topic] = (fl.first, fl.last)
+                spans[fl.follow.topic] = fl.span()
         relative = []
         for p in self.pairs:
             if p.skipped is None:

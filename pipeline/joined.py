@@ -147,13 +147,9 @@ class _Follower:
         self.unwrap = _Unwrap() if follow.unwrap else None
         self.strings: dict | None = None  # the first piece's
 
-    @property
-    def first(self) -> int | None:
-        return self.waiting.first
-
-    @property
-    def last(self) -> int | None:
-        return self.waiting.last
+    def span(self) -> tuple[int | None, int | None]:
+        """The first and last stamps joined so far (None, None: none)."""
+        return self.waiting.first, self.waiting.last
 
     def push(self, piece) -> None:
         f = self.follow
@@ -193,9 +189,10 @@ class _Follower:
         return out[:, 0] if flat else out
 
     def inside(self, t: np.ndarray) -> np.ndarray:
-        if self.first is None:
+        first, last = self.span()
+        if first is None:
             return np.zeros(len(t), bool)
-        return (t >= self.first) & (t <= self.last)
+        return (t >= first) & (t <= last)
 
 
 class Joined:
@@ -213,13 +210,8 @@ class Joined:
         self.given = 0  # clock samples handed on
         self.strings: dict | None = None  # the clock's first piece's
 
-    @property
-    def first(self) -> int | None:
-        return self.waiting.first
-
-    @property
-    def last(self) -> int | None:
-        return self.waiting.last
+    def span(self) -> tuple[int | None, int | None]:
+        return self.waiting.first, self.waiting.last
 
     def topics(self) -> dict[str, set[str]]:
         """Topic -> the columns read of it."""
