@@ -134,8 +134,8 @@ def _in_order(topic: str, t: np.ndarray, last: int | None) -> None:
     full = t if last is None else np.concatenate([[last], t])
     bad = np.flatnonzero(np.diff(full) <= 0)
     if len(bad):
-        raise ArmtrackError(f"{topic} holds the stamp {full[bad[0] + 1] / 1e9:.6f} s twice or out of order "
-                            f"(after {full[bad[0]] / 1e9:.6f} s); write the topic again with the stage that made it")
+        raise ArmtrackError(f"{topic} holds the stamp {full[bad[0] + 1] / 1e9:.9f} s twice or out of order "
+                            f"(after {full[bad[0]] / 1e9:.9f} s); write the topic again with the stage that made it")
 
 
 class _Follower:
