@@ -9,8 +9,9 @@ of floating-point additions, about 1e-15 relative):
   the summed 4 x 4 matrix sum e e^T; the circular mean of an angle error: the summed exp(i e).
 
 An offset-free figure is the RMSE of the error less that mean, which is known only once every
-sample has been seen: it takes a second pass over the same samples (:meth:`RelativeSums.residual`,
-:meth:`JointSums.residual`), exact, not binned.
+sample has been seen: each block's errors are handed back by ``add`` for the caller to keep
+(``armtrack evaluate`` keeps them on disk) and to give again to ``residual`` once the mean is
+known (:meth:`RelativeSums.residual`, :meth:`JointSums.residual`): exact, not binned.
 """
 
 from __future__ import annotations
@@ -76,8 +77,9 @@ class OrientationSums:
 
 
 class RelativeSums:
-    """:func:`armtrack.metrics.relative_orientation_errors`: :meth:`add` every block, then, with
-    the offset known from them, :meth:`residual` every block again for the offset-free RMSE."""
+    """:func:`armtrack.metrics.relative_orientation_errors`: :meth:`add` every block (it returns
+    the block's counted errors), then, with the offset known from them all, :meth:`residual` of
+    each block's errors again for the offset-free RMSE."""
 
     def __init__(self):
         self.angle = Squares()
@@ -85,28 +87,25 @@ class RelativeSums:
         self.offset: np.ndarray | None = None
         self.free = Squares()
 
-    @staticmethod
-    def _errors(q_rel_est, q_rel_true, mask):
+    def add(self, q_rel_est: np.ndarray, q_rel_true: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        """The block's errors e (k, 4) that count (finite, in the mask), for :meth:`residual`."""
         e = error_quaternion(quaternion_conjugate(np.asarray(q_rel_est, float)),
                              quaternion_conjugate(np.asarray(q_rel_true, float)))
         angle = rotation_angle(e)
         sel = _counted(angle, mask)
-        return e[sel], angle[sel]
-
-    def add(self, q_rel_est: np.ndarray, q_rel_true: np.ndarray, mask: np.ndarray | None = None) -> None:
-        e, angle = self._errors(q_rel_est, q_rel_true, mask)
-        self.angle.add(angle)
+        e = e[sel]
+        self.angle.add(angle[sel])
         self.scatter += e.T @ e
+        return e
 
     def settle(self) -> None:
         """The mean error, once every block has been added."""
         self.offset = quaternion_mean_of_scatter(self.scatter) if self.angle.n else None
 
-    def residual(self, q_rel_est: np.ndarray, q_rel_true: np.ndarray, mask: np.ndarray | None = None) -> None:
-        if self.offset is None:
-            return
-        e, _ = self._errors(q_rel_est, q_rel_true, mask)
-        self.free.add(rotation_angle(quaternion_multiply(quaternion_conjugate(self.offset), e)))
+    def residual(self, e: np.ndarray) -> None:
+        """e: errors as :meth:`add` returned them."""
+        if self.offset is not None and len(e):
+            self.free.add(rotation_angle(quaternion_multiply(quaternion_conjugate(self.offset), e)))
 
     def result(self) -> RelativeOrientationErrors:
         if not self.angle.n:
@@ -116,37 +115,51 @@ class RelativeSums:
                                          self.angle.n)
 
 
+def wrapped(x: np.ndarray) -> np.ndarray:
+    """Angles (rad) wrapped into [-pi, pi)."""
+    return np.remainder(x + np.pi, 2 * np.pi) - np.pi
+
+
 class JointSums:
-    """:func:`armtrack.metrics.joint_angle_errors`: :meth:`add`, then :meth:`residual` as for
-    :class:`RelativeSums`."""
+    """:func:`armtrack.metrics.joint_angle_errors` of ``k`` joint angles at once: :meth:`add`,
+    then :meth:`residual`, as for :class:`RelativeSums`. The error is wrapped into [-pi, pi)
+    (the metric's np.angle gives (-pi, pi]: the same squares and magnitudes)."""
 
-    def __init__(self):
-        self.error = Squares()
-        self.phasor = 0j  # sum exp(i e)
-        self.offset: float | None = None
-        self.free = Squares()
+    def __init__(self, k: int):
+        self.sum2, self.peak, self.n = np.zeros(k), np.full(k, -np.inf), np.zeros(k, np.int64)
+        self.cos, self.sin = np.zeros(k), np.zeros(k)
+        self.offset: np.ndarray | None = None
+        self.free2 = np.zeros(k)
+        self.replayed = False  # residual has been given the errors
 
-    @staticmethod
-    def _errors(angle_est, angle_true, mask):
-        e = np.angle(np.exp(1j * (np.asarray(angle_est, float) - np.asarray(angle_true, float))))
-        return e[_counted(e, mask)]
-
-    def add(self, angle_est: np.ndarray, angle_true: np.ndarray, mask: np.ndarray | None = None) -> None:
-        e = self._errors(angle_est, angle_true, mask)
-        self.error.add(e)
-        self.phasor += complex(np.exp(1j * e).sum())
+    def add(self, angle_est: np.ndarray, angle_true: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """angle_est, angle_true: (n, k) rad; mask: (n, k) bool, the samples that count. Returns
+        the errors (n, k), NaN where they do not count, for :meth:`residual`."""
+        e = wrapped(np.asarray(angle_est, float) - np.asarray(angle_true, float))
+        sel = np.isfinite(e) & mask
+        e = np.where(sel, e, np.nan)
+        z = np.where(sel, e, 0.0)
+        self.sum2 += (z * z).sum(axis=0)
+        self.peak = np.maximum(self.peak, np.where(sel, np.abs(z), -np.inf).max(axis=0, initial=-np.inf))
+        self.n += sel.sum(axis=0)
+        self.cos += np.where(sel, np.cos(z), 0.0).sum(axis=0)
+        self.sin += np.where(sel, np.sin(z), 0.0).sum(axis=0)
+        return e
 
     def settle(self) -> None:
-        self.offset = float(np.angle(self.phasor)) if self.error.n else None
+        self.offset = np.arctan2(self.sin, self.cos)
 
-    def residual(self, angle_est: np.ndarray, angle_true: np.ndarray, mask: np.ndarray | None = None) -> None:
-        if self.offset is None:
-            return
-        e = self._errors(angle_est, angle_true, mask)
-        self.free.add(np.angle(np.exp(1j * (e - self.offset))))
+    def residual(self, e: np.ndarray) -> None:
+        """e: errors as :meth:`add` returned them."""
+        r = np.nan_to_num(wrapped(e - self.offset), nan=0.0)
+        self.free2 += (r * r).sum(axis=0)
+        self.replayed = True
 
-    def result(self) -> JointAngleErrors:
-        if not self.error.n:
+    def result(self, j: int) -> JointAngleErrors:
+        """The figures of angle ``j``."""
+        n = int(self.n[j])
+        if not n:
             return JointAngleErrors(NAN, NAN, 0, NAN, NAN)
-        return JointAngleErrors(_deg(self.error.rmse()), _deg(self.error.max()), self.error.n, _deg(self.free.rmse()),
-                                _deg(self.offset))
+        free = _deg(np.sqrt(self.free2[j] / n)) if self.replayed else NAN
+        return JointAngleErrors(_deg(np.sqrt(self.sum2[j] / n)), _deg(self.peak[j]), n, free,
+                                _deg(self.offset[j]) if self.offset is not None else NAN)

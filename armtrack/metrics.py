@@ -152,11 +152,7 @@ def align_to(
     if len(t_est) > 1 and not np.all(np.diff(t_est) > 0):
         raise ValueError("t_est_ns must be strictly increasing")
 
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ref = q_ref / np.linalg.norm(q_ref, axis=1, keepdims=True)
-        est = q_est / np.linalg.norm(q_est, axis=1, keepdims=True)
-    ref[~np.all(np.isfinite(ref), axis=1)] = np.nan
-    est[~np.all(np.isfinite(est), axis=1)] = np.nan
+    ref, est = unit_quaternions(q_ref), unit_quaternions(q_est)
 
     m = len(t_ref)
     out = np.full((m, 4), np.nan)
@@ -199,6 +195,16 @@ def align_to(
         ok = ok & ((np.asarray(t1 - t0) <= max_gap_ns) | exact)
     out[ok] = res[ok]
     return out, ref
+
+
+def unit_quaternions(q: np.ndarray) -> np.ndarray:
+    """Quaternion rows (n, 4) normalized, NaN in every row with a non-finite value (what
+    :func:`align_to` gives at an estimate's own samples, and its reference)."""
+    q = np.asarray(q, float)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        out = q / np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
+    out[~np.isfinite(out).all(axis=1)] = np.nan
+    return out
 
 
 def _counted(values: np.ndarray, mask: np.ndarray | None) -> np.ndarray:

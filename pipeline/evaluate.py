@@ -21,9 +21,11 @@ import numpy as np
 from armtrack.error_sums import JointSums, OrientationSums, RelativeSums, Squares
 from armtrack.errors import ArmtrackError
 from armtrack.kinematics.joint_angles import GIMBAL_LOCK_DEG
-from armtrack.metrics import JointAngleErrors, OrientationErrors, RelativeOrientationErrors, align_to, relative_orientation
+from armtrack.metrics import (JointAngleErrors, OrientationErrors, RelativeOrientationErrors, relative_orientation,
+                              unit_quaternions)
 from armtrack.pipeline.engine.read_ahead import read_ahead
 from armtrack.pipeline.engine.source import WholeSource, run_streamed
+from armtrack.pipeline.error_store import ErrorStore
 from armtrack.pipeline.joined import Follow, Joined, JoinedBlock, run_joined, topics_of
 from armtrack.pipeline.stage_io import read_input
 from armtrack.pipeline.truth import (TruthAlignment, alignment_dict, alignment_lines, align_truth,
@@ -115,9 +117,9 @@ def evaluate_file(source, truth=(), segment_map=()) -> Evaluation:
     segment, aligned in time and frames first; without, the file's ``/truth/<segment>/...`` topics.
     segment_map: ``--segment`` values (:mod:`armtrack.pipeline.segments`).
 
-    Streamed (:mod:`armtrack.pipeline.engine.source`): an indexed file in two passes over its
-    blocks (the figures; then, with the mean errors known, the offset-free ones), in memory that
-    does not grow with the recording. With ``truth`` the recording is read whole: the
+    Streamed (:mod:`armtrack.pipeline.engine.source`): one pass over an indexed file's blocks,
+    in memory that does not grow with the recording (running sums; the joint's errors kept on
+    disk for its offset-free figures). With ``truth`` the recording is read whole: the
     alignment of a motion-capture reference takes every sample.
     """
     truth_map = parse_truth_options(truth)
@@ -156,19 +158,15 @@ def whole_with_references(rec, references: dict | None) -> WholeSource:
     return WholeSource(whole)
 
 
-def _unit(q: np.ndarray) -> np.ndarray:
-    """Quaternion rows normalized, NaN where not finite (as :func:`align_to` gives its reference)."""
-    return align_to(np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros(len(q), np.int64), q)[1]
-
-
 class Scoring:
     """Evaluate's figures of a source (:mod:`armtrack.pipeline.engine.source`), streamed.
 
     referenced: the estimate topics that have their own reference (``/truth<estimate>``, a
     motion-capture one) rather than their segment's ``/truth/<segment>/orientation``; mocap: as
-    :func:`evaluate_recording` takes it. offset_free: make the second pass (the offset-free
-    figures of the joint); without (the report's summary, which shows none), the joint angles'
-    offset-free figures are NaN and the relative orientation is not scored.
+    :func:`evaluate_recording` takes it. offset_free: the offset-free figures of the joint
+    (the errors kept on disk for them, :mod:`armtrack.pipeline.error_store`); without (the
+    report's summary, which shows none), the joint angles' offset-free figures are NaN and the
+    relative orientation is not scored.
     """
 
     def __init__(self, src, referenced: set[str] = frozenset(), mocap: dict | None = None, offset_free: bool = True):
@@ -192,6 +190,7 @@ class Scoring:
         self.joints = "/arm/joint_angles" in self.names and "/truth/arm/joint_angles" in self.names
         self.pairs = self._pairs() if offset_free else []
         self.sums: dict = {}
+        self.store = ErrorStore()
 
     # what is scored
     def _pairs(self) -> list[RelativePair]:
@@ -225,23 +224,22 @@ class Scoring:
         return sorted(t for t in self.names if t == main or t.startswith(main + "/"))
 
     # the passes
-    def joins(self, second: bool = False) -> list:
-        """(Joined, consume) pairs of a pass: the first gives every figure, the second the offset-free ones."""
+    def joins(self) -> list:
+        """(Joined, consume) pairs of the pass over the recording."""
         out = []
-        if not second:
-            for topic, (ref, movement) in self.rows.items():
-                follows = {"est": Follow(topic, "quaternion", "slerp")}
-                if movement:
-                    follows["movement"] = Follow(movement, "data")
-                sums = self.sums.setdefault(topic, OrientationSums())
-                out.append((Joined(ref, ("quaternion",), follows), self._row(sums)))
-            for topic in self.positions:
-                sums = self.sums.setdefault(topic, Squares())
-                out.append((Joined(topic, ("point",), {"truth": Follow(f"/truth{topic}", "point")}), self._position(sums)))
+        for topic, (ref, movement) in self.rows.items():
+            follows = {"est": Follow(topic, "quaternion", "slerp")}
+            if movement:
+                follows["movement"] = Follow(movement, "data")
+            sums = self.sums.setdefault(topic, OrientationSums())
+            out.append((Joined(ref, ("quaternion",), follows), self._row(sums)))
+        for topic in self.positions:
+            sums = self.sums.setdefault(topic, Squares())
+            out.append((Joined(topic, ("point",), {"truth": Follow(f"/truth{topic}", "point")}), self._position(sums)))
         if self.joints:
             joined = Joined("/arm/joint_angles", ("position",),
                             {"truth": Follow("/truth/arm/joint_angles", "position", unwrap=True)})
-            out.append((joined, self._joint(joined, second)))
+            out.append((joined, self._joint(joined)))
         for pair in self.pairs:
             if pair.skipped is None:
                 follows = {"prox": Follow(pair.proximal, "quaternion", "slerp")}
@@ -251,14 +249,19 @@ class Scoring:
                         if f"/truth/{seg}/movement" in self.names:
                             follows[f"movement {seg}"] = Follow(f"/truth/{seg}/movement", "data")
                 joined = Joined(pair.distal, ("quaternion",), follows)
-                sums = self.sums.setdefault(("relative", pair.distal), RelativeSums())
-                out.append((joined, self._relative(sums, second)))
+                key = ("relative", pair.distal)
+                out.append((joined, self._relative(self.sums.setdefault(key, RelativeSums()), key)))
         return out
+
+    def _keep(self, key, errors: np.ndarray) -> None:
+        """A block's errors, for the offset-free figures once the mean errors are known."""
+        if self.offset_free:
+            self.store.put(key, errors)
 
     def _row(self, sums: OrientationSums):
         def consume(b: JoinedBlock):
             mask = b.values["movement"] > 0.5 if "movement" in b.values else None
-            sums.add(b.values["est"], _unit(b.clock["quaternion"]), mask)
+            sums.add(b.values["est"], unit_quaternions(b.clock["quaternion"]), mask)
         return consume
 
     @staticmethod
@@ -268,12 +271,12 @@ class Scoring:
             sums.add(err)
         return consume
 
-    def _joint(self, joined: Joined, second: bool):
+    def _joint(self, joined: Joined):
         def consume(b: JoinedBlock):
-            names_est = list(joined.strings["name"])
-            names_ref = list(joined.followers["truth"].strings["name"]) if joined.followers["truth"].strings else []
-            idx = {n: i for i, n in enumerate(names_ref)}
-            if not idx:
+            truth_strings = joined.followers["truth"].strings
+            idx = {n: i for i, n in enumerate(truth_strings["name"])} if truth_strings else {}
+            names = [(i, n) for i, n in enumerate(joined.strings["name"]) if n in idx]
+            if not names:
                 return
             truth = b.values["truth"]
             lock = np.sin(np.radians(GIMBAL_LOCK_DEG))
@@ -282,18 +285,15 @@ class Scoring:
             paired = {"shoulder_horizontal": chain_ok, "shoulder_rotation": chain_ok,
                       "shoulder_isb_plane_of_elevation": isb_ok, "shoulder_isb_axial_rotation": isb_ok}
             inside = b.inside["truth"]
-            for i, name in enumerate(names_est):
-                if name not in idx:
-                    continue
-                ok = paired.get(name)
-                sums = self.sums.setdefault(("joint", name), JointSums())
-                (sums.residual if second else sums.add)(b.clock["position"][:, i], truth[:, idx[name]],
-                                                        inside if ok is None else inside & ok)
+            mask = np.column_stack([inside if paired.get(n) is None else inside & paired[n] for _, n in names])
+            sums = self.sums.setdefault("joints", (JointSums(len(names)), [n for _, n in names]))[0]
+            est = b.clock["position"][:, [i for i, _ in names]]
+            self._keep("joints", sums.add(est, truth[:, [idx[n] for _, n in names]], mask))
         return consume
 
-    def _relative(self, sums: RelativeSums, second: bool):
+    def _relative(self, sums: RelativeSums, key):
         def consume(b: JoinedBlock):
-            q_dist = _unit(b.clock["quaternion"])
+            q_dist = unit_quaternions(b.clock["quaternion"])
             if self.relative_mocap:
                 q_true = relative_orientation(*(sensor_in_mocap_world(self.mocap[seg], b.t) for seg in (PROXIMAL, DISTAL)))
                 mask = None
@@ -303,35 +303,44 @@ class Scoring:
                 for seg in (PROXIMAL, DISTAL):
                     if f"movement {seg}" in b.values:
                         mask &= b.values[f"movement {seg}"] > 0.5
-            (sums.residual if second else sums.add)(relative_orientation(b.values["prox"], q_dist), q_true, mask)
+            self._keep(key, sums.add(relative_orientation(b.values["prox"], q_dist), q_true, mask))
         return consume
 
-    def _pass(self, joins: list) -> None:
+    def run(self, joins: list) -> None:
+        """One pass of the source through ``joins``."""
         steps = self.src.steps(sorted(topics_of(joins)), topics_of(joins))
         run_joined(read_ahead(steps), joins)
 
     def evaluation(self) -> Evaluation:
-        """Both passes, and the figures."""
+        """The pass, and the figures."""
         first = self.joins()
-        self._pass(first)
+        self.run(first)
         return self.conclude(first)
 
     def conclude(self, first: list) -> Evaluation:
-        """The figures, once the first pass has fed ``first`` (:meth:`joins`): the second pass
-        made here."""
-        for sums in self.sums.values():
-            if isinstance(sums, (JointSums, RelativeSums)):
-                sums.settle()
-        if self.offset_free and (self.joints or any(p.skipped is None for p in self.pairs)):
-            self._pass(self.joins(second=True))
+        """The figures, once the pass has fed ``first`` (:meth:`joins`): the mean errors, then the
+        offset-free figures from the errors kept."""
+        try:
+            for sums in self.sums.values():
+                if isinstance(sums, tuple):  # the joint angles', with their names
+                    sums = sums[0]
+                if isinstance(sums, (JointSums, RelativeSums)):
+                    sums.settle()
+            for key, errors in self.store.replay():
+                sums = self.sums[key]
+                (sums[0] if isinstance(sums, tuple) else sums).residual(errors)
+        finally:
+            self.store.close()
         return self._result(first)
 
     def _result(self, joins: list) -> Evaluation:
         source = self.src.rec.source
         rows = [(t, self.sums[t].result()) for t in self.rows]
         positions = [(t, PositionErrors(s.rmse(), s.max(), s.n)) for t in self.positions for s in (self.sums[t],)]
-        joints = [(key[1], s.result()) for key, s in self.sums.items()
-                  if isinstance(key, tuple) and key[0] == "joint" and s.error.n]
+        joints = []
+        if "joints" in self.sums:
+            sums, names = self.sums["joints"]
+            joints = [(name, sums.result(j)) for j, name in enumerate(names) if sums.n[j]]
         spans = {}
         for joined, _ in joins:
             spans[joined.clock] = joined.span()

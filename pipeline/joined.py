@@ -31,7 +31,7 @@ import numpy as np
 from armtrack.errors import ArmtrackError
 from armtrack.formats.mcap.chunk_stream import ALL
 from armtrack.fusion.arm import interpolate_rows
-from armtrack.metrics import align_to
+from armtrack.metrics import align_to, unit_quaternions
 from armtrack.pipeline.kinematics.feed import _Sign, _Track
 from armtrack.quaternion import quaternion_normalize
 
@@ -180,6 +180,11 @@ class _Follower:
         if not len(tr.t):
             return np.full((len(t), 4 if kind != "rows" else 1), np.nan)
         v = tr.cols["v"]
+        places = np.searchsorted(tr.t, t)
+        if places[-1] < len(tr.t) and np.array_equal(tr.t[places], t):
+            # sampled alike (a simulation's topics): what the interpolation gives at its samples, to the bit
+            hit = v[places]
+            return unit_quaternions(hit) if kind == "slerp" else quaternion_normalize(hit) if kind == "quaternion" else hit
         if kind == "slerp":
             return align_to(tr.t, v, t, np.zeros((len(t), 4)))[0]
         flat = v.ndim == 1
