@@ -3,8 +3,8 @@
 An offset-free figure needs every error again once the mean error is known. Reading and
 interpolating the recording a second time costs as much as the first pass; the errors
 themselves are a few numbers a sample (evaluate: 8 bytes per joint angle and 32 per relative
-orientation, about 100 MB an hour at 200 Hz), so they are written to a temporary file as they
-are made and read back in order, a block at a time. The file is unlinked from the start (it
+orientation pair; with ten angles and three pairs at 200 Hz, about 125 MB an hour), so they
+are written to a temporary file as they are made and read back in order, a block at a time. The file is unlinked from the start (it
 goes when closed, or when the process ends however it ends).
 """
 
