@@ -172,7 +172,33 @@ def test_bad_input_keeps_its_errors_and_leaves_nothing(files, tmp_path):
         r = _run(*args)
         line = r.stderr.decode().strip()
         assert r.returncode == 1 and line.startswith("Error: ") and "\n" not in line and "internal error" not in line
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap"]
+    # a chunk the report reads, damaged: the reader's line, as when the file was read whole
+    src = open_indexed(files / "many.mcap", required=False)
+    fusion = src.rec.channels["/upper_arm/fusion"].id
+    chunk = [c for c in src.rec.kept_chunks if fusion in c.ref.index_offsets][3].ref
+    data = bytearray((files / "many.mcap").read_bytes())
+    data[chunk.start + chunk.length // 2:chunk.start + chunk.length // 2 + 64] = bytes(64)
+    (tmp_path / "damaged.mcap").write_bytes(data)
+    r = _run("report", tmp_path / "damaged.mcap", "-o", tmp_path / "rep")
+    assert r.returncode == 1 and r.stderr.decode().strip() == (
+        f"Error: {tmp_path / 'damaged.mcap'}: the chunk at byte {chunk.start} does not decompress "
+        f"(LZ4F_decompress failed with code: ERROR_decompressionFailed)")
+    # estimates but no truth: nothing to evaluate; the report is made without the errors
+    rec = read_mcap(files / "kin.mcap", (), raw=True)
+    truthless = [t for t in rec.channels if t.startswith("/truth/")]
+    with open(tmp_path / "no_truth.mcap", "wb") as f:
+        w = McapWriter(f)
+        w.copy_recording(rec, skip_topics=truthless)
+        w.finish()
+    r = _run("evaluate", tmp_path / "no_truth.mcap", "-o", tmp_path / "ev.json")
+    assert r.returncode == 1 and r.stderr.decode().strip() == (
+        f"Error: {tmp_path / 'no_truth.mcap'} has no orientation topic with a /truth/<segment>/orientation twin; "
+        f"run armtrack fuse on a file with reference data first")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap", "damaged.mcap", "no_truth.mcap"]
+    r = _run("report", tmp_path / "no_truth.mcap", "-q", "-o", tmp_path / "rep")
+    summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
+    assert r.returncode == 0 and "positions" not in summary
+    assert "orientation_compensated_rmse_deg" not in summary["segments"]["forearm"]
 
 
 def test_a_stamp_out_of_order_is_an_error(tmp_path):
