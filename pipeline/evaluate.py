@@ -23,10 +23,9 @@ from armtrack.errors import ArmtrackError
 from armtrack.kinematics.joint_angles import GIMBAL_LOCK_DEG
 from armtrack.metrics import (JointAngleErrors, OrientationErrors, RelativeOrientationErrors, relative_orientation,
                               unit_quaternions)
-from armtrack.pipeline.engine.read_ahead import read_ahead
 from armtrack.pipeline.engine.source import WholeSource, run_streamed
 from armtrack.pipeline.error_store import ErrorStore
-from armtrack.pipeline.joined import Follow, Joined, JoinedBlock, run_joined, topics_of
+from armtrack.pipeline.joined import Follow, Joined, JoinedBlock, run_pass
 from armtrack.pipeline.stage_io import read_input
 from armtrack.pipeline.truth import (TruthAlignment, alignment_dict, alignment_lines, align_truth,
                                      parse_truth_options, sensor_in_mocap_world, truth_topics)
@@ -306,15 +305,10 @@ class Scoring:
             self._keep(key, sums.add(relative_orientation(b.values["prox"], q_dist), q_true, mask))
         return consume
 
-    def run(self, joins: list) -> None:
-        """One pass of the source through ``joins``."""
-        steps = self.src.steps(sorted(topics_of(joins)), topics_of(joins))
-        run_joined(read_ahead(steps), joins)
-
     def evaluation(self) -> Evaluation:
         """The pass, and the figures."""
         first = self.joins()
-        self.run(first)
+        run_pass(self.src, first)
         return self.conclude(first)
 
     def conclude(self, first: list) -> Evaluation:

@@ -32,6 +32,7 @@ from armtrack.errors import ArmtrackError
 from armtrack.formats.mcap.chunk_stream import ALL
 from armtrack.fusion.arm import interpolate_rows
 from armtrack.metrics import align_to, unit_quaternions
+from armtrack.pipeline.engine.read_ahead import read_ahead
 from armtrack.pipeline.kinematics.feed import _Sign, _Track
 from armtrack.quaternion import quaternion_normalize
 
@@ -268,9 +269,12 @@ class Joined:
         return block
 
 
-def run_joined(steps, joins: list) -> None:
-    """Feed every step of ``steps`` to each of ``joins``: (Joined, consume(JoinedBlock)) pairs."""
-    for step in steps:
+def run_pass(src, joins: list) -> None:
+    """One pass over ``src`` (:mod:`armtrack.pipeline.engine.source`): the topics ``joins``
+    ((Joined, consume(JoinedBlock)) pairs) read, a step ahead on another thread, and each
+    Joined's blocks given to its consume."""
+    topics = _topics_of(joins)
+    for step in read_ahead(src.steps(sorted(topics), topics)):
         for joined, consume in joins:
             b = joined.push(step.pieces, step.known)
             if b is not None:
@@ -281,7 +285,7 @@ def run_joined(steps, joins: list) -> None:
             consume(b)
 
 
-def topics_of(joins: list) -> dict[str, set[str]]:
+def _topics_of(joins: list) -> dict[str, set[str]]:
     """The topics (and their columns) that ``joins`` read."""
     out: dict[str, set[str]] = {}
     for joined, _ in joins:

@@ -23,10 +23,9 @@ from armtrack.error_sums import Squares
 from armtrack.errors import ArmtrackError
 from armtrack.formats.remote import display_name
 from armtrack.metrics import observation_tilt_error
-from armtrack.pipeline.engine.read_ahead import read_ahead
 from armtrack.pipeline.engine.source import run_streamed
 from armtrack.pipeline.evaluate import Evaluation, Scoring, evaluated_topic, whole_with_references
-from armtrack.pipeline.joined import Follow, Joined, JoinedBlock, run_joined, topics_of
+from armtrack.pipeline.joined import Follow, Joined, JoinedBlock, run_pass
 from armtrack.pipeline.stage_io import read_input
 from armtrack.pipeline.truth import TruthAlignment, align_truth, alignment_dict, parse_truth_options, truth_topics
 from armtrack.units import G
@@ -102,7 +101,7 @@ def read_report_data(source, truth=(), segment_map=()) -> ReportData:
     """
     truth_map = parse_truth_options(truth)
     if not truth_map:
-        return run_streamed(lambda src: _report_data(src), source, _read, segment_map, required=False)
+        return run_streamed(_report_data, source, _read, segment_map, required=False)
     decoded, raw = truth_topics(truth_map)
     rec = read_input(source, lambda t: _reported(t) or t in decoded, segment_map, required=True, raw=sorted(raw))
     alignments, references = align_truth(rec, truth_map)
@@ -126,16 +125,15 @@ def _report_data(src, referenced: set[str] = frozenset(), alignments=()) -> Repo
     data = ReportData(rec.source, {}, None, None, cal, alignments=list(alignments))
     data.provenance = [dict(values) for name, values in rec.metadata if name == "armtrack.provenance"]
     streams = [SegmentStream(src, names, seg, cal, referenced) for seg in segments]
-    raws = [RawStream(src, names, seg, (cal or {}).get("segments", {}).get(seg)) for seg in segments
-            if cal is not None and (cal["segments"].get(seg) or None) and f"/{seg}/imu" in names]
+    blocks = cal["segments"] if cal is not None else {}  # the calibration figure's segments
+    raws = [RawStream(src, names, seg) for seg in segments if blocks.get(seg) and f"/{seg}/imu" in names]
     arm = ArmStream(src, names) if "/arm/wrist" in names else None
     scoring = None
     if any(s.truth for s in streams):
         scoring = Scoring(src, referenced, offset_free=False)
     joins = [j for part in (*streams, *raws, arm) if part is not None for j in part.joins()]
     scored = scoring.joins() if scoring is not None else []
-    everything = joins + scored
-    run_joined(read_ahead(src.steps(sorted(topics_of(everything)), topics_of(everything))), everything)
+    run_pass(src, joins + scored)
     t0 = min((s.t0 for s in streams if s.t0 is not None), default=0)
     for s in streams:
         data.segments[s.seg] = s.series(t0)
@@ -276,8 +274,8 @@ class RawStream:
     """A segment's raw IMU and magnetometer for the calibration figure: the samples drawn, and
     the static intervals of the first :data:`STATIC_SAMPLES` IMU samples."""
 
-    def __init__(self, src, names: set[str], seg: str, block: dict):
-        self.seg, self.block = seg, block
+    def __init__(self, src, names: set[str], seg: str):
+        self.seg = seg
         self.imu = Joined(f"/{seg}/imu", ("angular_velocity", "linear_acceleration"), {})
         self.thin = _Thinned(src.count(f"/{seg}/imu"))
         self.mag = Joined(f"/{seg}/mag", ("magnetic_field",), {}) if f"/{seg}/mag" in names else None
