@@ -131,6 +131,7 @@ def _arrays(data) -> dict:
     return plain({"summary": summary, "series": series, "arm": data.arm, "raw": data.raw})
 
 
+@pytest.mark.slow  # several whole reports, and CLI runs
 def test_report_summary_and_figures_the_same_in_any_blocks_and_whole(files):
     many = _arrays(read_report_data(files / "many.mcap"))
     whole = _arrays(_report_data(open_whole(files / "kin.mcap", _read, required=False)))
@@ -157,6 +158,7 @@ def test_figures_keep_their_size_at_any_length():
         assert min(n, MAX_POINTS) <= len(k) < 2 * MAX_POINTS
 
 
+@pytest.mark.slow  # several whole reports, and CLI runs
 def test_bad_input_keeps_its_errors_and_leaves_nothing(files, tmp_path):
     r = _run("report", files / "sim.mcap", "-o", tmp_path / "rep")
     assert r.returncode == 1 and r.stderr.decode().strip() == (
