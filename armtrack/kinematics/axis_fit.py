@@ -11,6 +11,9 @@ WINDOW_S = 2.0
 #: a fit takes at most this many windows, and this many samples of each (the moving ones, evenly)
 MAX_FIT_WINDOWS = 60
 FIT_SAMPLES_PER_WINDOW = 50
+#: full windows kept while a recording comes (every one, then every second, ...), of which the fit
+#: takes MAX_FIT_WINDOWS
+KEPT_WINDOWS = 2 * MAX_FIT_WINDOWS
 #: a window enters a fit with at least this many moving samples
 MIN_WINDOW_SAMPLES = 10
 #: a sample is moving when either sensor turns faster than this, rad/s
@@ -47,14 +50,19 @@ class FitWindows:
 
     :meth:`push` takes each block's stamps t (n,) s, rates w1, w2 (n, 3) rad/s and whatever
     else the fit reads of each sample (arrays of n rows, by name). Memory: the thinned samples
-    of every full window (at most 99 a window: about 14 MB an hour of 15 columns).
+    (at most 99 a window) of at most KEPT_WINDOWS full windows: every full window while there
+    are no more, then every second, every fourth..., so that those kept stay spread evenly over
+    the recording whatever its length (a recording with at most KEPT_WINDOWS full windows gives
+    them all).
     """
 
     def __init__(self):
         self.t0: float | None = None
         self.open: dict[str, np.ndarray] | None = None  # the moving samples of the window still open
         self.open_window = -1
-        self.full: list[dict[str, np.ndarray]] = []
+        self.full: list[dict[str, np.ndarray]] = []  # the full windows kept: every ``every``-th seen
+        self.seen = 0
+        self.every = 1
 
     def push(self, t: np.ndarray, w1: np.ndarray, w2: np.ndarray, **columns) -> None:
         if not len(t):
@@ -76,8 +84,12 @@ class FitWindows:
 
     def _close(self) -> None:
         if self.open is not None and len(self.open["t"]) >= MIN_WINDOW_SAMPLES:
-            stride = max(len(self.open["t"]) // FIT_SAMPLES_PER_WINDOW, 1)
-            self.full.append({k: v[::stride] for k, v in self.open.items()})
+            if self.seen % self.every == 0:  # the full windows on a grid that widens as they come
+                stride = max(len(self.open["t"]) // FIT_SAMPLES_PER_WINDOW, 1)
+                self.full.append({k: np.ascontiguousarray(v[::stride]) for k, v in self.open.items()})
+                if len(self.full) > KEPT_WINDOWS:
+                    self.full, self.every = self.full[::2], 2 * self.every
+            self.seen += 1
         self.open = None
 
     def choose(self, **names: str) -> "FitWindows":
