@@ -15,8 +15,8 @@ are trusted, all at the upper arm's stamps). :class:`JointTracking` takes them u
 3. the joint filter again, the relative orientation of each block for the output (the filter
    is the same each time, so it gives the same values).
 
-What the passes keep does not grow with the recording, except the fit windows' thinned samples
-(about 14 MB an hour) and the recording's first ADAPT_S seconds.
+What the passes keep in memory does not grow with the recording: at most 120 fit windows'
+thinned samples and the recording's first ADAPT_S seconds.
 """
 
 from __future__ import annotations
