@@ -142,8 +142,25 @@ def _capture_on_pty(tmp_path, *args):
     out = tmp_path / "live.mcap"
     proc = subprocess.Popen(["armtrack", "capture", "--port", name, *args, "-o", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
-    time.sleep(1.5)  # the port is open
+    _opened(proc, name)
     return master, slave, proc, out
+
+
+def _opened(proc, tty: str, timeout: float = 30.0) -> None:
+    """Wait until the capture holds the port open (and a little longer, for its settings): bytes
+    written before it opens the port are flushed by the open, never seen, and a loaded machine
+    starts a process late (a fixed 1.5 s once lost the first 12 % of the frames so)."""
+    end = time.monotonic() + timeout
+    fds = f"/proc/{proc.pid}/fd"
+    while time.monotonic() < end and proc.poll() is None:
+        try:
+            if any(os.path.realpath(os.path.join(fds, fd)) == tty for fd in os.listdir(fds)):
+                time.sleep(0.3)
+                return
+        except OSError:
+            pass
+        time.sleep(0.05)
+    time.sleep(1.5)  # no /proc: as before
 
 
 def _write_paced(master, data, frames_per_write=40, pause=0.01):
