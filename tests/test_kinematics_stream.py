@@ -12,7 +12,7 @@ import pytest
 
 from armtrack.formats.mcap.reader import read_mcap
 from armtrack.formats.mcap.writer import McapWriter, WriterSettings
-from armtrack.kinematics.axis_fit import FitWindows, fit_samples
+from armtrack.kinematics.axis_fit import FitWindows
 from armtrack.kinematics.gyro_heading import GyroHeading, quaternion_with_gyro_heading
 from armtrack.kinematics.joint_center import CenterSamples
 from armtrack.kinematics.joint_filter import (JointFilterSettings, JointFilterStream, JointModel, JointRows,
@@ -52,6 +52,14 @@ def test_the_joint_filter_in_blocks_is_the_joint_filter_at_once():
     np.testing.assert_array_equal(q, whole.q)
     np.testing.assert_array_equal(flags, whole.flags)
     assert (flags & 4).any()  # the field took part (the kernel's FLAG_MAG)
+
+
+def fit_samples(t_s, w1, w2) -> np.ndarray:
+    """The places of the samples a fit uses: FitWindows fed the whole recording at once."""
+    windows = FitWindows()
+    windows.push(np.asarray(t_s, float), w1, w2, index=np.arange(len(t_s)))
+    chosen = windows.samples()
+    return chosen["index"] if chosen else np.zeros(0, np.int64)
 
 
 def test_fit_windows_in_blocks_pick_what_the_whole_recording_picks():

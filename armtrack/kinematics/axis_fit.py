@@ -119,14 +119,6 @@ def _runs(ids: np.ndarray):
     return list(zip(ids[starts].tolist(), starts.tolist(), stops.tolist()))
 
 
-def fit_samples(t_s: np.ndarray, w1: np.ndarray, w2: np.ndarray) -> np.ndarray:
-    """Indices of the samples a fit uses (:class:`FitWindows`, fed the whole recording)."""
-    windows_ = FitWindows()
-    windows_.push(np.asarray(t_s, float), w1, w2, index=np.arange(len(t_s)))
-    chosen = windows_.samples()
-    return chosen["index"] if chosen else np.zeros(0, np.int64)
-
-
 def windows(t_s: np.ndarray) -> np.ndarray:
     """Window index (0, 1, ...) of every sample, consecutive, only windows that hold samples."""
     raw = ((t_s - t_s[0]) // WINDOW_S).astype(np.int64)

@@ -30,7 +30,7 @@ MAX_FIT_SAMPLES = 6000
 #: a sample enters when either sensor turns faster than this, rad/s (the centripetal terms
 #: that carry the centre's position grow with the square of the rate)
 MOVING_RATE = 0.5
-#: the smoothing of a soft-tissue fit, s (:func:`smoothed`)
+#: the smoothing of a soft-tissue fit, s (:class:`_Smoothing`)
 SOFT_TISSUE_WIDTH_S = 0.3
 #: the farthest a joint centre may lie from a body-worn sensor, m
 MAX_DISTANCE_M = 1.0
@@ -58,20 +58,6 @@ def _gamma(w: np.ndarray, w_dot: np.ndarray) -> np.ndarray:
     return kd + k @ k
 
 
-def smoothed(t_s: np.ndarray, x: np.ndarray, width_s: float, dt: float | None = None) -> np.ndarray:
-    """x (n, k) through two centred moving averages of ``width_s`` (a triangle: about -6 dB at
-    0.9 / width_s Hz), by cumulative sums; the ends average over what there is. dt: the
-    recording's nominal interval (default: the median of the first intervals of t_s)."""
-    n = len(x)
-    half = _half(width_s, float(np.median(np.diff(t_s[:257]))) if dt is None else dt)
-    out = np.asarray(x, float)
-    for _ in range(2):
-        c = np.vstack([np.zeros((1, out.shape[1])), np.cumsum(out, axis=0)])
-        lo, hi = np.clip(np.arange(n) - half, 0, n), np.clip(np.arange(n) + half + 1, 0, n)
-        out = (c[hi] - c[lo]) / (hi - lo)[:, None]
-    return out
-
-
 def _half(width_s: float, dt: float) -> int:
     return max(1, int(round(width_s / max(dt, 1e-9) / 2)))
 
@@ -82,8 +68,10 @@ CANDIDATE_FACTOR = 8
 
 
 class _Smoothing:
-    """:func:`smoothed` of a recording of ``n`` samples that comes in blocks, to the bit: each
-    pass's moving sums are differences of one running sum from the recording's first sample."""
+    """Signals (a recording of ``n`` samples, in blocks) through two centred moving averages of
+    ``2 half + 1`` samples (a triangle: about -6 dB at 0.9 / width Hz; the ends average over what
+    there is), the same to the bit however the recording is cut: each pass's moving sums are
+    differences of one running sum from the recording's first sample."""
 
     def __init__(self, n: int, half: int, columns: int):
         self.n, self.h = n, half

@@ -33,7 +33,7 @@ from armtrack.formats.mcap.chunk_stream import ALL
 from armtrack.fusion.arm import interpolate_rows
 from armtrack.metrics import align_to, unit_quaternions
 from armtrack.pipeline.engine.read_ahead import read_ahead
-from armtrack.pipeline.kinematics.feed import _Sign, _Track
+from armtrack.pipeline.engine.tracks import SignContinuity, TopicTrack
 from armtrack.quaternion import quaternion_normalize
 
 KINDS = ("rows", "quaternion", "slerp")
@@ -143,8 +143,8 @@ class _Follower:
     def __init__(self, follow: Follow):
         self.follow = follow
         self.waiting = _Waiting(follow.topic)
-        self.track = _Track(follow.topic)
-        self.sign = _Sign() if follow.kind == "quaternion" else None
+        self.track = TopicTrack(follow.topic)
+        self.sign = SignContinuity() if follow.kind == "quaternion" else None
         self.unwrap = _Unwrap() if follow.unwrap else None
         self.strings: dict | None = None  # the first piece's
 

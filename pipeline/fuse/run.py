@@ -160,6 +160,7 @@ def _fuse(src, source, output, job: FuseJob, cal, cal_text, options, smoother: b
         if not d.used:
             feeds[seg].leave_out_field()
     has_mag = {seg: feed.topics["mag"] is not None for seg, feed in feeds.items()}
+
     def make_bank(stack):
         if not smoother:
             return FilterBank(segments, has_mag, job)
@@ -169,14 +170,6 @@ def _fuse(src, source, output, job: FuseJob, cal, cal_text, options, smoother: b
             SmoothingBank.bytes_per_sample(segments, has_mag, job))))
         return SmoothingBank(segments, has_mag, job, store)
 
-    return _run_bank(src, source, output, job, cal_text, options, progress, feeds, fields, decisions, has_mag,
-                     make_bank)
-
-
-def _run_bank(src, source, output, job: FuseJob, cal_text, options, progress, feeds, fields, decisions, has_mag,
-              make_bank) -> FuseReport:
-    rec = src.rec
-    segments = sorted(rec.segments)
     probes = {seg: d.probe for seg, d in decisions.items() if d.probe is not None}
     made = kinds(segments, job)
     names = _topic_names({seg: made[seg] for seg in segments})

@@ -22,6 +22,7 @@ from armtrack.calibration.cal_json import apply_sensor, load_calibration, segmen
 from armtrack.errors import ArmtrackError
 from armtrack.formats.mcap.chunk_stream import ALL
 from armtrack.fusion.arm import interpolate_rows
+from armtrack.pipeline.engine.tracks import SignContinuity, TopicTrack
 from armtrack.fusion.kernel import FLAG_MAG_USED
 from armtrack.kinematics.gyro_heading import GyroHeading
 from armtrack.quaternion import quaternion_normalize, vertical_from_quaternion
@@ -79,67 +80,6 @@ class JointBlock:
 JOINT_COLUMNS = ("t_ns", "q1", "q2", "w1", "w2", "f1", "f2", "m1", "m2", "field_ok")
 
 
-class _Track:
-    """One topic's samples, kept from the last one at or before what is still to come."""
-
-    def __init__(self, topic: str | None):
-        self.topic = topic
-        self.t = np.zeros(0, np.int64)
-        self.cols: dict[str, np.ndarray] = {}
-        self.known = ALL if topic is None else -1
-
-    def push(self, t: np.ndarray, **cols) -> None:
-        if self.cols:
-            late = len(t) and len(self.t) and t[0] < self.t[-1]
-            self.t = np.concatenate([self.t, t])
-            self.cols = {k: np.concatenate([v, cols[k]]) for k, v in self.cols.items()}
-            if late:  # a chunk read after one that starts later (a file's last chunk may span it all)
-                order = np.argsort(self.t, kind="stable")
-                self.t, self.cols = self.t[order], {k: v[order] for k, v in self.cols.items()}
-        else:
-            self.t, self.cols = np.asarray(t, np.int64), dict(cols)
-
-    def covered(self) -> int:
-        """Stamps up to here have their samples on both sides (or the topic has ended): the last
-        sample held, where every message up to it has come (the step's ``known``)."""
-        if self.topic is None or self.known == ALL:
-            return ALL
-        return min(int(self.t[-1]), int(self.known)) if len(self.t) else -1
-
-    def at(self, t_new: np.ndarray, name: str) -> np.ndarray:
-        """The column ``name`` linearly interpolated at t_new (each component; the ends held)."""
-        return interpolate_rows(t_new, self.t, self.cols[name])
-
-    def drop_before(self, stamp: int) -> None:
-        """Keep the samples from the last one at or before ``stamp``."""
-        j = max(0, int(np.searchsorted(self.t, stamp, side="right")) - 1)
-        if j:
-            self.t = self.t[j:]
-            self.cols = {k: v[j:] for k, v in self.cols.items()}
-
-
-class _Sign:
-    """Quaternion rows sign-flipped onto one hemisphere, each near the one before, across
-    blocks (:func:`armtrack.quaternion.quaternion_continuous` of the whole recording)."""
-
-    def __init__(self):
-        self.last: np.ndarray | None = None  # the last row as given
-        self.flipped = False  # whether that row was flipped
-
-    def push(self, q: np.ndarray) -> np.ndarray:
-        q = np.array(q, float)
-        if not len(q):
-            return q
-        prev = q[:1] if self.last is None else self.last[None, :]
-        neg = np.einsum("ij,ij->i", q, np.concatenate([prev, q[:-1]])) < 0
-        if self.last is None:
-            neg[0] = False
-        flip = (np.cumsum(neg) + self.flipped) % 2 == 1
-        self.last, self.flipped = q[-1].copy(), bool(flip[-1])
-        q[flip] *= -1
-        return q
-
-
 def topic_of(src, seg: str, kind: str) -> tuple[str | None, bool]:
     """(the segment's calibrated topic if the source has it, else the raw one, else None;
     whether it is the raw one)."""
@@ -166,20 +106,20 @@ class KinematicsFeed:
     def __init__(self, src, *, joint: bool, average_samples: bool, gyro_heading: bool = False):
         self.joint = joint
         self.with_gyro_heading = gyro_heading
-        self.orientation = {seg: _Track(f"/{seg}/orientation") for seg in SEGMENTS}
-        self.sign = _Sign()  # the forearm's, before it is interpolated
+        self.orientation = {seg: TopicTrack(f"/{seg}/orientation") for seg in SEGMENTS}
+        self.sign = SignContinuity()  # the forearm's, before it is interpolated
         self.imu, self.fusion, self.mag, self.blocks, self.mag_blocks = {}, {}, {}, {}, {}
         cal = calibration_of(src.rec)
         for seg in SEGMENTS if joint else ():
             imu, raw = topic_of(src, seg, "imu")
             if imu is None:
                 raise ArmtrackError(f"the joint needs /{seg}/imu (rates), which {src.rec.source} lacks")
-            self.imu[seg] = _Track(imu)
+            self.imu[seg] = TopicTrack(imu)
             self.blocks[seg] = segment_block(cal, seg) if raw else {}
             fusion = f"/{seg}/fusion" if src.count(f"/{seg}/fusion") else None
-            self.fusion[seg] = _Track(fusion)
+            self.fusion[seg] = TopicTrack(fusion)
             mag, raw_mag = topic_of(src, seg, "mag")
-            self.mag[seg] = _Track(mag if fusion is not None else None)
+            self.mag[seg] = TopicTrack(mag if fusion is not None else None)
             self.mag_blocks[seg] = segment_block(cal, seg) if raw_mag else {}
         self.fields = joint and all(self.mag[seg].topic is not None for seg in SEGMENTS)
         self.events = {seg: np.zeros(0, np.int64) for seg in self.fusion}  # field instants not yet marked

@@ -33,7 +33,7 @@ from armtrack.kinematics.joint_axes import JointAxes, joint_axes_from
 from armtrack.kinematics.joint_center import CenterSamples, JointCenter, center_from
 from armtrack.kinematics.joint_filter import (ADAPT_S, FIELD_INTERVAL_GAPS, INITIAL_WINDOW_S, JointFilterSettings,
                                              JointFilterStream, JointModel, JointRows, RelativeOrientation,
-                                             initial_relative, mean_rate)
+                                             adapt_samples, field_interval, initial_relative, mean_rate)
 from armtrack.pipeline.kinematics.feed import JointBlock
 from armtrack.quaternion import matrix_from_quaternion, vertical_from_quaternion
 from armtrack.units import DEG
@@ -176,8 +176,7 @@ class JointTracking:
             raise ArmtrackError("the joint filter needs at least 2 samples")
         start = _joined(self.start)
         t0 = start.t_s
-        keep = min(len(t0), int(np.searchsorted(t0, t0[0] + ADAPT_S)) + 1)
-        self.start_rows = _rows(start, keep)
+        self.start_rows = _rows(start, adapt_samples(t0))
         self.axes = None
         if self.fit:
             self.axes = joint_axes_from(_fit_columns(self.windows, self.gyro_heading), self.kind)
@@ -187,8 +186,8 @@ class JointTracking:
             self.model = model_from_geometry(self.geometry)
         first = np.flatnonzero(t0 - t0[0] <= INITIAL_WINDOW_S)
         self.q0 = initial_relative(t0[first], start.q1[first], start.q2[first], self.model)
-        trusted = np.concatenate(self.trusted_t)[:FIELD_INTERVAL_GAPS + 1] if self.trusted_t else np.zeros(0)
-        self.field_interval = float(np.median(np.diff(trusted))) if len(trusted) >= 2 else 0.0
+        trusted = np.concatenate(self.trusted_t) if self.trusted_t else np.zeros(0)
+        self.field_interval = field_interval(trusted, np.ones(len(trusted), bool))
         stream = self.filter()
         self.tilt_sigma, self.joint_sigma = stream.tilt_sigma, stream.joint_sigma
         self.notes.append(f"joint filter: error levels met, tilt {np.degrees(self.tilt_sigma):.2f} deg, joint model "
