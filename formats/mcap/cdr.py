@@ -236,7 +236,7 @@ class Layout:
         src, col, dst, length = self.segments()
         keep = np.ones(len(inputs), bool)
         for ci, view in enumerate(inputs):
-            if n and (view == view[0]).all():
+            if n and _constant(view):
                 for j in np.flatnonzero(col == ci):
                     template[src[j] : src[j] + length[j]] = view[0, dst[j] : dst[j] + length[j]]
                 keep[ci] = False
@@ -257,6 +257,13 @@ class Layout:
 
 #: the view a skipped column's place in the kernel's tuple holds (never written)
 _SKIPPED = np.zeros((1, 1), np.uint8)
+
+
+def _constant(view: np.ndarray) -> bool:
+    """Every row of the (n, row bytes) ``view`` is its first; a few rows spread over it are looked
+    at first, so that a column that changes (most do) is not compared whole."""
+    probe = view[:: max(1, len(view) // 8)]
+    return bool((probe == view[0]).all()) and bool((view == view[0]).all())
 
 
 def _bytes_view(a: np.ndarray) -> np.ndarray:

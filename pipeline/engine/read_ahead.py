@@ -42,3 +42,19 @@ def read_ahead(blocks, depth: int = 2):
     finally:
         stop.set()
         thread.join()
+
+
+def import_behind(*modules: str) -> None:
+    """Import ``modules``, which a later step needs, on another thread now: a pass that reads
+    leaves a core idle, and the step after it would otherwise wait for the import (scipy.optimize
+    takes about 0.5 s). Python's import lock makes the step's own import wait for this one."""
+    import importlib
+
+    def load():
+        for name in modules:
+            try:
+                importlib.import_module(name)
+            except ImportError:  # the step's own import says so, where it is needed
+                return
+
+    threading.Thread(target=load, name="armtrack-import", daemon=True).start()

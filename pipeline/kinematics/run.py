@@ -39,7 +39,7 @@ from armtrack.kinematics.alignment import POSES
 from armtrack.kinematics.joint_axes import KINDS
 from armtrack.kinematics.positions import ArmKinematics, arm_kinematics
 from armtrack.quaternion import quaternion_conjugate, quaternion_multiply, rotation_angle
-from armtrack.pipeline.engine.read_ahead import read_ahead
+from armtrack.pipeline.engine.read_ahead import import_behind, read_ahead
 from armtrack.pipeline.engine.source import NeedsWholeRecording, run_streamed
 from armtrack.pipeline.engine.spill import beside
 from armtrack.pipeline.fuse import recorded_gyro_sampling
@@ -142,19 +142,17 @@ def _needed(topic: str) -> bool:
 
 
 def _blocks(src, feed: KinematicsFeed):
-    """The feed's blocks over one pass of the source, read a step ahead on another thread."""
+    """The feed's blocks over one pass of the source, its steps read ahead on another thread."""
     topics = feed.topics()
 
-    def produce():
-        for step in src.steps(list(topics), topics):
-            b = feed.push(step.pieces, step.known)
-            if b is not None:
-                yield b
-        b = feed.finish()
+    # the steps are read on another thread; the feed joins them here, beside that reading
+    for step in read_ahead(src.steps(list(topics), topics)):
+        b = feed.push(step.pieces, step.known)
         if b is not None:
             yield b
-
-    yield from read_ahead(produce())
+    b = feed.finish()
+    if b is not None:
+        yield b
 
 
 def _kinematics(src, source, output, exports, *, arm_file, upper_arm_length, forearm_length, align_pose, pose_at,
@@ -185,6 +183,8 @@ def _kinematics(src, source, output, exports, *, arm_file, upper_arm_length, for
             (beside(output, what="kinematics' spill files") if joint_passes else _NoStore()) as store:
         w.flush_behind()  # the input's chunks start copying now, on another thread, beside the arm's computing
         if joint_passes:
+            if align_pose == "motion":  # the axes' fit after pass 1 needs scipy's least squares
+                import_behind("scipy.optimize", "scipy.sparse")
             tracking = JointTracking(geometry, fit=align_pose == "motion", kind=joint, n=n, average_samples=average)
             feed = KinematicsFeed(src, joint=True, average_samples=average, gyro_heading=align_pose == "motion")
             for b in _blocks(src, feed):  # pass 1: the statistics, and the joint's inputs kept for the next
