@@ -3,7 +3,6 @@ and no output file."""
 
 from __future__ import annotations
 
-import io
 import os
 import subprocess
 

@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap.records import Channel as McapChannel
-from mcap.records import Chunk, ChunkIndex, DataEnd, MessageIndex, Schema as McapSchema
+from mcap.records import Chunk, DataEnd, MessageIndex, Schema as McapSchema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapRawWriter

@@ -727,7 +727,8 @@ class McapWriter:
     def _write_kept(self, chunk) -> None:
         """A chunk kept in memory (reader.KeptChunk), with message indexes written afresh."""
         head = R.Cursor(chunk.content)
-        start_t, end_t, size, _crc = head.u64(), head.u64(), head.u64(), head.u32()
+        start_t, end_t, size = head.u64(), head.u64(), head.u64()
+        head.u32()  # the chunk's CRC: written again as it was
         compression = head.string()
         compressed_size = head.u64()
         self._write_indexed_chunk(
