@@ -124,7 +124,7 @@ def evaluate_file(source, truth=(), segment_map=()) -> Evaluation:
     truth_map = parse_truth_options(truth)
     if not truth_map:
         return run_streamed(lambda src: Scoring(src).evaluation(), source, evaluated_topic, segment_map,
-                            required=False)
+                            required=False, hashed=False)
     decoded, raw = truth_topics(truth_map)
     rec = read_input(source, lambda t: evaluated_topic(t) or t in decoded, segment_map, required=True,
                      raw=sorted(raw))

@@ -42,6 +42,8 @@ class IndexedSource:
         self._hashing = hashing
 
     def sha256(self) -> str:
+        if self._hashing is None:
+            raise ValueError("the source was opened with hashed=False")
         return self._hashing.result()
 
     def names(self):
@@ -94,12 +96,15 @@ class WholeSource:
         yield Step(pieces, dict.fromkeys(topics, ALL))
 
 
-def open_indexed(source, segment_map=(), *, required: bool = True) -> IndexedSource:
+def open_indexed(source, segment_map=(), *, required: bool = True, hashed: bool = True) -> IndexedSource:
     """``source`` as an indexed file in armtrack's own layout, its SHA-256 taken on another core
-    meanwhile; NeedsWholeRecording where it is not one."""
+    meanwhile where ``hashed`` (a stage that writes the input's hash into its output's provenance);
+    NeedsWholeRecording where it is not one."""
     if segment_map or is_stdin(source) or is_bag_path(source):
         raise NeedsWholeRecording("not a plain indexed MCAP file")
-    hashing = hash_in_background(os.fspath(source))  # on another core while the structure is read
+    # on another core while the structure is read; a stage that records no provenance (report,
+    # evaluate) spares the file's second read (1.5 GB for an hour's kinematics file)
+    hashing = hash_in_background(os.fspath(source)) if hashed else None
     try:
         rec = read_index(source)
     except NotIndexedError as e:  # the whole read names what is wrong, or reads it another way
@@ -114,17 +119,18 @@ def open_indexed(source, segment_map=(), *, required: bool = True) -> IndexedSou
     return IndexedSource(rec, hashing)
 
 
-def open_whole(source, topics, segment_map=(), *, required: bool = True) -> WholeSource:
+def open_whole(source, topics, segment_map=(), *, required: bool = True, hashed: bool = True) -> WholeSource:
     """``source`` read whole: ``topics`` (callable or list) and every segment's sensors decoded,
-    its chunks kept for the copy, its bytes hashed."""
-    return WholeSource(read_stage_input(source, topics, segment_map, required=required))
+    its chunks kept for the copy, its bytes hashed where ``hashed``."""
+    return WholeSource(read_stage_input(source, topics, segment_map, required=required, hashed=hashed))
 
 
-def run_streamed(stage: Callable, source, topics, segment_map=(), *, required: bool = True):
+def run_streamed(stage: Callable, source, topics, segment_map=(), *, required: bool = True, hashed: bool = True):
     """``stage(src)`` on ``source``'s index, or on the whole recording where the index cannot serve
-    (the stage raised :class:`NeedsWholeRecording` before writing anything)."""
+    (the stage raised :class:`NeedsWholeRecording` before writing anything). hashed: the source's
+    SHA-256 is wanted (``src.sha256()``)."""
     try:
-        indexed = open_indexed(source, segment_map, required=required)
+        indexed = open_indexed(source, segment_map, required=required, hashed=hashed)
     except NeedsWholeRecording:
         indexed = None
     if indexed is not None:
@@ -132,4 +138,4 @@ def run_streamed(stage: Callable, source, topics, segment_map=(), *, required: b
             return stage(indexed)
         except NeedsWholeRecording:
             pass  # nothing was written: an output appears only when complete
-    return stage(open_whole(source, topics, segment_map, required=required))
+    return stage(open_whole(source, topics, segment_map, required=required, hashed=hashed))

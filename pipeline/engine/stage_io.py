@@ -46,10 +46,11 @@ def read_input(source, topics, segments=(), *, required: bool = True, **read_opt
     return rec
 
 
-def read_stage_input(source, topics, segments=(), *, required: bool = True):
-    """:func:`read_input` for a stage that writes a recording: chunks kept, input hashed."""
+def read_stage_input(source, topics, segments=(), *, required: bool = True, hashed: bool = True):
+    """:func:`read_input` for a stage that writes a recording: chunks kept, input hashed (unless
+    not ``hashed``)."""
     return read_input(source, topics, segments, required=required, raw=is_stdin(source), keep_chunks=True,
-                      hash_input=True)
+                      hash_input=hashed)
 
 
 @contextlib.contextmanager

@@ -101,7 +101,7 @@ def read_report_data(source, truth=(), segment_map=()) -> ReportData:
     """
     truth_map = parse_truth_options(truth)
     if not truth_map:
-        return run_streamed(_report_data, source, _read, segment_map, required=False)
+        return run_streamed(_report_data, source, _read, segment_map, required=False, hashed=False)
     decoded, raw = truth_topics(truth_map)
     rec = read_input(source, lambda t: _reported(t) or t in decoded, segment_map, required=True, raw=sorted(raw))
     alignments, references = align_truth(rec, truth_map)
