@@ -16,10 +16,12 @@ Errors follow the benchmark (``armtrack.metrics``): e = q_est (x) q_gt^-1, total
 inclination RMSE in degrees over the ``movement`` samples with a reference; a class's figure is
 the mean of its trials' (undisturbed 01-23, tapping and vibration 24-27, magnet 28-39).
 
-Cross-validation: a small grid of the settings one would tune (GRID) is run on every trial; the
-setting best on the odd-numbered trials is reported on the even ones, and the reverse. The mean
-of those held-out figures is set beside the grid's best over all trials (tuned) and beside the
-defaults. Speeds: samples per second of the estimator call alone, median of ``--repeat`` runs.
+Cross-validation: a small grid of the settings one would tune (GRID) is run on every trial, and
+each trial's total is reported four ways side by side: at the defaults (themselves chosen on
+these trials), held-in (the grid's best on all trials), leave-one-trial-out (the best on the
+other trials) and leave-one-class-out (the best on the trials of the other classes). Issue 26's
+goals are checked on each. Speeds: samples per second of the estimator call alone, median of
+``--repeat`` runs (median over trials).
 """
 
 from __future__ import annotations
@@ -118,35 +120,60 @@ def fmt(r: dict) -> str:
     return f"{r['total']:.2f} / {r['heading']:.2f} / {r['inclination']:.2f}"
 
 
-def cross_validate(trials: dict, base) -> dict:
-    """Every grid point on every trial (both armtrack estimators); held-out figures of odd/even."""
+def run_grid(trials: dict, base, smoother: bool) -> list[tuple[dict, dict]]:
+    """Every point of GRID (the estimator's axes) on every trial: [(setting, {trial: total})]."""
     from armtrack.fusion import estimate_orientation
 
-    names = sorted(trials)
-    odd = [t for t in names if int(t[:2]) % 2]
-    even = [t for t in names if not int(t[:2]) % 2]
-    out = {}
-    for smoother in (False, True):
-        grid = []
-        axes = GRID["smoother" if smoother else "forward"]
-        for values in itertools.product(*axes.values()):
-            s = replace(base, **dict(zip(axes, values)))
-            totals = {t: score(estimate_orientation(tr["t_s"], tr["gyr"], tr["acc"], tr["mag"] * 1e-6, settings=s,
-                                                    smoother=smoother).q, tr)["total"] for t, tr in trials.items()}
-            grid.append((dict(zip(axes, values)), totals))
-        mean = lambda totals, ts: float(np.mean([totals[t] for t in ts]))  # noqa: E731
-        tuned = min(grid, key=lambda g: mean(g[1], names))
-        on_odd = min(grid, key=lambda g: mean(g[1], odd))
-        on_even = min(grid, key=lambda g: mean(g[1], even))
-        held_out = {**{t: on_odd[1][t] for t in even}, **{t: on_even[1][t] for t in odd}}
-        out["smoother" if smoother else "forward"] = {
-            "tuned_on_all": {"settings": tuned[0], "mean_total": mean(tuned[1], names)},
-            "chosen_on_odd": on_odd[0], "chosen_on_even": on_even[0],
-            "cross_validated_mean_total": float(np.mean(list(held_out.values()))),
-            "cross_validated": held_out,
-            "grid": [{"settings": g, "mean_total": mean(tot, names)} for g, tot in grid],
-        }
-    return out
+    axes = GRID["smoother" if smoother else "forward"]
+    grid = []
+    for values in itertools.product(*axes.values()):
+        s = replace(base, **dict(zip(axes, values)))
+        totals = {t: score(estimate_orientation(tr["t_s"], tr["gyr"], tr["acc"], tr["mag"] * 1e-6, settings=s,
+                                                smoother=smoother).q, tr)["total"] for t, tr in trials.items()}
+        grid.append((dict(zip(axes, values)), totals))
+    return grid
+
+
+def cross_validate(grid: list[tuple[dict, dict]], names: list[str]) -> dict:
+    """Held-in and held-out figures of a grid: held-in, the point best (mean total) on all trials,
+    measured on each; leave-one-trial-out, the point best on the other trials, measured on the one
+    left out; leave-one-class-out, the point best on the other classes, measured on the class."""
+    best = lambda ts: min(grid, key=lambda g: float(np.mean([g[1][t] for t in ts])))  # noqa: E731
+    held_in = best(names)
+    loo, loo_pick = {}, {}
+    for t in names:
+        g = best([u for u in names if u != t])
+        loo[t], loo_pick[t] = g[1][t], g[0]
+    loco, loco_pick = {}, {}
+    for c, _, _ in CLASSES:
+        inside = [t for t in names if trial_class(t) == c]
+        if inside and len(inside) < len(names):
+            g = best([t for t in names if trial_class(t) != c])
+            loco_pick[c] = g[0]
+            loco.update({t: g[1][t] for t in inside})
+    return {"held_in": {t: held_in[1][t] for t in names}, "held_in_setting": held_in[0],
+            "loo": loo, "loo_settings": loo_pick, "loco": loco, "loco_settings": loco_pick,
+            "grid": [{"settings": g, "mean_total": float(np.mean([tot[t] for t in names]))} for g, tot in grid]}
+
+
+def shown(setting: dict) -> str:
+    """A grid point with its units (angles in deg)."""
+    return ", ".join(f"{k} {v / DEG:g} deg" if k.endswith("sigma") else f"{k} {v:g}" + (" s" if k.endswith("_s") else "")
+                     for k, v in sorted(setting.items()))
+
+
+def goals(vqf: dict, off: dict, fwd: dict, smo: dict, groups: list) -> dict:
+    """Issue 26's goals on per-trial totals (deg): class means against VQF / offlineVQF, per-trial
+    ratios, and the smoother against the forward filter."""
+    m = lambda r, ts: float(np.mean([r[t] for t in ts]))  # noqa: E731
+    names = groups[-1][1]
+    return {
+        "forward <= 0.85 x VQF, all and each class": all(m(fwd, ts) <= 0.85 * m(vqf, ts) for _, ts in groups),
+        "smoother <= 0.75 x offlineVQF, all and each class": all(m(smo, ts) <= 0.75 * m(off, ts) for _, ts in groups),
+        "no trial forward > 1.25 x VQF": all(fwd[t] <= 1.25 * vqf[t] for t in names),
+        "no trial smoother > 1.1 x offlineVQF": all(smo[t] <= 1.1 * off[t] for t in names),
+        "smoother <= forward + 0.05 deg on every trial": all(smo[t] <= fwd[t] + 0.05 for t in names),
+    }
 
 
 def main(argv=None) -> int:
@@ -195,37 +222,62 @@ def main(argv=None) -> int:
     for e in est:
         print(f"| {e} | {statistics.median(speed[e]) / 1e6:.2f} M |")
 
-    fwd, smo, vqf, off = (rows[e] for e in ("armtrack forward", "armtrack smoother", "VQF", "offlineVQF"))
-    checks = {
-        "forward <= VQF (all, and per class)": all(means(fwd, ts)["total"] <= means(vqf, ts)["total"]
-                                                   for _, ts in groups if ts),
-        "smoother <= offlineVQF (all, and per class)": all(means(smo, ts)["total"] <= means(off, ts)["total"]
-                                                           for _, ts in groups if ts),
-        "smoother <= forward + 0.05 deg on every trial": all(smo[t]["total"] <= fwd[t]["total"] + 0.05 for t in names),
-        "forward <= 1.25 x VQF on every trial (stretch)": all(fwd[t]["total"] <= 1.25 * vqf[t]["total"] for t in names),
-        "smoother mean below offlineVQF's (stretch)": means(smo, names)["total"] < means(off, names)["total"],
-    }
-    worst = max(names, key=lambda t: fwd[t]["total"] / vqf[t]["total"])
-    print(f"\nworst forward / VQF: {worst} {fwd[worst]['total'] / vqf[worst]['total']:.2f}x")
-    for text, ok in checks.items():
-        print(f"- {text}: {'yes' if ok else 'NO'}")
-
+    total = {e: {t: rows[e][t]["total"] for t in names} for e in est}
+    vqf, off = total["VQF"], total["offlineVQF"]
+    print(f"\nthroughput: forward / VQF {statistics.median(speed['armtrack forward']) / statistics.median(speed['VQF']):.2f}x, "
+          f"smoother / offlineVQF {statistics.median(speed['armtrack smoother']) / statistics.median(speed['offlineVQF']):.2f}x "
+          "(goal >= 1.4x)")
+    variants = {"defaults": (total["armtrack forward"], total["armtrack smoother"])}
     cv = None
     if not args.no_cv:
-        cv = cross_validate(trials, settings)
-        print("\n## Cross-validation: mean total RMSE (deg); grids: "
+        cv = {key: cross_validate(run_grid(trials, settings, key == "smoother"), names)
+              for key in ("forward", "smoother")}
+        for v in ("held_in", "loo", "loco"):
+            variants[v] = (cv["forward"][v], cv["smoother"][v])
+        print("\n## Cross-validation: total RMSE (deg); grids: "
               + "; ".join(f"{k} {len(list(itertools.product(*g.values())))} settings of {', '.join(g)}"
-                          for k, g in GRID.items()) + "\n")
-        print("| estimator | defaults | tuned on all 12 | chosen on odd / even, measured on the other half | ratio |")
-        print("| --- | ---: | ---: | ---: | ---: |")
-        for e_name, key in (("armtrack forward", "forward"), ("armtrack smoother", "smoother")):
-            r = cv[key]
-            tuned, held = r["tuned_on_all"]["mean_total"], r["cross_validated_mean_total"]
-            print(f"| {e_name} | {means(rows[e_name], names)['total']:.3f} | {tuned:.3f} | {held:.3f} | "
-                  f"{held / tuned:.3f} |")
+                          for k, g in GRID.items()))
+        print("held-in: the grid's best on all trials; LOO: best on the other trials; LOCO: best on the other "
+              "classes (the defaults were chosen on all of them)\n")
+        cols = [("fwd", "forward", v) for v in variants] + [("smo", "smoother", v) for v in variants]
+        print("| trial | VQF | offlineVQF | " + " | ".join(f"{a} {v}" for a, _, v in cols) + " |")
+        print("| --- | ---: | ---: |" + " ---: |" * len(cols))
+        fig = lambda key, v, t: variants[v][key == "smoother"][t]  # noqa: E731
+        for t in names:
+            print(f"| {t} | {vqf[t]:.2f} | {off[t]:.2f} | " + " | ".join(f"{fig(k, v, t):.2f}" for _, k, v in cols) + " |")
+        m = lambda r, ts: float(np.mean([r[t] for t in ts]))  # noqa: E731
+        for c, ts in groups:
+            if ts:
+                print(f"| **mean, {c} ({len(ts)})** | {m(vqf, ts):.2f} | {m(off, ts):.2f} | "
+                      + " | ".join(f"{m(variants[v][k == 'smoother'], ts):.2f}" for _, k, v in cols) + " |")
+        print("\n| class | " + " | ".join(f"fwd/VQF {v}" for v in variants) + " | "
+              + " | ".join(f"smo/offlineVQF {v}" for v in variants) + " |")
+        print("| --- |" + " ---: |" * (2 * len(variants)))
+        for c, ts in groups:
+            if ts:
+                print(f"| {c} | " + " | ".join(f"{m(variants[v][0], ts) / m(vqf, ts):.2f}" for v in variants) + " | "
+                      + " | ".join(f"{m(variants[v][1], ts) / m(off, ts):.2f}" for v in variants) + " |")
         for key in ("forward", "smoother"):
-            print(f"{key}: chosen on odd {cv[key]['chosen_on_odd']}, on even {cv[key]['chosen_on_even']}, "
-                  f"on all {cv[key]['tuned_on_all']['settings']}")
+            r = cv[key]
+            picks = {}
+            for t, g in r["loo_settings"].items():
+                picks.setdefault(shown(g), []).append(t[:2])
+            print(f"{key}: held-in ({shown(r['held_in_setting'])}); LOO picks "
+                  + "; ".join(f"({g}) for {' '.join(ts)}" for g, ts in picks.items()) + "; LOCO "
+                  + "; ".join(f"{c} ({shown(g)})" for c, g in r["loco_settings"].items()))
+    groups = [(c, ts) for c, ts in groups if ts]
+    checks = {v: goals(vqf, off, f, s_, groups) for v, (f, s_) in variants.items()}
+    print("\n## Issue 26's goals\n")
+    print("| goal | " + " | ".join(variants) + " |\n| --- |" + " --- |" * len(variants))
+    for g in checks["defaults"]:
+        print(f"| {g} | " + " | ".join("yes" if checks[v][g] else "NO" for v in variants) + " |")
+    for v, (f, s_) in variants.items():
+        worst_f = max(names, key=lambda t: f[t] / vqf[t])
+        worst_s = max(names, key=lambda t: s_[t] / off[t])
+        worst_d = max(names, key=lambda t: s_[t] - f[t])
+        print(f"{v}: worst forward / VQF {worst_f} {f[worst_f] / vqf[worst_f]:.2f}x; worst smoother / offlineVQF "
+              f"{worst_s} {s_[worst_s] / off[worst_s]:.2f}x; worst smoother - forward {worst_d} "
+              f"{s_[worst_d] - f[worst_d]:+.2f} deg")
 
     print("\nPublished (BROAD paper, all 39 trials, tuned over all): "
           + "; ".join(f"{k} {a:.2f} / {b:.2f} / {c:.2f}" for k, (a, b, c) in PUBLISHED.items()))
