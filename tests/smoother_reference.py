@@ -8,6 +8,8 @@ checked against a plain numpy filter in tests/test_fusion.py.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from armtrack.fusion.coefficients import NO_FIELD, coefficients
@@ -113,6 +115,13 @@ def _run_kernel(x, mag, mag_ok, delay, c, s, q0):
 
 def _smoothed(x, s, q0):
     dt = float(np.median(np.diff(x["t"])))
+    if s.smoother_measured_gyro_noise:  # 1 s windows from the first sample, the quietest tenth
+        w = max(8, int(round(1.0 / dt)))
+        n = len(x["gyro"]) // w
+        if n:
+            d = np.diff(x["gyro"][:n * w].reshape(n, w, 3), axis=1)
+            density = np.sqrt(np.quantile((d * d).mean(axis=(1, 2)) / 2.0, 0.1) * dt)
+            s = replace(s, gyro_noise_density=min(s.gyro_noise_density, float(density)))
     if x["mag"] is None:
         c = coefficients(s, NO_FIELD, False, dt, smoother=True)
         fwd, _, p_store = _run_kernel(x, None, None, 0.0, c, s, q0)

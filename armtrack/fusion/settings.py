@@ -65,6 +65,11 @@ class FusionSettings:
         about) would count twice. On BROAD both halves of the cross-validation chose 2 (mean total
         1.733 deg against 1.754 at 1.25), but at 2 a field that varies across the room (trial 30)
         smooths worse than it filters (+0.14 deg); 1.25 keeps every trial within 0.02 deg.
+    smoother_measured_gyro_noise: the smoother takes the gyro's white noise density as the
+        recording shows it where the sensor is quietest (:mod:`.gyro_noise`), if less than
+        gyro_noise_density. The forward filter keeps gyro_noise_density, which is a margin for what
+        its model lacks (the bias it has not learned yet, scale errors) more than the sensor's
+        noise; the smoother, which has both sides of each sample, does better with the noise as it is.
     field_norm_tol: fraction of the reference field norm beyond which the magnetometer is not
         used (disturbance gating); dip_tol_deg: the same for the dip angle, deg.
     init_attitude_sigma_deg, init_bias_sigma: 1-sigma of the initial errors (deg, rad/s).
@@ -121,6 +126,7 @@ class FusionSettings:
     heading_sigma: float = 3.0 * DEG
     heading_steers_bias: bool = True
     smoother_heading_factor: float = 1.25
+    smoother_measured_gyro_noise: bool = False
     heading_gate: float = 3.0
     heading_gate_s: float = 5.0
     field_norm_tol: float = 0.15
@@ -188,10 +194,11 @@ class FusionSettings:
         Measured on the six BROAD trials here (bench/bench_broad.py): mean total / heading /
         inclination RMSE 2.29 / 2.05 / 0.94 deg, against 16.1 / 11.3 / 10.7 deg with the arm
         settings. On the simulated arm with lever-arm compensation the arm settings are better
-        (0.19 deg against 0.69 deg RMSE, upper arm).
+        (0.19 deg against 0.69 deg RMSE, upper arm). The smoother takes the gyro's noise as the
+        recording shows it at rest (BROAD's twelve dev trials: smoother 1.75 -> 1.68 deg, issue 26).
         """
         return cls(tilt_sigma=3.0 * DEG, heading_sigma=10.0 * DEG, tilt_sigma_per_eps=0.0,
-                   acc_lowpass_tau_s=2.0, heading_gate=0.0)
+                   acc_lowpass_tau_s=2.0, heading_gate=0.0, smoother_measured_gyro_noise=True)
 
     @classmethod
     def free_arm(cls) -> "FusionSettings":
@@ -233,4 +240,4 @@ class FusionSettings:
         return replace(cls.free_imu(), acc_lowpass_frame="strapdown", tilt_sigma=1.5 * DEG, tilt_tau_s=0.2,
                        motion_lever_m=0.7, gyro_scale_sigma=0.01, gyro_scale_tau_s=0.3, bias_random_walk=0.01 * DEG,
                        saturated_rate_sigma=2.0, saturated_rate_tau_s=0.3, rest_rate=3.5 * DEG, rest_mean=True,
-                       heading_steers_bias=False)
+                       heading_steers_bias=False, smoother_measured_gyro_noise=False)

@@ -10,8 +10,10 @@ a finish, its blocks kept in memory.
 A recording is smoothed piece by piece (a piece ends at a sampling gap longer than
 ``reinit_gap_s``, as forwards: the attitude after it is unknown), each in passes over the store:
 
-1. the nominal sample interval (the median of the piece's intervals) and the magnetometer's
-   delay, from the whole piece (:func:`armtrack.fusion.magnetic.delay_of_blocks`);
+1. the nominal sample interval (the median of the piece's intervals), the magnetometer's
+   delay, from the whole piece (:func:`armtrack.fusion.magnetic.delay_of_blocks`), and, with
+   ``smoother_measured_gyro_noise``, the gyro's noise where it is quietest
+   (:func:`armtrack.fusion.gyro_noise.quiet_noise_density`);
 2. a forward pass with the reference field of the piece's first 2 s, learned as it goes,
    keeping each sample's estimate, its covariance P and its field's norm and dip;
 3. the reference field as the mode of those fields, and the disturbed intervals, judged from
@@ -31,7 +33,7 @@ judgement of the field adds the disturbed intervals (16 bytes each, at most one 
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import repeat
 
 import numpy as np
@@ -41,6 +43,7 @@ from armtrack.fusion import magnetic
 from armtrack.fusion.block_store import BlockStore
 from armtrack.fusion.coefficients import NO_FIELD, coefficients
 from armtrack.fusion.ekf_steps import Coefficients
+from armtrack.fusion.gyro_noise import quiet_noise_density
 from armtrack.fusion.kernel import FLAG_MAG_USED, FLAG_RESET, eskf_forward, initial_state
 from armtrack.fusion.observation import initial_attitude
 from armtrack.fusion.result import FusionResult
@@ -236,6 +239,10 @@ class BlockSmoother:
         """Smooth a piece in the store; returns the stream of the forward pass smoothed."""
         s = self.settings
         dt = median_of_blocks(lambda: self._intervals(piece))
+        if s.smoother_measured_gyro_noise:
+            density = quiet_noise_density(lambda: (b["gyro"] for b in self.store.blocks(piece.stream("in"), ("gyro",))),
+                                          dt)
+            s = replace(s, gyro_noise_density=min(s.gyro_noise_density, density))
         head = self._head(piece, max(s.init_window_s, REFERENCE_WINDOW_S) if self.has_mag else s.init_window_s)
         init = head["t"] < head["t"][0] + s.init_window_s
         q0 = self.q0 if self.q0 is not None else initial_attitude(head["acc"][init],
