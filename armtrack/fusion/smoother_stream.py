@@ -27,7 +27,8 @@ pass's estimate, P (float32) and field, and the smoothed attitude and bias. In m
 samples of the block being filled, a block or two while a pass runs, the first
 ``max(init_window_s, 2 s)`` of the piece being smoothed, and per piece a few numbers; the
 judgement of the field adds the disturbed intervals (16 bytes each, at most one per
-``disturbance_island_s``) and the delay's residuals (at most 5,000 x 15 values).
+``disturbance_island_s``) and the delay's residuals (at most 5,000 x 15 values), and the gyro's
+measured noise one number per second of the piece.
 """
 
 from __future__ import annotations
