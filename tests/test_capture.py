@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import time
@@ -214,8 +215,11 @@ def test_live_capture_stops_at_max_frames_and_reports_an_unplugged_device(simula
     except BaseException:
         proc.kill()
         raise
-    assert proc.returncode == 0, err.decode()
+    # the file holds everything; the command says what happened as an error, for a script to see
+    assert proc.returncode == 1, err.decode()
     assert b"the device went away" in err and b"everything received until then is in the file" in err
+    assert re.fullmatch(r"Error: the device on /dev/pts/\d+ went away during the capture \(.+\); everything received "
+                        r"until then \(600 frames\) is in .+live\.mcap\. With --reconnect .+", err.decode().splitlines()[-1])
     rec = read_mcap(out, None)
     assert len(rec.topic("/upper_arm/imu")) + len(rec.topic("/forearm/imu")) == 600
 

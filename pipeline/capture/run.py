@@ -27,14 +27,16 @@ import numpy as np
 
 from armtrack.errors import ArmtrackError
 from armtrack.device.host_clock import HostClock
-from armtrack.device.wire_profile import FULL_SCALE, WireProfile
+from armtrack.device.wire_profile import WireProfile
 from armtrack.formats.io_faults import describe, io_fault, is_broken_pipe
 from armtrack.formats.mcap.log_records import log_record
 from armtrack.formats.mcap.provenance import PROVENANCE, provenance
 from armtrack.formats.mcap.salvage import Salvaged, close_after_fault
 from armtrack.formats.mcap.schemas import no_orientation_covariance
-from armtrack.formats.wire.binary import FLAG_MAG_FRESH, FrameParser, Frames
-from armtrack.formats.wire.csv_lines import LineParser
+from armtrack.formats.wire.protocols import canonical, make_parser
+from armtrack.formats.wire.samples import Samples
+from armtrack.pipeline.capture.configure import acknowledged, configure_bytes
+from armtrack.pipeline.capture.ports import SNIFF_BYTES, PortGone, PortReader, PortSpec, nothing_decoded, port_wire
 from armtrack.formats.mcap.writer import McapWriter, WriterSettings, Written
 
 READ_SIZE = 1 << 16
@@ -50,6 +52,7 @@ class ModuleSummary:
     duplicates: int = 0
     saturated: int = 0
     duration_s: float = 0.0
+    field_samples: int = 0
 
 
 @dataclass
@@ -61,21 +64,40 @@ class CaptureReport:
     unknown_modules: dict[int, int] = field(default_factory=dict)
     bytes_read: int = 0
     unplugged: str | None = None  # the device went away during the capture (what the port said)
-    protocol: str = "binary"
+    protocol: str = "armtrack"
+    rejected: str = "CRC errors"  # what the protocol's damage is called
+    incomplete: int = 0  # WitMotion: samples that lost their acceleration or angular-rate packet
+    configured: list[str] = field(default_factory=list)  # what --configure set, per port
+
+    @property
+    def unit(self) -> str:
+        """What one IMU sample is called: armtrack's modules send frames, other devices samples."""
+        return "frames" if self.protocol in ("armtrack", "csv") else "samples"
 
     def to_text(self) -> str:
         lines = []
         for seg, m in self.modules.items():
-            lines.append(f"{seg}: {m.frames} frames over {m.duration_s:.2f} s, {m.lost} lost in {m.gaps} gaps, "
-                         f"{m.duplicates} duplicates, {m.saturated} saturated")
-        what = "CRC errors" if self.protocol == "binary" else "lines that did not parse"
-        lines.append(f"rejected: {self.crc_errors} {what}, {self.resyncs} resyncs ({self.skipped_bytes} bytes "
+            field_samples = "" if self.unit == "frames" else f", {m.field_samples} field samples"
+            lines.append(f"{seg}: {m.frames} {self.unit} over {m.duration_s:.2f} s, {m.lost} lost in {m.gaps} gaps, "
+                         f"{m.duplicates} duplicates, {m.saturated} saturated{field_samples}")
+        lines.append(f"rejected: {self.crc_errors} {self.rejected}, {self.resyncs} resyncs ({self.skipped_bytes} bytes "
                      f"skipped) of {self.bytes_read} bytes read")
+        if self.incomplete:
+            lines.append(f"{self.incomplete} samples lost a damaged acceleration or angular-rate packet (left out)")
         for mid, n in sorted(self.unknown_modules.items()):
             lines.append(f"unknown module id {mid}: {n} frames (not in the device profile; kept out of the file)")
+        lines.extend(self.configured)
         if self.unplugged:
             lines.append(f"the device went away ({self.unplugged}); everything received until then is in the file")
         return "\n".join(lines)
+
+    def count_rejected(self, parsers) -> None:
+        """The parsers' counts of what they rejected, summed over the ports."""
+        parsers = list(parsers)
+        self.crc_errors = sum(p.crc_errors for p in parsers)
+        self.resyncs = sum(p.resyncs for p in parsers)
+        self.skipped_bytes = sum(p.skipped_bytes for p in parsers)
+        self.incomplete = sum(getattr(p, "incomplete", 0) for p in parsers)
 
 
 class _Counter:
@@ -96,6 +118,15 @@ class _Counter:
         out = self.value + np.cumsum(steps)
         self.raw, self.value = int(v[-1]), int(out[-1])
         return out
+
+
+class CaptureEndedError(ArmtrackError):
+    """A live capture ended by a fault of its input (a device gone, bytes that do not decode) after
+    writing what it received: ``report`` says what that was."""
+
+    def __init__(self, message: str, report: "CaptureReport"):
+        super().__init__(message)
+        self.report = report
 
 
 class CaptureFaultError(ArmtrackError):
@@ -182,63 +213,72 @@ class CaptureWriter:
     def _note(self, t_ns: int, msg: str) -> None:
         self.logs.append((int(t_ns), log_record(t_ns, msg, "armtrack.capture")))
 
-    def add(self, frames: Frames) -> None:
-        for mid in np.unique(frames.module).tolist():
+    def add(self, samples: Samples) -> None:
+        for mid in np.unique(samples.module).tolist():
             if mid not in self.wire.modules:
-                self.report.unknown_modules[mid] = self.report.unknown_modules.get(mid, 0) + int((frames.module == mid).sum())
+                self.report.unknown_modules[mid] = self.report.unknown_modules.get(mid, 0) + int((samples.module == mid).sum())
         for mid, seg in sorted(self.wire.modules.items()):
-            sel = frames.module == mid
+            sel = samples.module == mid
             if sel.any():
-                self._add_module(mid, seg, frames.sequence[sel], frames.t_us[sel], frames.flags[sel], frames.counts[sel])
+                self._add_module(mid, seg, samples.select(sel))
 
-    def _add_module(self, mid, seg, seq_raw, t_raw, flags, counts) -> None:
-        seq = self.seq[mid].unwrap(seq_raw)
-        t_us = self.clock[mid].unwrap(t_raw)
+    def _add_module(self, mid, seg, s: Samples) -> None:
+        imu = np.flatnonzero(s.imu)
+        seq = np.zeros(len(s), np.int64)
+        seq[imu] = self.seq[mid].unwrap(s.sequence[imu])
+        t_us = self.clock[mid].unwrap(s.t_us)
         previous = self.last_seq.get(mid)
-        keep = np.diff(np.r_[seq[0] - 1 if previous is None else previous, seq]) > 0  # repeats are duplicates
         m = self.report.modules.setdefault(seg, ModuleSummary())
-        m.duplicates += int((~keep).sum())
-        seq, t_us, flags, counts = seq[keep], t_us[keep], flags[keep], counts[keep]
-        if not len(seq):
+        if len(imu):  # an IMU sample whose sequence number does not go forward is a duplicate
+            repeat = imu[np.diff(np.r_[seq[imu[0]] - 1 if previous is None else previous, seq[imu]]) <= 0]
+            m.duplicates += len(repeat)
+            keep = np.ones(len(s), bool)
+            keep[repeat] = False
+            s, seq, t_us = s.select(keep), seq[keep], t_us[keep]
+        if not len(s):
             return
-        w = self._writer()  # before any log line of these frames: they belong to this part
+        w = self._writer()  # before any log line of these samples: they belong to this part
         if self.host_clocks is not None:
             t_ns = self.host_clocks[mid].map(t_us / 1e6)
         else:
             t_ns = self.start_ns + t_us * 1000
         last_t = self.last_t.get(mid)
         if np.any(np.diff(np.r_[-np.inf if last_t is None else last_t, t_ns]) <= 0):
-            # a device clock that went back: keep every frame, in arrival order, stamps made increasing
+            # a device clock that went back: keep every sample, in arrival order, stamps made increasing
             floor = np.maximum.accumulate(np.maximum(t_ns, (last_t if last_t is not None else t_ns[0] - 1) + 1))
             t_ns = floor + np.arange(len(t_ns))
             self._note(t_ns[0], f"{seg}: the device clock went back; stamps were made increasing")
-        steps = np.diff(np.r_[seq[0] - 1 if previous is None else previous, seq])
-        gaps = np.flatnonzero(steps > 1)
-        m.frames += len(seq)
-        m.gaps += len(gaps)
-        m.lost += int((steps[gaps] - 1).sum())
-        for g in gaps:
-            if self.gap_logs < MAX_GAP_LOGS:
-                self._note(t_ns[g], f"{seg}: {int(steps[g] - 1)} frames lost before sequence {int(seq[g]) % 65536}")
-            self.gap_logs += 1
-        gyro, acc, mag = self.wire.to_si(counts)
-        saturated = ((counts[:, :6] >= FULL_SCALE - 1) | (counts[:, :6] <= -FULL_SCALE)).any(axis=1)
-        m.saturated += int(saturated.sum())
+        imu = s.imu
+        seq_imu, t_imu = seq[imu], t_ns[imu]
+        if len(seq_imu):
+            steps = np.diff(np.r_[seq_imu[0] - 1 if previous is None else previous, seq_imu])
+            gaps = np.flatnonzero(steps > 1)
+            m.gaps += len(gaps)
+            m.lost += int((steps[gaps] - 1).sum())
+            for g in gaps:
+                if self.gap_logs < MAX_GAP_LOGS:
+                    self._note(t_imu[g], f"{seg}: {int(steps[g] - 1)} {self.report.unit} lost before sequence "
+                                         f"{int(seq_imu[g]) % 65536}")
+                self.gap_logs += 1
+            self.last_seq[mid] = int(seq_imu[-1])
+        m.frames += len(seq_imu)
+        m.saturated += int(s.saturated.sum())
+        m.field_samples += int(s.mag_fresh.sum())
         self.first_t.setdefault(mid, int(t_ns[0]))
-        self.last_seq[mid], self.last_t[mid] = int(seq[-1]), int(t_ns[-1])
+        self.last_t[mid] = int(t_ns[-1])
         m.duration_s = (self.last_t[mid] - self.first_t[mid]) / 1e9
         if self._part_start_t is None:
             self._part_start_t = int(t_ns[0])
-        w.write_topic(f"/{seg}/imu", "sensor_msgs/msg/Imu",
-                      {"t": t_ns, "angular_velocity": gyro, "linear_acceleration": acc,
-                       "orientation_covariance": no_orientation_covariance(len(t_ns))}, frame_id=seg)
-        fresh = (flags & FLAG_MAG_FRESH) != 0
-        if fresh.any():
+        if len(t_imu):
+            w.write_topic(f"/{seg}/imu", "sensor_msgs/msg/Imu",
+                          {"t": t_imu, "angular_velocity": s.gyro[imu], "linear_acceleration": s.acc[imu],
+                           "orientation_covariance": no_orientation_covariance(len(t_imu))}, frame_id=seg)
+        if s.mag_fresh.any():
             w.write_topic(f"/{seg}/mag", "sensor_msgs/msg/MagneticField",
-                          {"t": t_ns[fresh], "magnetic_field": mag[fresh]}, frame_id=seg)
-        if saturated.any():
+                          {"t": t_ns[s.mag_fresh], "magnetic_field": s.mag[s.mag_fresh]}, frame_id=seg)
+        if s.saturated.any():
             w.write_topic(f"/{seg}/imu/saturated", "armtrack_msgs/msg/BoolStamped",
-                          {"t": t_ns[saturated], "data": saturated[saturated]}, frame_id=seg)
+                          {"t": t_ns[s.saturated], "data": s.saturated[s.saturated]}, frame_id=seg)
 
     def flush(self, sync: bool = True) -> None:
         """What was added, on disk; a new part next when this one is full."""
@@ -394,26 +434,21 @@ def _time_range(t0: int, t1: int) -> str:
     return f"t = {t0 / 1e9:.2f} to {t1 / 1e9:.2f} s"
 
 
-PROTOCOLS = ("binary", "csv")
-
-
-def make_parser(protocol: str):
-    if protocol == "binary":
-        return FrameParser()
-    if protocol == "csv":
-        return LineParser()
-    raise ArmtrackError(f"unknown protocol {protocol!r}; protocols: {', '.join(PROTOCOLS)}")
-
-
 def capture_file(source, output, wire: WireProfile | None = None, start_ns: int = 0,
-                 arguments: dict | None = None, protocol: str = "binary", split_bytes: int | None = None,
-                 split_s: float | None = None) -> CaptureReport:
-    """Replay recorded bytes (a file, or '-' for stdin) into ``output`` (parts with a split)."""
+                 arguments: dict | None = None, protocol: str = "armtrack", split_bytes: int | None = None,
+                 split_s: float | None = None, segment: str | None = None,
+                 rate_hz: float | None = None) -> CaptureReport:
+    """Replay recorded bytes (a file, or '-' for stdin) into ``output`` (parts with a split).
+
+    segment: the one sensor the bytes are from (a WitMotion or x-IMU3 recording; armtrack's frames
+    name their modules); rate_hz: the output rate a WitMotion's stamps follow.
+    """
     wire = wire or WireProfile.from_device("paper")
     if str(source) != "-" and os.path.isdir(str(source)):
         raise ArmtrackError(f"{source} is a folder; --from-file takes a file of recorded bytes")
-    parser = make_parser(protocol)
-    report = CaptureReport(protocol=protocol)
+    wire, (module,) = port_wire([PortSpec(str(source), segment)], wire)
+    parser = make_parser(protocol, wire, module, rate_hz)
+    report = CaptureReport(protocol=canonical(protocol), rejected=parser.rejected)
     if str(source) == "-":
         f, close = sys.stdin.buffer, False
     else:
@@ -426,7 +461,7 @@ def capture_file(source, output, wire: WireProfile | None = None, start_ns: int 
     # a replay's parts appear under their names when complete; after a failure, with what they hold
     cw = CaptureWriter(output, wire, report, start_ns, split_bytes, split_s, atomic=str(output) != "-")
     try:
-        _replay(f, str(source), parser, report, cw, arguments)
+        _replay(f, str(source), protocol, parser, report, cw, arguments)
     except CaptureFaultError:
         raise  # what was kept is kept, and said
     except BaseException:
@@ -438,9 +473,10 @@ def capture_file(source, output, wire: WireProfile | None = None, start_ns: int 
     return report
 
 
-def _replay(f, name: str, parser, report: CaptureReport, cw: CaptureWriter, arguments) -> None:
+def _replay(f, name: str, protocol: str, parser, report: CaptureReport, cw: CaptureWriter, arguments) -> None:
     """Read, parse and add in chunks (memory stays bounded), flushing every few megabytes."""
     since_flush = 0
+    head = bytearray()  # the first bytes: which protocol they are, if none decodes
     # with a split, parts are cut at flushes: flush every small read, so a part ends close to its limit
     size = 4096 if (cw.split_bytes or cw.split_s) else 16 * READ_SIZE
     while True:
@@ -451,106 +487,130 @@ def _replay(f, name: str, parser, report: CaptureReport, cw: CaptureWriter, argu
         if not chunk:
             break
         report.bytes_read += len(chunk)
-        frames = parser.feed(chunk)
-        if len(frames):
-            cw.add(frames)
+        if len(head) < SNIFF_BYTES:
+            head += chunk[:SNIFF_BYTES - len(head)]
+        samples = parser.feed(chunk)
+        if len(samples):
+            cw.add(samples)
         since_flush += len(chunk)
         if since_flush >= 64 * READ_SIZE or cw.split_bytes or cw.split_s:  # parts are cut at flushes
             cw.flush(sync=False)
             since_flush = 0
-    report.crc_errors, report.resyncs, report.skipped_bytes = parser.crc_errors, parser.resyncs, parser.skipped_bytes
+    last = parser.finish()
+    if len(last):
+        cw.add(last)
+    report.count_rejected([parser])
     report.skipped_bytes += parser.pending  # a frame cut off at the end of the recording
+    if not any(m.frames or m.field_samples for m in report.modules.values()) and not report.unknown_modules:
+        raise nothing_decoded(name, protocol, bytes(head), cw.wire, report.bytes_read, report.rejected,
+                              report.crc_errors)
     cw.finish(arguments)
 
 
-def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: int = 921600,
+def capture_port(port, output, wire: WireProfile | None = None, *, baud: int = 921600,
                  duration_s: float | None = None, max_frames: int | None = None, flush_interval_s: float = 2.0,
                  reconnect: bool = False, arguments: dict | None = None, status=None,
-                 protocol: str = "binary", split_bytes: int | None = None,
-                 split_s: float | None = None) -> CaptureReport:
-    """Read a serial port until ``duration_s``, ``max_frames``, Ctrl-C or SIGTERM, writing ``output`` as it goes.
+                 protocol: str = "armtrack", split_bytes: int | None = None, split_s: float | None = None,
+                 configure: bool = False, rate_hz: float | None = None, say=None) -> CaptureReport:
+    """Read serial ports until ``duration_s``, ``max_frames``, Ctrl-C or SIGTERM, writing ``output`` as it goes.
 
-    Every ``flush_interval_s`` the frames received are written to the file as chunks and synced to
-    disk, so a crash loses at most that much (``armtrack recover`` rewrites the file's summary).
-    An unplugged device ends the capture with everything received written, or, with
-    ``reconnect``, capture waits for the device to come back and goes on in the same file.
+    port: a device path, or a list of :class:`PortSpec` (``SEGMENT=DEV``: one sensor per port, all
+    in one recording). Every ``flush_interval_s`` the samples received are written to the file as
+    chunks and synced to disk, so a crash loses at most that much (``armtrack recover`` rewrites the
+    file's summary). A device that goes away ends the capture with everything received written and
+    an error that says so, or, with ``reconnect``, capture waits for it to come back (the other
+    ports go on) and goes on in the same file. Bytes that arrive for ``MISMATCH_S`` without one
+    sample decoding are an error naming the likely cause (baud, protocol). ``configure``: first set
+    the device's rate (``rate_hz``) and outputs, and say what was set (``say(text)``).
     ``status(text)`` is called about once a second (the command's live status line).
     """
+    import select
     import signal
     import time
 
-    import serial
-
-    wire = wire or WireProfile.from_device("paper")
-
-    def open_port():
-        return serial.Serial(port, baud, timeout=0.05)
-
+    specs = [PortSpec(port)] if isinstance(port, str) else list(port)
+    wire, modules = port_wire(specs, wire or WireProfile.from_device("paper"))
+    readers = [PortReader(s, baud, protocol, wire, mid, rate_hz) for s, mid in zip(specs, modules)]
+    parsers = [r.parser for r in readers]
+    report = CaptureReport(protocol=canonical(protocol), rejected=parsers[0].rejected)
+    sent = configure_bytes(protocol, rate_hz) if configure else None  # a bad rate is an error before any port opens
     try:
-        dev = open_port()
-    except (serial.SerialException, OSError) as e:
-        raise ArmtrackError(f"cannot open {port}: {e}; check the cable, the port name "
-                            f"(ls /dev/serial/by-id/) and that no other program holds it") from None
-    parser = make_parser(protocol)
-    report = CaptureReport(protocol=protocol)
+        for r in readers:
+            r.open()
+    except ArmtrackError:
+        for r in readers:
+            r.close()
+        raise
     stop = {"why": None}
 
     def on_signal(signum, frame):
-        # a flag, not an exception: a frame batch is never cut off half-added (and added twice)
+        # a flag, not an exception: a batch of samples is never cut off half-added (and added twice)
         stop["why"] = "Ctrl-C" if signum == signal.SIGINT else "SIGTERM"
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     cw = None
-    pending: list[Frames] = []
+    pending: list[Samples] = []
     host_clocks = {mid: HostClock() for mid in wire.modules}
     device_clock = {mid: _Counter(1 << 32) for mid in wire.modules}  # the device times the clocks see
     t_start = time.monotonic()
     last_flush = last_status = t_start
     n_frames = 0
+    failure: ArmtrackError | None = None  # what ends the capture as an error, once the file is written
+    gone: list[PortReader] = []  # the ports whose device went away (without --reconnect)
     try:
+        if sent is not None:
+            for r in readers:
+                r.write(sent[0])
+                (say or report.configured.append)(f"configured {r.spec.name}: " + "; ".join(sent[1]))
         while stop["why"] is None:
-            try:
-                chunk = dev.read(4096)
-            except (serial.SerialException, OSError) as e:
-                if not reconnect:
-                    report.unplugged = str(e)
-                    break
-                dev.close()
-                gone = time.monotonic()
-                while stop["why"] is None:
-                    time.sleep(0.2)
-                    try:
-                        dev = open_port()
-                        break
-                    except (serial.SerialException, OSError):
-                        continue
-                if cw is not None and stop["why"] is None:
-                    cw._note(cw.start_ns + int((time.monotonic() - t_start) * 1e9),
-                             f"the device went away ({e}) and came back after {time.monotonic() - gone:.1f} s")
-                continue
             now = time.monotonic()
-            if chunk:
-                report.bytes_read += len(chunk)
-                frames = parser.feed(chunk)
-                if len(frames):
-                    arrived = time.time_ns()
-                    for mid in host_clocks:
-                        sel = frames.module == mid
-                        if sel.any():
-                            host_clocks[mid].observe(device_clock[mid].unwrap(frames.t_us[sel])[-1] / 1e6, arrived)
-                    if cw is None:
-                        cw = CaptureWriter(output, wire, report, arrived, split_bytes, split_s,
-                                           host_clocks=host_clocks)
-                    pending.append(frames)
-                    n_frames += len(frames)
+            live = [r for r in readers if r.dev is not None]
+            for r in readers:  # --reconnect: try the ports that went away, every 0.2 s
+                if r.dev is None and now - r.tried_at >= 0.2:
+                    gone_at = r.gone_at
+                    try:
+                        r.open()
+                    except ArmtrackError:
+                        r.tried_at = now
+                        continue
+                    if cw is not None:
+                        cw._note(cw.start_ns + int((now - t_start) * 1e9), f"{r.spec.name}: the device went away "
+                                 f"({r.gone_why}) and came back after {now - gone_at:.1f} s")
+            ready = select.select(live, [], [], 0.05)[0] if live else time.sleep(0.05) or []
+            now = time.monotonic()
+            for r in ready:
+                try:
+                    samples = r.read(now)
+                except PortGone as e:
+                    r.gone(str(e), now)
+                    if not reconnect:
+                        report.unplugged = str(e) if len(readers) == 1 else f"{r.spec.name}: {e}"
+                        gone.append(r)
+                        stop["why"] = "unplugged"
+                    continue
+                if not len(samples):
+                    continue
+                arrived = time.time_ns()
+                for mid in np.unique(samples.module).tolist():
+                    if mid in host_clocks:
+                        sel = samples.module == mid
+                        host_clocks[mid].observe(device_clock[mid].unwrap(samples.t_us[sel])[-1] / 1e6, arrived)
+                if cw is None:
+                    cw = CaptureWriter(output, wire, report, arrived, split_bytes, split_s, host_clocks=host_clocks)
+                pending.append(samples)
+                n_frames += samples.imu_count
+            for r in readers:
+                failure = failure or r.mismatch(now)
+            if failure is not None:
+                break
             if cw is not None and pending and now - last_flush >= flush_interval_s:
-                cw.add(Frames.concatenate(pending))
+                cw.add(Samples.concatenate(pending))
                 pending = []
                 cw.flush()
                 last_flush = now
             if status is not None and now - last_status >= 1.0:
-                status(f"{n_frames} frames, {parser.crc_errors} CRC errors, {parser.resyncs} resyncs, "
-                       f"{now - t_start:.0f} s")
+                status(f"{n_frames} {report.unit}, {sum(p.crc_errors for p in parsers)} {report.rejected}, "
+                       f"{sum(p.resyncs for p in parsers)} resyncs, {now - t_start:.0f} s")
                 last_status = now
             if duration_s is not None and now - t_start >= duration_s:
                 break
@@ -565,21 +625,37 @@ def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: in
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        dev.close()
-    report.crc_errors, report.resyncs, report.skipped_bytes = parser.crc_errors, parser.resyncs, parser.skipped_bytes
+        for r in readers:
+            r.close()
+    for p in parsers:
+        pending.append(p.finish())
+    report.count_rejected(parsers)
+    report.bytes_read = sum(r.bytes_read for r in readers)
+    if sent is not None and canonical(protocol) == "ximu3":
+        report.configured.extend(f"{r.spec.name}: {acknowledged(r.parser.commands, sent[0])}" for r in readers)
+    where = ", ".join(r.spec.path for r in readers)
     if cw is None:
+        if failure is not None:
+            raise failure
         if report.unplugged:
-            raise ArmtrackError(f"{port} went away before any frame arrived ({report.unplugged}): is the device "
+            raise ArmtrackError(f"{where} went away before any frame arrived ({report.unplugged}): is the device "
                                 f"plugged in and sending?")
-        raise ArmtrackError(f"no valid frame was received from {port} ({report.bytes_read} bytes read, "
-                            f"{report.crc_errors} CRC errors): check --baud, --protocol and the device profile")
+        raise ArmtrackError(f"no valid frame was received from {where} ({report.bytes_read} bytes read, "
+                            f"{report.crc_errors} {report.rejected}): check --baud, --protocol and the device profile")
     try:
-        if pending:
-            cw.add(Frames.concatenate(pending))
+        last = Samples.concatenate(pending)
+        if len(last):
+            cw.add(last)
         cw.finish(arguments)
     except CaptureFaultError:
         raise
     except BaseException:
         cw.close_after_failure()
         raise
+    kept = f"everything received until then ({n_frames} {report.unit}) is in {output}"
+    if failure is not None:
+        raise CaptureEndedError(f"{failure}. The capture stopped; {kept}", report)
+    if report.unplugged:
+        raise CaptureEndedError(f"the device on {gone[0].spec.name} went away during the capture ({gone[0].gone_why}); "
+                                f"{kept}. With --reconnect capture waits for it to come back", report)
     return report
