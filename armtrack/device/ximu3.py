@@ -26,12 +26,11 @@ from armtrack.units import DEG, STANDARD_GRAVITY
 END, ESC, ESC_END, ESC_ESC = 0x0A, 0xDB, 0xDC, 0xDD
 INERTIAL, MAGNETOMETER = ord("I"), ord("M")
 BINARY = 0x80
-#: the data messages' letters (inertial, magnetometer, quaternion, rotation matrix, Euler angles,
-#: linear and Earth acceleration, AHRS status, high-g accelerometer, temperature, battery, RSSI,
-#: serial accessory, notification, error): other first bytes are damage
-MESSAGE_LETTERS = "IMQRALESHTBWXNF"
-#: float32 arguments of the binary messages capture decodes
-ARGUMENTS = {INERTIAL: 6, MAGNETOMETER: 3}
+#: the data messages by letter: how many float32 arguments each has (None: a string), as x-io's
+#: decoder (ximu3 1.9.1) accepts them: a binary message has exactly these, an ASCII one at least
+#: these (further values are ignored). Other first bytes are damage.
+MESSAGE_ARGUMENTS = {"I": 6, "M": 3, "Q": 4, "R": 9, "A": 3, "L": 3, "E": 3, "H": 3, "T": 1, "B": 3, "W": 2, "O": 1,
+                     "Y": 1, "C": None, "F": None, "N": None, "S": None, "U": None}
 #: the receiver's buffer: a message longer than this is lost (x-IMU3 API)
 MAX_MESSAGE = 4096
 
@@ -40,6 +39,8 @@ ACC_UNIT = STANDARD_GRAVITY  # m/s^2 per g
 MAG_UNIT = 1.0  # a.u., kept as recorded
 INERTIAL_SAMPLE_RATE_HZ = 400.0
 DEFAULT_RATE_HZ = INERTIAL_SAMPLE_RATE_HZ
+#: a stamp further than this from both its neighbours (which agree) is a damaged one, us
+MAX_STAMP_JUMP_US = 1_000_000
 
 
 def configure_commands(rate_hz: float) -> tuple[list[str], list[str]]:

@@ -69,7 +69,8 @@ def make_parser(protocol: str, wire: WireProfile, module: int | None = None, rat
     if name in ("armtrack", "csv"):
         return ArmtrackParser(wire, csv=name == "csv", module=module)
     if module is None:
-        raise ArmtrackError(f"a {name} port carries one sensor: name its segment, e.g. --port forearm=/dev/ttyUSB0")
+        raise ArmtrackError(f"a {name} stream is one sensor: name its segment, e.g. --port forearm=/dev/ttyUSB0 or "
+                            f"--from-file forearm=bytes.bin")
     if name == "witmotion":
         return WitMotionParser(module, rate_hz or wit.DEFAULT_RATE_HZ)
     return XIMU3Parser(module)

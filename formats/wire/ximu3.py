@@ -25,10 +25,10 @@ from numba import njit
 from armtrack.device import ximu3 as xi
 from armtrack.formats.wire.samples import Samples
 
-_LETTER = np.zeros(256, np.bool_)
-for _c in xi.MESSAGE_LETTERS:
-    _LETTER[ord(_c)] = True
-    _LETTER[ord(_c) + xi.BINARY] = True
+#: per first byte (ASCII letter and binary id): float arguments, -1 a string message, -2 no message
+_ARGUMENTS = np.full(256, -2, np.int64)
+for _c, _n in xi.MESSAGE_ARGUMENTS.items():
+    _ARGUMENTS[ord(_c)] = _ARGUMENTS[ord(_c) + xi.BINARY] = -1 if _n is None else _n
 
 
 def stuff(message: bytes) -> bytes:
@@ -52,10 +52,12 @@ def encode_ascii(letter: str, t_us, values) -> list[bytes]:
 
 @njit(cache=True)
 def _number(buf, j, stop, integer):
-    """(value, next index, ok) of a decimal number at buf[j:stop] ending at ',' or stop."""
+    """(value, index after it, ok) of the decimal number at buf[j:stop]."""
     neg = False
     if j < stop and (buf[j] == 45 or buf[j] == 43):
         neg = buf[j] == 45
+        if neg and integer:
+            return 0.0, j, False  # a timestamp is unsigned
         j += 1
     mant = 0
     digits = 0
@@ -92,8 +94,6 @@ def _number(buf, j, stop, integer):
         if ed == 0:
             return 0.0, j, False
         scale += e if eneg else -e
-    if j < stop and buf[j] != 44:
-        return 0.0, j, False
     if scale > 0:
         v = mant / 10.0 ** scale
     else:
@@ -109,7 +109,7 @@ def _f32(bits):
 
 
 @njit(cache=True)
-def _scan(buf, letter, kind, stamp, vals, commands, stats):
+def _scan(buf, args, kind, stamp, vals, commands, stats):
     """Messages in ``buf``; returns (data messages, commands, bytes consumed).
     stats += [damaged, bytes skipped, other messages]."""
     n = buf.size
@@ -151,10 +151,12 @@ def _scan(buf, letter, kind, stamp, vals, commands, stats):
             m += 1
             j += 1
         first = msg[0]
-        kd = -1
-        if ok and (first == 0xC9 or first == 0xCD):
-            nargs = 6 if first == 0xC9 else 3
-            if m == 1 + 8 + 4 * nargs + 1:
+        nargs = args[first]
+        kd = -1  # 0 inertial, 1 magnetometer: the messages recorded
+        if ok and first >= 0x80:  # binary: the id, the timestamp, the arguments, LF
+            if nargs == -2 or (nargs >= 0 and m != 1 + 8 + 4 * nargs + 1) or (nargs == -1 and m < 10):
+                ok = False
+            elif first == 0xC9 or first == 0xCD:
                 t = np.uint64(0)
                 for q in range(8):
                     t |= np.uint64(msg[1 + q]) << np.uint64(8 * q)
@@ -165,36 +167,36 @@ def _scan(buf, letter, kind, stamp, vals, commands, stats):
                         np.uint32(msg[p + 3]) << 24)
                     vals[k, a] = _f32(bits)
                 kd = 0 if first == 0xC9 else 1
-            else:
-                ok = False
-        elif ok and (first == 73 or first == 77) and m >= 2 and msg[1] == 44:  # 'I,' or 'M,'
-            nargs = 6 if first == 73 else 3
+        elif ok and first == 94:  # '^': a message of a multiplexed connection, not this device's data
+            pass
+        elif ok and nargs != -2 and m >= 2 and msg[1] == 44:  # ASCII: 'X,timestamp,arguments'
             stop = m - 1
             if stop > 0 and msg[stop - 1] == 13:
                 stop -= 1
             tv, j2, good = _number(msg, 2, stop, True)
-            if good and j2 < stop:
-                stamp[k] = np.uint64(tv)
-                j2 += 1
-                a = 0
-                while a < nargs and good:
-                    v, j2, good = _number(msg, j2, stop, False)
-                    if good:
+            good = good and j2 < stop and msg[j2] == 44
+            a = 0
+            while good and a < nargs:  # the arguments; what follows the last is not read
+                v, j2, good = _number(msg, j2 + 1, stop, False)
+                if good:
+                    if a < 6:
                         vals[k, a] = v
-                        a += 1
-                        if a < nargs:
-                            if j2 >= stop:
-                                good = False
-                            else:
-                                j2 += 1
-                if good and a == nargs and j2 == stop:
-                    kd = 0 if first == 73 else 1
-            if kd < 0:
+                    a += 1
+                    good = a == nargs or (j2 < stop and msg[j2] == 44)
+            if nargs == -1:
+                good = good and j2 + 1 < stop  # a string message: a string
+            for q in range(m):  # x-io's decoder reads ASCII as UTF-8: a lone byte above 0x7F is damage
+                if msg[q] >= 0x80:
+                    good = False
+            if not good:
                 ok = False
-        elif ok and letter[first]:
-            stats[2] += 1  # another data message: valid, not recorded
+            elif first == 73 or first == 77:
+                stamp[k] = np.uint64(tv)
+                kd = 0 if first == 73 else 1
         else:
             ok = False
+        if ok and kd < 0:
+            stats[2] += 1  # another data message: valid, not recorded
         if kd >= 0:
             kind[k] = kd
             k += 1
@@ -205,12 +207,19 @@ def _scan(buf, letter, kind, stamp, vals, commands, stats):
     return k, c, i
 
 
+_NOTHING = (np.zeros(0, np.int8), np.zeros(0, np.uint64), np.zeros((0, 6)))
+
+
 class XIMU3Parser:
     """Streaming parser of one x-IMU3: feed bytes as they come, get :class:`Samples`.
 
     module: the id its samples carry (the port's segment). crc_errors counts damaged messages,
-    skipped_bytes their bytes (resyncs: the same count as crc_errors); other_messages the valid
-    data messages capture does not record; commands the JSON lines the device sent (acknowledgements).
+    skipped_bytes their bytes (resyncs: the same count); other_messages the valid data messages
+    capture does not record; commands the JSON lines the device sent (acknowledgements). A message
+    whose stamp jumps away from both its neighbours (more than 1 s) while they agree is counted
+    as damaged too (``implausible``): with no checksum, that is a flipped bit in the stamp, and a
+    stamp far ahead would move every stamp after it. Each message is given out with the next feed
+    (its neighbour decides), the last one by :meth:`finish`.
     """
 
     rejected = "damaged messages"
@@ -223,15 +232,20 @@ class XIMU3Parser:
         self.crc_errors = self.skipped_bytes = self.resyncs = 0
         self.other_messages = 0
         self.commands: list[dict] = []
+        self._held = _NOTHING  # the last message decoded, not yet given out
+        self._last_stamp: int | None = None
+        self.implausible = 0  # messages whose stamp jumped away and back (counted among crc_errors)
 
-    def feed(self, data: bytes) -> Samples:
+    def decode(self, data: bytes):
+        """The messages in the bytes as x-io's receiver reads them: kind (k,) 0 inertial / 1 magnetometer,
+        timestamp (k,) uint64 us, arguments (k, 6) (inertial: deg/s, g; magnetometer: a.u. in the first 3)."""
         buf = np.frombuffer(self._tail + bytes(data), np.uint8)
         cap = int(np.count_nonzero(buf == 10)) + 1
         kind, stamp = np.empty(cap, np.int8), np.empty(cap, np.uint64)
         vals = np.zeros((cap, 6))
         commands = np.empty((cap, 2), np.int64)
         stats = np.zeros(3, np.int64)
-        k, c, used = _scan(buf, _LETTER, kind, stamp, vals, commands, stats)
+        k, c, used = _scan(buf, _ARGUMENTS, kind, stamp, vals, commands, stats)
         for start, end in commands[:c]:
             try:
                 self.commands.append(json.loads(bytes(buf[start:end + 1]).decode()))
@@ -243,12 +257,37 @@ class XIMU3Parser:
         self.resyncs += int(stats[0])
         self.skipped_bytes += int(stats[1])
         self.other_messages += int(stats[2])
-        return self._samples(kind[:k], stamp[:k], vals[:k])
+        return kind[:k], stamp[:k], vals[:k]
+
+    def feed(self, data: bytes) -> Samples:
+        kind, stamp, vals = self.decode(data)
+        kind, stamp, vals = (np.concatenate([a, b]) for a, b in zip(self._held, (kind, stamp, vals)))
+        # the last message waits for the next: whether its stamp is plausible depends on its neighbours
+        self._held = (kind[-1:], stamp[-1:], vals[-1:])
+        return self._samples(kind[:-1], stamp[:-1], vals[:-1], stamp[-1:])
 
     def finish(self) -> Samples:
-        return Samples.empty()
+        held, self._held = self._held, _NOTHING
+        return self._samples(*held, np.zeros(0, np.uint64))
 
-    def _samples(self, kind, stamp, vals) -> Samples:
+    def _plausible(self, stamp: np.ndarray, after: np.ndarray) -> np.ndarray:
+        """False for a stamp more than MAX_STAMP_JUMP_US from both the message before it and the one after
+        while those two are close: a flipped bit in the stamp, which no checksum catches."""
+        t = stamp.astype(np.int64)
+        ok = np.ones(len(t), bool)
+        if len(t):
+            before = np.r_[t[0] if self._last_stamp is None else self._last_stamp, t[:-1]]
+            following = np.r_[t[1:], after.astype(np.int64) if len(after) else t[-1:]]
+            far = xi.MAX_STAMP_JUMP_US
+            ok = ~((np.abs(t - before) > far) & (np.abs(following - t) > far) & (np.abs(following - before) <= far))
+            self._last_stamp = int(t[-1])
+        return ok
+
+    def _samples(self, kind, stamp, vals, after) -> Samples:
+        ok = self._plausible(stamp, after)
+        self.implausible += int((~ok).sum())
+        self.crc_errors += int((~ok).sum())
+        kind, stamp, vals = kind[ok], stamp[ok], vals[ok]
         order = np.argsort(stamp, kind="stable")  # the two kinds in time order
         kind, stamp, vals = kind[order], stamp[order], vals[order]
         imu = kind == 0

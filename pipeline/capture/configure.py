@@ -21,8 +21,8 @@ def configure_bytes(protocol: str, rate_hz: float | None) -> tuple[bytes, list[s
     if name == "ximu3":
         commands, said = ximu3.configure_commands(rate_hz or ximu3.DEFAULT_RATE_HZ)
         return b"".join(c.encode() + b"\r\n" for c in commands), said
-    raise ArmtrackError(f"--configure: a {name} device has nothing to configure over the wire (it sends what its "
-                        f"firmware sends); --configure serves --protocol witmotion and ximu3")
+    raise ArmtrackError(f"--configure: --protocol {name} has nothing to configure over the wire (the device sends "
+                        f"what its firmware sends); --configure serves --protocol witmotion and ximu3")
 
 
 def acknowledged(commands: list[dict], sent: bytes) -> str:

@@ -21,6 +21,10 @@ from armtrack.formats.wire.samples import Samples
 
 #: seconds of bytes without one decoded sample before capture says the protocol or baud is wrong
 MISMATCH_S = 2.0
+#: a protocol whose stamps follow --rate (WitMotion): after this many seconds of samples, their arrival
+#: rate must agree with it to within RATE_TOLERANCE
+RATE_CHECK_S = 3.0
+RATE_TOLERANCE = 0.2
 #: bytes kept from the start of a stream to tell which protocol they are
 SNIFF_BYTES = 1 << 14
 _SEGMENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -101,6 +105,9 @@ class PortReader:
         self.first_bytes_at: float | None = None
         self.gone_at: float | None = None  # when the device went away (waiting for it with --reconnect)
         self.tried_at = 0.0  # when capture last tried to open it again
+        self.imu_samples = 0
+        self.first_sample_at: float | None = None
+        self.last_sample_at: float | None = None
         self.gone_why = ""
 
     def open(self) -> None:
@@ -133,6 +140,10 @@ class PortReader:
             self.head += chunk[:SNIFF_BYTES - len(self.head)]
         samples = self.parser.feed(chunk)
         self.samples += len(samples)
+        if samples.imu_count:
+            self.imu_samples += samples.imu_count
+            self.first_sample_at = self.first_sample_at or now
+            self.last_sample_at = now
         return samples
 
     def write(self, data: bytes) -> None:
@@ -145,7 +156,16 @@ class PortReader:
             raise ArmtrackError(f"cannot write to {self.spec.path} ({e}): is the device plugged in?") from None
 
     def mismatch(self, now: float) -> ArmtrackError | None:
-        """The error when bytes have come for :data:`MISMATCH_S` and not one decoded."""
+        """The error when bytes have come for :data:`MISMATCH_S` and not one decoded, or when samples
+        arrive at another rate than the one their stamps follow."""
+        rate = getattr(self.parser, "rate_hz", None)
+        if rate is not None and self.first_sample_at is not None and self.last_sample_at - self.first_sample_at >= RATE_CHECK_S:
+            arriving = (self.imu_samples - 1) / (self.last_sample_at - self.first_sample_at)
+            self.first_sample_at, self.imu_samples = self.last_sample_at, 1  # the next check, on the next stretch
+            if abs(arriving / rate - 1) > RATE_TOLERANCE:
+                return ArmtrackError(f"samples arrive on {self.spec.name} at about {arriving:.0f} Hz, but their stamps "
+                                     f"follow --rate {rate:g} Hz (a {self.protocol} sample has no time of its own): give "
+                                     f"--rate at the device's output rate, or set it with --configure --rate {rate:g}")
         if self.samples or self.first_bytes_at is None or now - self.first_bytes_at < MISMATCH_S:
             return None
         return nothing_decoded(self.spec.name, self.protocol, bytes(self.head), self.wire, self.bytes_read,

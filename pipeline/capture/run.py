@@ -161,6 +161,7 @@ class CaptureWriter:
         self.clock = {mid: _Counter(1 << 32) for mid in wire.modules}
         self.last_seq: dict[int, int] = {}
         self.last_t: dict[int, int] = {}
+        self.last_track_t: dict = {}  # (module id, IMU samples or field samples) -> the last stamp written
         self.first_t: dict[int, int] = {}
         self.logs: list[tuple[int, dict]] = []
         self.gap_logs = 0
@@ -242,13 +243,10 @@ class CaptureWriter:
             t_ns = self.host_clocks[mid].map(t_us / 1e6)
         else:
             t_ns = self.start_ns + t_us * 1000
-        last_t = self.last_t.get(mid)
-        if np.any(np.diff(np.r_[-np.inf if last_t is None else last_t, t_ns]) <= 0):
-            # a device clock that went back: keep every sample, in arrival order, stamps made increasing
-            floor = np.maximum.accumulate(np.maximum(t_ns, (last_t if last_t is not None else t_ns[0] - 1) + 1))
-            t_ns = floor + np.arange(len(t_ns))
-            self._note(t_ns[0], f"{seg}: the device clock went back; stamps were made increasing")
         imu = s.imu
+        for is_imu, rows in ((True, imu), (False, ~imu)):  # IMU samples, and field samples of their own (x-IMU3)
+            if rows.any():
+                t_ns[rows] = self._increasing(t_ns[rows], (mid, is_imu), seg)
         seq_imu, t_imu = seq[imu], t_ns[imu]
         if len(seq_imu):
             steps = np.diff(np.r_[seq_imu[0] - 1 if previous is None else previous, seq_imu])
@@ -264,8 +262,8 @@ class CaptureWriter:
         m.frames += len(seq_imu)
         m.saturated += int(s.saturated.sum())
         m.field_samples += int(s.mag_fresh.sum())
-        self.first_t.setdefault(mid, int(t_ns[0]))
-        self.last_t[mid] = int(t_ns[-1])
+        self.first_t.setdefault(mid, int(t_ns.min()))
+        self.last_t[mid] = max(int(t_ns.max()), self.last_t.get(mid, int(t_ns.max())))
         m.duration_s = (self.last_t[mid] - self.first_t[mid]) / 1e9
         if self._part_start_t is None:
             self._part_start_t = int(t_ns[0])
@@ -279,6 +277,17 @@ class CaptureWriter:
         if s.saturated.any():
             w.write_topic(f"/{seg}/imu/saturated", "armtrack_msgs/msg/BoolStamped",
                           {"t": t_ns[s.saturated], "data": s.saturated[s.saturated]}, frame_id=seg)
+
+    def _increasing(self, t_ns: np.ndarray, track, seg: str) -> np.ndarray:
+        """A track's stamps after the last ones written; a device clock that went back keeps every sample,
+        in arrival order, its stamps made increasing (and said so)."""
+        last_t = self.last_track_t.get(track)
+        if np.any(np.diff(np.r_[-np.inf if last_t is None else last_t, t_ns]) <= 0):
+            floor = np.maximum.accumulate(np.maximum(t_ns, (last_t if last_t is not None else t_ns[0] - 1) + 1))
+            t_ns = floor + np.arange(len(t_ns))
+            self._note(t_ns[0], f"{seg}: the device clock went back; stamps were made increasing")
+        self.last_track_t[track] = int(t_ns[-1])
+        return t_ns
 
     def flush(self, sync: bool = True) -> None:
         """What was added, on disk; a new part next when this one is full."""
@@ -627,8 +636,9 @@ def capture_port(port, output, wire: WireProfile | None = None, *, baud: int = 9
             signal.signal(sig, handler)
         for r in readers:
             r.close()
-    for p in parsers:
+    for p in parsers:  # the samples the end of the stream completes
         pending.append(p.finish())
+        n_frames += pending[-1].imu_count
     report.count_rejected(parsers)
     report.bytes_read = sum(r.bytes_read for r in readers)
     if sent is not None and canonical(protocol) == "ximu3":
