@@ -55,6 +55,12 @@ def command(ports, baud, from_file, protocol, profile, rate, configure, duration
         raise ArmtrackError("give either --port (a live device) or --from-file (recorded bytes)")
     if rate is not None and rate <= 0:
         raise ArmtrackError("--rate must be positive (Hz)")
+    if rate is not None and protocol in ("armtrack", "binary", "csv"):
+        raise ArmtrackError(f"--rate: armtrack's frames carry their device's time; --rate serves --protocol witmotion "
+                            f"(its stamps follow it) and --configure")
+    if rate is not None and protocol == "ximu3" and not configure:
+        raise ArmtrackError("--rate without --configure: an x-IMU3 stamps its own messages; add --configure to set "
+                            "its rate")
     wire = WireProfile.from_device(profile)
     if (split_size is not None and split_size <= 0) or (split_duration is not None and split_duration <= 0):
         raise ArmtrackError("--split-size and --split-duration must be positive")

@@ -219,7 +219,8 @@ def test_two_sensors_on_two_ports_are_one_recording(sim, tmp_path, protocol):
                                   faults=Faults(junk_rate=0.02, bit_flip_rate=0.02, seed=len(seg)))
         sent[seg] = report.frames[seg]
         streams.append(path.read_bytes())
-    masters, slaves, proc, out = _start(tmp_path, ["upper_arm", "forearm"], "--protocol", protocol, "--rate", "100")
+    rate = ["--rate", "100"] if protocol == "witmotion" else []  # an x-IMU3 stamps its messages itself
+    masters, slaves, proc, out = _start(tmp_path, ["upper_arm", "forearm"], "--protocol", protocol, *rate)
     try:
         _paced(masters, streams)
         for s in slaves:
@@ -345,6 +346,9 @@ def test_device_bad_inputs(sim, tmp_path, runner, cli):
         (["--port", "forearm=/dev/a", "--protocol", "ximu3", "--configure", "--rate", "30"],
          "an x-IMU3 sends inertial messages at 400 Hz divided by a whole number"),
         (["--port", "upper_arm=/dev/does-not-exist", "--protocol", "ximu3"], "cannot open /dev/does-not-exist"),
+        (["--port", "/dev/a", "--rate", "100"], "--rate: armtrack's frames carry their device's time"),
+        (["--port", "forearm=/dev/a", "--protocol", "ximu3", "--rate", "100"], "--rate without --configure"),
+        (["--from-file", "forearm=x.bin", "--protocol", "witmotion", "--configure"], "--configure sets a live device"),
     ]
     for args, message in cases:
         r = runner.invoke(cli, ["capture", *args, "-o", out])

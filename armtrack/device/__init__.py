@@ -1,4 +1,5 @@
-"""The sensor hardware: datasheet profiles, counts to SI, the device clock against the host's, sample timing.
+"""The sensor hardware: datasheet profiles, counts to SI, the device clock against the host's, sample timing,
+and the devices capture speaks to (:mod:`armtrack.device.witmotion`, :mod:`armtrack.device.ximu3`).
 """
 
 from armtrack.device.profiles import DeviceProfile, profile

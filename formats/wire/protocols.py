@@ -27,6 +27,11 @@ ALIASES = {"binary": "armtrack"}
 USUAL_BAUD = {"armtrack": "921600", "csv": "115200", "witmotion": "9600 (factory) or 115200",
               "ximu3": "115200 (serial header; USB ignores it)"}
 
+#: the protocols whose magnetic field is in a relative unit, written as recorded (the fusion needs
+#: only the field's direction and relative strength), and that unit
+RELATIVE_FIELD = {"witmotion": "counts (WitMotion states no unit for the serial protocol)",
+                  "ximu3": "a.u. (1 a.u. = the ambient field during the device's calibration, about 50 uT)"}
+
 
 def canonical(protocol: str) -> str:
     name = ALIASES.get(protocol, protocol)

@@ -216,8 +216,8 @@ class XIMU3Parser:
     module: the id its samples carry (the port's segment). crc_errors counts damaged messages,
     skipped_bytes their bytes (resyncs: the same count); other_messages the valid data messages
     capture does not record; commands the JSON lines the device sent (acknowledgements). A message
-    whose stamp jumps away from both its neighbours (more than 1 s) while they agree is counted
-    as damaged too (``implausible``): with no checksum, that is a flipped bit in the stamp, and a
+    whose stamp jumps away from both its neighbours (more than 1 s) while they agree is left out
+    and counted (``implausible``): with no checksum, that is a flipped bit in the stamp, and a
     stamp far ahead would move every stamp after it. Each message is given out with the next feed
     (its neighbour decides), the last one by :meth:`finish`.
     """
@@ -234,7 +234,7 @@ class XIMU3Parser:
         self.commands: list[dict] = []
         self._held = _NOTHING  # the last message decoded, not yet given out
         self._last_stamp: int | None = None
-        self.implausible = 0  # messages whose stamp jumped away and back (counted among crc_errors)
+        self.implausible = 0  # messages whose stamp jumped away and back
 
     def decode(self, data: bytes):
         """The messages in the bytes as x-io's receiver reads them: kind (k,) 0 inertial / 1 magnetometer,
@@ -286,7 +286,6 @@ class XIMU3Parser:
     def _samples(self, kind, stamp, vals, after) -> Samples:
         ok = self._plausible(stamp, after)
         self.implausible += int((~ok).sum())
-        self.crc_errors += int((~ok).sum())
         kind, stamp, vals = kind[ok], stamp[ok], vals[ok]
         order = np.argsort(stamp, kind="stable")  # the two kinds in time order
         kind, stamp, vals = kind[order], stamp[order], vals[order]

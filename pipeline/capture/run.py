@@ -1,7 +1,9 @@
 """``armtrack capture``: device frames to MCAP, every valid frame kept, every anomaly accounted for.
 
-Frames are parsed as they arrive (:class:`armtrack.formats.wire.binary.FrameParser`), split by
-module id into the segments of the device profile, and written as ``/<segment>/imu``,
+One code path for every protocol: the bytes of each port (:mod:`armtrack.pipeline.capture.ports`,
+one reader per port) go through their protocol's parser (:mod:`armtrack.formats.wire.protocols`)
+into :class:`~armtrack.formats.wire.samples.Samples`, and one :class:`CaptureWriter` splits them by
+module id into the segments of the device profile and writes ``/<segment>/imu``,
 ``/<segment>/mag`` (the frames with a new field sample), ``/<segment>/imu/saturated`` (a count on a
 rail) and ``/armtrack/log`` (each sequence gap, unknown module, and a summary of rejected bytes).
 
@@ -33,7 +35,7 @@ from armtrack.formats.mcap.log_records import log_record
 from armtrack.formats.mcap.provenance import PROVENANCE, provenance
 from armtrack.formats.mcap.salvage import Salvaged, close_after_fault
 from armtrack.formats.mcap.schemas import no_orientation_covariance
-from armtrack.formats.wire.protocols import canonical, make_parser
+from armtrack.formats.wire.protocols import RELATIVE_FIELD, canonical, make_parser
 from armtrack.formats.wire.samples import Samples
 from armtrack.pipeline.capture.configure import acknowledged, configure_bytes
 from armtrack.pipeline.capture.ports import SNIFF_BYTES, PortGone, PortReader, PortSpec, nothing_decoded, port_wire
@@ -67,6 +69,7 @@ class CaptureReport:
     protocol: str = "armtrack"
     rejected: str = "CRC errors"  # what the protocol's damage is called
     incomplete: int = 0  # WitMotion: samples that lost their acceleration or angular-rate packet
+    implausible: int = 0  # x-IMU3: messages whose stamp jumped away from both neighbours (a flipped bit)
     configured: list[str] = field(default_factory=list)  # what --configure set, per port
 
     @property
@@ -84,6 +87,9 @@ class CaptureReport:
                      f"skipped) of {self.bytes_read} bytes read")
         if self.incomplete:
             lines.append(f"{self.incomplete} samples lost a damaged acceleration or angular-rate packet (left out)")
+        if self.implausible:
+            lines.append(f"{self.implausible} messages had a stamp more than 1 s away from both neighbours, a flipped "
+                         f"bit (left out)")
         for mid, n in sorted(self.unknown_modules.items()):
             lines.append(f"unknown module id {mid}: {n} frames (not in the device profile; kept out of the file)")
         lines.extend(self.configured)
@@ -98,6 +104,7 @@ class CaptureReport:
         self.resyncs = sum(p.resyncs for p in parsers)
         self.skipped_bytes = sum(p.skipped_bytes for p in parsers)
         self.incomplete = sum(getattr(p, "incomplete", 0) for p in parsers)
+        self.implausible = sum(getattr(p, "implausible", 0) for p in parsers)
 
 
 class _Counter:
@@ -308,7 +315,11 @@ class CaptureWriter:
         """The capture's metadata and provenance records, into the current part (once)."""
         r = self.report
         values = {"frames": sum(m.frames for m in r.modules.values()), "crc_errors": r.crc_errors,
-                  "resyncs": r.resyncs, "bytes_read": r.bytes_read, "part": len(self.parts) - 1}
+                  "resyncs": r.resyncs, "bytes_read": r.bytes_read, "part": len(self.parts) - 1,
+                  "protocol": r.protocol}
+        if r.protocol not in ("armtrack", "csv"):
+            values.update(field_samples=sum(m.field_samples for m in r.modules.values()), incomplete=r.incomplete,
+                          implausible_stamps=r.implausible)
         self.w.add_metadata("armtrack.capture", {k: str(v) for k, v in values.items()})
         self.w.add_metadata(PROVENANCE, provenance("capture", self.arguments, {}))
         self._described = True
@@ -353,6 +364,8 @@ class CaptureWriter:
             self._note(last, f"{r.crc_errors} frames failed their check; {r.resyncs} resyncs skipped {r.skipped_bytes} bytes")
         if r.unplugged:
             self._note(last, f"the device went away: {r.unplugged}")
+        if r.protocol in RELATIVE_FIELD and any(m.field_samples for m in r.modules.values()):
+            self._note(first, f"mag: the field is in {RELATIVE_FIELD[r.protocol]}, kept as recorded, not tesla")
         self._rotate = False  # a full last part takes the final log lines all the same
         self._writer()
         self._close_part()
