@@ -529,6 +529,68 @@ def _replay(f, name: str, protocol: str, parser, report: CaptureReport, cw: Capt
     cw.finish(arguments)
 
 
+class _LiveRecording:
+    """The samples of every port of a live capture on their way to the one writer: each module's
+    device clock mapped to the host's as samples arrive, and what waits for the next flush."""
+
+    def __init__(self, output, wire: WireProfile, report: CaptureReport, split_bytes, split_s):
+        self.output, self.wire, self.report, self.split = output, wire, report, (split_bytes, split_s)
+        self.cw: CaptureWriter | None = None  # made when the first sample arrives (its time starts the file)
+        self.pending: list[Samples] = []
+        self.host_clocks = {mid: HostClock() for mid in wire.modules}
+        self.device_clock = {mid: _Counter(1 << 32) for mid in wire.modules}  # the device times the clocks see
+        self.imu_samples = 0
+
+    def arrived(self, samples: Samples) -> None:
+        """Samples just read from a port (a live view would take them from here)."""
+        arrived = time.time_ns()
+        for mid in np.unique(samples.module).tolist():
+            if mid in self.host_clocks:
+                sel = samples.module == mid
+                self.host_clocks[mid].observe(self.device_clock[mid].unwrap(samples.t_us[sel])[-1] / 1e6, arrived)
+        if self.cw is None:
+            self.cw = CaptureWriter(self.output, self.wire, self.report, arrived, *self.split,
+                                    host_clocks=self.host_clocks)
+        self.pending.append(samples)
+        self.imu_samples += samples.imu_count
+
+    def flush(self) -> None:
+        """What arrived, into the file and onto the disk."""
+        if self.cw is not None and self.pending:
+            self.cw.add(Samples.concatenate(self.pending))
+            self.pending = []
+            self.cw.flush()
+
+    def note(self, text: str, t_ns: int) -> None:
+        if self.cw is not None:
+            self.cw._note(t_ns, text)
+
+    def finish(self, arguments) -> None:
+        try:
+            if self.pending:
+                self.cw.add(Samples.concatenate(self.pending))
+            self.cw.finish(arguments)
+        except CaptureFaultError:
+            raise
+        except BaseException:
+            self.cw.close_after_failure()
+            raise
+
+
+def _reopen(readers: list[PortReader], rec: _LiveRecording, now: float, t_start: float) -> None:
+    """--reconnect: try the ports whose device went away, every 0.2 s; log the ones that came back."""
+    for r in readers:
+        if r.dev is None and now - r.tried_at >= 0.2:
+            gone_at = r.gone_at
+            try:
+                r.open()
+            except ArmtrackError:
+                r.tried_at = now
+                continue
+            rec.note(f"{r.spec.name}: the device went away ({r.gone_why}) and came back after {now - gone_at:.1f} s",
+                     rec.cw.start_ns + int((now - t_start) * 1e9) if rec.cw is not None else 0)
+
+
 def capture_port(port, output, wire: WireProfile | None = None, *, baud: int = 921600,
                  duration_s: float | None = None, max_frames: int | None = None, flush_interval_s: float = 2.0,
                  reconnect: bool = False, arguments: dict | None = None, status=None,
@@ -537,7 +599,8 @@ def capture_port(port, output, wire: WireProfile | None = None, *, baud: int = 9
     """Read serial ports until ``duration_s``, ``max_frames``, Ctrl-C or SIGTERM, writing ``output`` as it goes.
 
     port: a device path, or a list of :class:`PortSpec` (``SEGMENT=DEV``: one sensor per port, all
-    in one recording). Every ``flush_interval_s`` the samples received are written to the file as
+    in one recording). Each port has its reader and its protocol's parser; one writer takes the
+    samples of all. Every ``flush_interval_s`` the samples received are written to the file as
     chunks and synced to disk, so a crash loses at most that much (``armtrack recover`` rewrites the
     file's summary). A device that goes away ends the capture with everything received written and
     an error that says so, or, with ``reconnect``, capture waits for it to come back (the other
@@ -548,7 +611,6 @@ def capture_port(port, output, wire: WireProfile | None = None, *, baud: int = 9
     """
     import select
     import signal
-    import time
 
     specs = [PortSpec(port)] if isinstance(port, str) else list(port)
     wire, modules = port_wire(specs, wire or WireProfile.from_device("paper"))
@@ -570,13 +632,9 @@ def capture_port(port, output, wire: WireProfile | None = None, *, baud: int = 9
         stop["why"] = "Ctrl-C" if signum == signal.SIGINT else "SIGTERM"
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
-    cw = None
-    pending: list[Samples] = []
-    host_clocks = {mid: HostClock() for mid in wire.modules}
-    device_clock = {mid: _Counter(1 << 32) for mid in wire.modules}  # the device times the clocks see
+    rec = _LiveRecording(output, wire, report, split_bytes, split_s)
     t_start = time.monotonic()
     last_flush = last_status = t_start
-    n_frames = 0
     failure: ArmtrackError | None = None  # what ends the capture as an error, once the file is written
     gone: list[PortReader] = []  # the ports whose device went away (without --reconnect)
     try:
@@ -584,20 +642,9 @@ def capture_port(port, output, wire: WireProfile | None = None, *, baud: int = 9
             for r in readers:
                 r.write(sent[0])
                 (say or report.configured.append)(f"configured {r.spec.name}: " + "; ".join(sent[1]))
-        while stop["why"] is None:
-            now = time.monotonic()
+        while stop["why"] is None and failure is None:
+            _reopen(readers, rec, time.monotonic(), t_start)
             live = [r for r in readers if r.dev is not None]
-            for r in readers:  # --reconnect: try the ports that went away, every 0.2 s
-                if r.dev is None and now - r.tried_at >= 0.2:
-                    gone_at = r.gone_at
-                    try:
-                        r.open()
-                    except ArmtrackError:
-                        r.tried_at = now
-                        continue
-                    if cw is not None:
-                        cw._note(cw.start_ns + int((now - t_start) * 1e9), f"{r.spec.name}: the device went away "
-                                 f"({r.gone_why}) and came back after {now - gone_at:.1f} s")
             ready = select.select(live, [], [], 0.05)[0] if live else time.sleep(0.05) or []
             now = time.monotonic()
             for r in ready:
@@ -610,39 +657,24 @@ def capture_port(port, output, wire: WireProfile | None = None, *, baud: int = 9
                         gone.append(r)
                         stop["why"] = "unplugged"
                     continue
-                if not len(samples):
-                    continue
-                arrived = time.time_ns()
-                for mid in np.unique(samples.module).tolist():
-                    if mid in host_clocks:
-                        sel = samples.module == mid
-                        host_clocks[mid].observe(device_clock[mid].unwrap(samples.t_us[sel])[-1] / 1e6, arrived)
-                if cw is None:
-                    cw = CaptureWriter(output, wire, report, arrived, split_bytes, split_s, host_clocks=host_clocks)
-                pending.append(samples)
-                n_frames += samples.imu_count
-            for r in readers:
-                failure = failure or r.mismatch(now)
-            if failure is not None:
-                break
-            if cw is not None and pending and now - last_flush >= flush_interval_s:
-                cw.add(Samples.concatenate(pending))
-                pending = []
-                cw.flush()
+                if len(samples):
+                    rec.arrived(samples)
+            failure = next((f for f in (r.mismatch(now) for r in readers) if f is not None), None)
+            if now - last_flush >= flush_interval_s:
+                rec.flush()
                 last_flush = now
             if status is not None and now - last_status >= 1.0:
-                status(f"{n_frames} {report.unit}, {sum(p.crc_errors for p in parsers)} {report.rejected}, "
+                status(f"{rec.imu_samples} {report.unit}, {sum(p.crc_errors for p in parsers)} {report.rejected}, "
                        f"{sum(p.resyncs for p in parsers)} resyncs, {now - t_start:.0f} s")
                 last_status = now
-            if duration_s is not None and now - t_start >= duration_s:
-                break
-            if max_frames is not None and n_frames >= max_frames:
+            if (duration_s is not None and now - t_start >= duration_s) or (
+                    max_frames is not None and rec.imu_samples >= max_frames):
                 break
     except CaptureFaultError:
         raise  # the writer kept what it had, and says so
     except BaseException:
-        if cw is not None:
-            cw.close_after_failure()
+        if rec.cw is not None:
+            rec.cw.close_after_failure()
         raise
     finally:
         for sig, handler in previous.items():
@@ -650,14 +682,15 @@ def capture_port(port, output, wire: WireProfile | None = None, *, baud: int = 9
         for r in readers:
             r.close()
     for p in parsers:  # the samples the end of the stream completes
-        pending.append(p.finish())
-        n_frames += pending[-1].imu_count
+        last = p.finish()
+        if len(last):
+            rec.arrived(last)
     report.count_rejected(parsers)
     report.bytes_read = sum(r.bytes_read for r in readers)
     if sent is not None and canonical(protocol) == "ximu3":
         report.configured.extend(f"{r.spec.name}: {acknowledged(r.parser.commands, sent[0])}" for r in readers)
     where = ", ".join(r.spec.path for r in readers)
-    if cw is None:
+    if rec.cw is None:
         if failure is not None:
             raise failure
         if report.unplugged:
@@ -665,17 +698,8 @@ def capture_port(port, output, wire: WireProfile | None = None, *, baud: int = 9
                                 f"plugged in and sending?")
         raise ArmtrackError(f"no valid frame was received from {where} ({report.bytes_read} bytes read, "
                             f"{report.crc_errors} {report.rejected}): check --baud, --protocol and the device profile")
-    try:
-        last = Samples.concatenate(pending)
-        if len(last):
-            cw.add(last)
-        cw.finish(arguments)
-    except CaptureFaultError:
-        raise
-    except BaseException:
-        cw.close_after_failure()
-        raise
-    kept = f"everything received until then ({n_frames} {report.unit}) is in {output}"
+    rec.finish(arguments)
+    kept = f"everything received until then ({rec.imu_samples} {report.unit}) is in {output}"
     if failure is not None:
         raise CaptureEndedError(f"{failure}. The capture stopped; {kept}", report)
     if report.unplugged:
