@@ -263,16 +263,16 @@ def test_reconnect_continues_in_the_same_file(simulated, tmp_path):
     proc = subprocess.Popen(["armtrack", "capture", "--port", str(link), "--reconnect", "--flush-interval", "0.5",
                              "-o", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
     try:
-        time.sleep(1.5)
+        _opened(proc, os.ttyname(s1))
         _write_paced(m1, data[: FRAME_SIZE * 400])
         _drained(s1)
+        m2, s2 = os.openpty()  # the device's next life: another pty, so that its open can be told apart
         os.close(s1)
         os.close(m1)  # unplugged
         time.sleep(1.0)
-        m2, s2 = os.openpty()  # plugged in again, under the same name
-        os.unlink(link)
+        os.unlink(link)  # plugged in again, under the same name
         os.symlink(os.ttyname(s2), link)
-        time.sleep(1.5)
+        _opened(proc, os.ttyname(s2))  # bytes written before the capture opens it again are flushed unseen
         _write_paced(m2, data[FRAME_SIZE * 400: FRAME_SIZE * 800])
         _drained(s2)
         proc.send_signal(signal.SIGINT)

@@ -22,6 +22,7 @@ from armtrack.formats.io_faults import io_fault
 from armtrack.formats.mcap.reader import read_mcap
 from armtrack.device.wire_profile import WireProfile
 from faulty_disk import FaultyDisk, armtrack_command
+from test_capture import _opened
 
 SEGMENTS = ("upper_arm", "forearm")
 
@@ -188,7 +189,7 @@ def test_live_capture_on_a_pty_stops_reading_at_a_full_disk_and_keeps_what_it_wr
                                              "-o", str(out)), stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
                             cwd=tmp_path)
     try:
-        time.sleep(1.5)
+        _opened(proc, os.ttyname(slave))
         sent = 0
         step = 31 * 200
         while sent < len(data) and proc.poll() is None:
