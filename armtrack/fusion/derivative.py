@@ -42,6 +42,51 @@ def derivative_at(t: np.ndarray, x: np.ndarray, index: np.ndarray, window_s: flo
     return np.einsum("kwj,w->kj", np.asarray(x, float)[np.asarray(index)[:, None] + offsets[None, :]], coeffs)
 
 
+# scipy.signal's savgol_coeffs, savgol_filter and ndimage's convolve1d, to the bit, in numpy: scipy.signal
+# takes a second to import, which the fuse's first block waited for (the GIL held throughout)
+
+def savgol_coeffs(window: int, polyorder: int, dt: float) -> np.ndarray:
+    """The Savitzky-Golay first derivative's convolution coefficients (window,), 1/s, at the
+    window's centre (odd window): scipy.signal.savgol_coeffs(window, polyorder, deriv=1, delta=dt)."""
+    half = window // 2
+    x = np.arange(-half, window - half, dtype=float)[::-1]  # reversed: for a convolution
+    a = x ** np.arange(polyorder + 1, dtype=float).reshape(-1, 1)
+    y = np.zeros(polyorder + 1)
+    y[1] = 1.0 / dt
+    return np.linalg.lstsq(a, y, rcond=np.finfo(float).eps * max(a.shape))[0]
+
+
+def convolved(x: np.ndarray, coeffs: np.ndarray, a: int, b: int) -> np.ndarray:
+    """The convolution of x (n, k) with coeffs (odd length w) along axis 0 at samples a..b-1
+    (each at least w // 2 from either end): ndimage.convolve1d's sums, in its order (the
+    last tap first, then the others in turn), a tap at a time over the samples."""
+    w = coeffs[::-1]
+    taps, half = len(w), len(w) // 2
+    out = w[taps - 1] * x[a + taps - 1 - half:b + taps - 1 - half]
+    for j in range(taps - 1):
+        out += w[j] * x[a + j - half:b + j - half]
+    return out
+
+
+def edge_derivative(x: np.ndarray, at: np.ndarray, polyorder: int, dt: float) -> np.ndarray:
+    """The derivative (k, 3) at the positions ``at`` (k,) of a window x (w, 3) of the
+    least-squares polynomial of order polyorder through it: what savgol_filter's ``interp`` mode
+    gives at a recording's first and last half windows (its scaled polyfit, polyder, polyval)."""
+    window = len(x)
+    powers = np.arange(polyorder + 1, dtype=float)[::-1]
+    lhs = np.arange(window, dtype=float)[:, None] ** powers[None, :]
+    scale = np.sqrt(np.sum(lhs * lhs, axis=0))
+    lhs /= scale
+    c = np.linalg.lstsq(lhs, x, rcond=window * np.finfo(float).eps)[0]
+    c = (c.T / scale).T
+    dp = c[:-1] * np.arange(polyorder, 0, -1, dtype=float).reshape(-1, 1)
+    pos = np.asarray(at, float).reshape(-1, 1)
+    y = np.zeros_like(pos)
+    for row in dp:
+        y = y * pos + row
+    return y / dt
+
+
 class DerivativeStream:
     """w' (rad/s^2) of rates (n, 3) sampled at times t (s), in blocks.
 
@@ -58,7 +103,6 @@ class DerivativeStream:
         self.t = np.zeros(0)  # the samples kept: the last `window` filtered ones, then those waiting
         self.x = np.zeros((0, 3))
         self.waiting = 0  # of those kept, the last ones without a derivative yet
-        self.started = False  # the first derivatives (the recording's start) are given
         self.coeffs: np.ndarray | None = None  # the window's convolution coefficients
 
     def push(self, t: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -88,23 +132,25 @@ class DerivativeStream:
         self.window, self.dt = savgol_window(self.t, self.window_s, self.polyorder)
 
     def _emit(self, final: bool) -> np.ndarray:
-        from scipy.ndimage import convolve1d
-        from scipy.signal import savgol_coeffs, savgol_filter
-
         half = self.window // 2
         n = len(self.t)
         first = n - self.waiting  # the first waiting sample
         last = n if final else n - half  # the samples whose window is complete
         if last <= first or n < self.window:
             return np.zeros((0, 3))
-        if final or not self.started:  # the recording's ends: savgol_filter's polynomial fit there
-            d = savgol_filter(self.x, self.window, self.polyorder, deriv=1, delta=self.dt, axis=0)
-        else:  # whole windows only: savgol_filter's own convolution, without refitting its coefficients
-            if self.coeffs is None:
-                self.coeffs = savgol_coeffs(self.window, self.polyorder, deriv=1, delta=self.dt)
-            d = convolve1d(self.x, self.coeffs, axis=0, mode="constant")
-        self.started = True
-        out = d[first:last]
+        if self.coeffs is None:
+            self.coeffs = savgol_coeffs(self.window, self.polyorder, self.dt)
+        out = np.empty((last - first, 3))
+        a, b = max(first, half), min(last, n - half)  # whole windows: the convolution
+        if b > a:
+            out[a - first:b - first] = convolved(self.x, self.coeffs, a, b)
+        # the recording's ends: the polynomial fit through the first or last window there
+        if first < half:
+            out[:half - first] = edge_derivative(self.x[:self.window], np.arange(first, half), self.polyorder, self.dt)
+        if last > n - half:
+            lo = max(first, n - half)
+            out[lo - first:] = edge_derivative(self.x[n - self.window:], np.arange(lo, last) - (n - self.window),
+                                               self.polyorder, self.dt)
         self.waiting = n - last
         keep = max(self.window, self.waiting + half)  # the window before the first waiting sample
         self.t, self.x = self.t[n - keep:], self.x[n - keep:]
