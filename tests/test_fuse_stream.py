@@ -111,6 +111,39 @@ def test_the_smoother_streamed_equals_the_smoother_whole(arm, tmp_path, small_bl
     assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".armtrack-spill")]
 
 
+def test_a_baseline_forearm_is_filtered_once(arm, tmp_path, monkeypatch):
+    """Without the field (no heading shared) the arm fuses its forearm as the baseline, which is the
+    uncompensated forearm: --compensation both filters it once and gives it as both, the same
+    messages, to the bit, as filtering it twice."""
+    d, small, cal = arm
+    pushes = []
+    real_push = bank.SegmentStream.push
+
+    def push(self, rows):
+        pushes.append(id(self))
+        return real_push(self, rows)
+
+    monkeypatch.setattr(bank.SegmentStream, "push", push)
+    once, twice = tmp_path / "once.mcap", tmp_path / "twice.mcap"
+    fuse_file(small, once, compensation="both", cal_file=str(cal), magnetometer="ignore")
+    filters_once = len(set(pushes))
+    real_init = bank.FilterBank.__init__
+
+    def init(self, *args):
+        real_init(self, *args)
+        assert self.forearm_twin
+        self.forearm_twin = False
+
+    monkeypatch.setattr(bank.FilterBank, "__init__", init)
+    pushes.clear()
+    fuse_file(small, twice, compensation="both", cal_file=str(cal), magnetometer="ignore")
+    assert (filters_once, len(set(pushes))) == (3, 4)  # upper arm twice, forearm once; else twice
+    assert_same_messages(once, twice)
+    rec = read_mcap(once, ["/forearm/orientation", "/forearm/orientation/uncompensated"])
+    assert np.array_equal(rec.topic("/forearm/orientation")["quaternion"],
+                          rec.topic("/forearm/orientation/uncompensated")["quaternion"])
+
+
 def test_streamed_calibrated_topics(arm, tmp_path, small_blocks, monkeypatch):
     d, small, cal = arm
     calibrated = tmp_path / "calibrated.mcap"

@@ -133,6 +133,9 @@ class FilterBank:
                               forearm_mag=has_mag["forearm"]) if arm and "on" in job.modes else None)
         self.off = ({seg: SegmentStream(job.off_settings, has_mag=has_mag[seg]) for seg in ("upper_arm", "forearm")}
                     if arm and "off" in job.modes else {})
+        # a forearm the arm fuses as the baseline (no heading shared) is the uncompensated one,
+        # to the bit: filtered once, its output given as both
+        self.forearm_twin = self.arm is not None and not self.arm.elbow and "forearm" in self.off
         self.upper_out: StreamOutput | None = None  # the upper arm's half done, the forearm's not
         self.forearm_rows = None
         self.running: dict = {}  # the filters' futures of the last push
@@ -146,12 +149,12 @@ class FilterBank:
         rows = {seg: _rows(b) for seg, b in blocks.items() if b is not None}
         tasks = {}
         if self.arm is not None:
-            if self.upper_out is not None or self.forearm_rows is not None:
+            if not self.forearm_twin and (self.upper_out is not None or self.forearm_rows is not None):
                 tasks["forearm", "compensated"] = self.pool.submit(self.arm.push_forearm, self.upper_out,
                                                                    self.forearm_rows)
             if "upper_arm" in rows:
                 tasks["upper_arm", "compensated"] = self.pool.submit(self.arm.push_upper, rows["upper_arm"])
-            self.upper_out, self.forearm_rows = None, rows.get("forearm")
+            self.upper_out, self.forearm_rows = None, None if self.forearm_twin else rows.get("forearm")
         for seg, stream in self.free.items():
             if seg in rows:
                 tasks[seg, "free"] = self.pool.submit(stream.push, rows[seg])
@@ -164,8 +167,13 @@ class FilterBank:
     def _collect(self) -> dict[tuple[str, str], StreamOutput]:
         done = {key: future.result() for key, future in self.running.items()}
         self.running = {}
-        if ("upper_arm", "compensated") in done:
+        if ("upper_arm", "compensated") in done and not self.forearm_twin:
             self.upper_out = done["upper_arm", "compensated"]  # for the forearm's half, next
+        return self._twinned(done)
+
+    def _twinned(self, done: dict) -> dict:
+        if self.forearm_twin and ("forearm", "uncompensated") in done:
+            done["forearm", "compensated"] = done["forearm", "uncompensated"]
         return done
 
     def finish(self) -> list[dict[tuple[str, str], StreamOutput]]:
@@ -179,10 +187,11 @@ class FilterBank:
         if self.arm is not None:
             up = self.arm.finish_upper()
             last["upper_arm", "compensated"] = up
-            last["forearm", "compensated"] = self.arm.finish_forearm(up)
+            if not self.forearm_twin:
+                last["forearm", "compensated"] = self.arm.finish_forearm(up)
         last.update({key: future.result() for key, future in tasks.items()})
         self.pool.shutdown()
-        return out + [last]
+        return out + [self._twinned(last)]
 
 
 class SmoothingBank:
