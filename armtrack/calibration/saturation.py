@@ -41,8 +41,14 @@ def rail_axes(values: np.ndarray) -> np.ndarray:
 
 def _smallest_steps(v: np.ndarray) -> np.ndarray:
     """Per axis, the smallest nonzero change between consecutive samples (inf: none)."""
-    d = np.abs(np.diff(v, axis=0))
-    return np.where(d > 0, d, np.inf).min(axis=0, initial=np.inf)
+    return _axis_steps(np.ascontiguousarray(v.T))
+
+
+def _axis_steps(axes: np.ndarray) -> np.ndarray:
+    """:func:`_smallest_steps` of samples given axis by axis (k, n): numpy reduces contiguous rows
+    some 30 times faster than the columns of (n, 3) samples."""
+    d = np.abs(np.diff(axes, axis=1))
+    return np.where(d > 0, d, np.inf).min(axis=1, initial=np.inf)
 
 
 def _is_rail(extreme: float, step: float) -> bool:
@@ -58,6 +64,19 @@ def rail_samples(values: np.ndarray) -> np.ndarray:
 def _longest_run(flags: np.ndarray) -> int:
     edges = np.flatnonzero(np.diff(np.r_[0, flags.astype(np.int8), 0]))
     return int((edges[1::2] - edges[::2]).max(initial=0))
+
+
+def _held_at(axes: np.ndarray, value: np.ndarray) -> np.ndarray:
+    """(k,) bool: whether each axis of samples (k, n) reaches its ``value`` (k,) at the end of
+    MIN_RAIL_RUN equal samples in a row (the places at the value checked, not every window)."""
+    axis, end = np.nonzero(axes[:, MIN_RAIL_RUN - 1:] == value[:, None])
+    end += MIN_RAIL_RUN - 1
+    held = np.ones(len(end), bool)
+    for j in range(1, MIN_RAIL_RUN):
+        held &= axes[axis, end - j] == axes[axis, end]
+    found = np.zeros(len(axes), bool)
+    found[axis[held]] = True
+    return found
 
 
 class RailTracker:
@@ -77,24 +96,20 @@ class RailTracker:
         self.tail = np.zeros((0, axes))
 
     def push(self, values: np.ndarray) -> None:
-        v = np.where(np.isfinite(values), values, 0.0)
-        if not len(v):
+        if not len(values):
             return
-        x = np.concatenate([self.tail, v])
-        self.step = np.minimum(self.step, _smallest_steps(x))
-        k = MIN_RAIL_RUN
-        held = np.ones((len(x) - k + 1, x.shape[1]), bool) if len(x) >= k else np.zeros((0, x.shape[1]), bool)
-        for j in range(1, k):
-            held &= x[j:len(x) - k + 1 + j] == x[: len(x) - k + 1]
-        run_values = x[k - 1:]  # the last sample of each window of k
-        high, low = v.max(axis=0, initial=0.0), v.min(axis=0, initial=0.0)
+        # axis by axis (k, n), the kept tail first
+        x = np.concatenate([self.tail, np.where(np.isfinite(values), values, 0.0)]).T.copy()
+        v = x[:, len(self.tail):]
+        self.step = np.minimum(self.step, _axis_steps(x))
+        high, low = v.max(axis=1, initial=0.0), v.min(axis=1, initial=0.0)
         for extreme, has_run, new, beyond in ((self.high, self.high_run, high, high > self.high),
                                               (self.low, self.low_run, low, low < self.low)):
             value = np.where(beyond, new, extreme)
-            found = (held & (run_values == value)).any(axis=0)
+            found = _held_at(x, value)
             has_run[:] = np.where(beyond, found, has_run | found)
             extreme[:] = value
-        self.tail = x[-(k - 1):]
+        self.tail = x[:, -(MIN_RAIL_RUN - 1):].T.copy()
 
     def clipped(self) -> bool:
         return any((run and _is_rail(float(e), float(step)))
