@@ -25,7 +25,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from armtrack.arm import ArmGeometry
-from armtrack.fusion.arm_stream import INPUTS, ElbowFeed, StreamOutput, sensor_lever_arms, shares_heading
+from armtrack.fusion.arm_stream import INPUTS, ElbowFeed, StreamOutput, epsilon_of, sensor_lever_arms, shares_heading
 from armtrack.fusion.block_store import BlockStore
 from armtrack.fusion.derivative import DerivativeStream
 from armtrack.fusion.lever_arm import DERIVATIVE_POLYORDER, DERIVATIVE_WINDOW_S, compensate
@@ -100,7 +100,7 @@ class SmoothedSegmentStream:
                 acc = acc - quaternion_rotate(quaternion_conjugate(result.q), rows["offset"])
             raw = rows["raw_acc"] if self.derivative is not None else rows["acc"]
             yield StreamOutput(Rows(t=rows["t"], gyro=rows["gyro"], acc=raw), result,
-                               np.linalg.norm(raw, axis=1) - self.settings.gravity, acc)
+                               epsilon_of(raw, self.settings.gravity), acc)
 
 
 class SmoothedArmStream:

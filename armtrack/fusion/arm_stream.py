@@ -55,6 +55,13 @@ class StreamOutput:
                             np.concatenate([p.compensated for p in parts]))
 
 
+def epsilon_of(acc: np.ndarray, gravity: float) -> np.ndarray:
+    """|a| - g (n,), m/s^2, of specific forces acc (n, 3): np.linalg.norm's sums to the bit
+    ((x^2 + y^2) + z^2), four times faster than its reduction over the rows' three columns."""
+    s = acc * acc
+    return np.sqrt(s[:, 0] + s[:, 1] + s[:, 2]) - gravity
+
+
 def samples(t, gyro, acc, mag=None, acc_ok=None, mag_ok=None, gyro_saturated=None, elbow=None) -> Rows:
     """The Rows a push takes (None where a stream does without)."""
     n = len(t)
@@ -127,8 +134,7 @@ class SegmentStream:
         if elbow is not None:  # the elbow's term, rotated with the fused attitude (eq. 15)
             acc = acc - quaternion_rotate(quaternion_conjugate(result.q), elbow)
         raw = done["raw_acc"]
-        return StreamOutput(done.with_columns(acc=raw), result, np.linalg.norm(raw, axis=1) - self.settings.gravity,
-                            acc)
+        return StreamOutput(done.with_columns(acc=raw), result, epsilon_of(raw, self.settings.gravity), acc)
 
 
 def shares_heading(upper_mag: bool, forearm_mag: bool) -> bool:

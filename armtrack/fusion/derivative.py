@@ -63,8 +63,9 @@ def convolved(x: np.ndarray, coeffs: np.ndarray, a: int, b: int) -> np.ndarray:
     w = coeffs[::-1]
     taps, half = len(w), len(w) // 2
     out = w[taps - 1] * x[a + taps - 1 - half:b + taps - 1 - half]
+    term = np.empty_like(out)
     for j in range(taps - 1):
-        out += w[j] * x[a + j - half:b + j - half]
+        out += np.multiply(w[j], x[a + j - half:b + j - half], out=term)
     return out
 
 

@@ -66,6 +66,9 @@ class Samples:
         return Samples(*(None if getattr(self, k) is None else np.concatenate([getattr(self, k), getattr(other, k)])
                          for k in self.NAMES))
 
+    def copy(self) -> "Samples":
+        return Samples(*(None if getattr(self, k) is None else getattr(self, k).copy() for k in self.NAMES))
+
     def columns(self) -> dict[str, np.ndarray]:
         """The arrays by name, without those not given (None)."""
         return {k: getattr(self, k) for k in self.NAMES if getattr(self, k) is not None}
@@ -279,8 +282,9 @@ class ForwardFilter:
         if piece.reset and s0 == 0:
             result.flags[0] |= FLAG_RESET
         piece.index = s1
-        joined = new if tail is None else tail.join(new)
-        piece.tail = joined.take(max(0, len(joined) - TAIL), len(joined))
+        # the last TAIL samples filtered: copies, not views that would hold the whole block
+        last = new if tail is None or len(new) >= TAIL else tail.join(new)
+        piece.tail = last.take(max(0, len(last) - TAIL), len(last)).copy()
         self.pending = p.take(ready, len(p))
         if piece_end:
             self.piece = None
