@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from armtrack.kinematics.joint_angles import chain_angles
 from armtrack.quaternion import matrix_from_quaternion, quaternion_from_matrix
 
 
@@ -39,6 +38,8 @@ def attitude_from_vectors(acc: np.ndarray, mag: np.ndarray | None = None) -> np.
 
 def course_pitch_roll(r_ws: np.ndarray) -> np.ndarray:
     """(n, 3) rad: course, pitch, roll of orientations R_W<-S (n, 3, 3)."""
+    from armtrack.kinematics.joint_angles import chain_angles  # here: fuse needs no kinematics (80 ms of imports)
+
     angles, _ = chain_angles(r_ws)
     return angles  # a = course, b = pitch, c = roll
 
