@@ -9,6 +9,13 @@
 2. End to end: ``fuse_file`` on a simulated 1 h, two IMUs at 200 Hz file (MCAP read, fusion with
    and without compensation, MCAP write), wall time.
 Medians of ``--repeat`` runs.
+
+``--phases FILE [FUSE OPTION...]`` instead runs ``armtrack fuse FILE`` once in this process and
+prints where its wall time goes, per thread: each phase's wall and CPU seconds (its thread's CPU
+time, which other work on the machine does not inflate), its calls, and when it first began and
+last ended (s from the command's start); what py-spy's samples on two busy cores blur.
+
+    cd /tmp && python3 /path/to/armtrack/bench/bench_fuse.py --phases h1.mcap --compensation both
 """
 
 from __future__ import annotations
@@ -32,7 +39,103 @@ def _median_time(fn, repeat):
     return statistics.median(times)
 
 
+def _phases(path: str, fuse_options: list[str]) -> int:
+    """``armtrack fuse path -o (a temporary file) fuse_options``, its phases timed (module docstring)."""
+    import functools
+    import resource
+    import threading
+
+    start = time.perf_counter()
+    from armtrack.cli.main import cli
+    from armtrack.formats.mcap import writer
+    from armtrack.fusion import arm_stream, derivative, stream
+    from armtrack.pipeline.engine import source
+    from armtrack.pipeline.fuse import bank, feed, run
+
+    imported = time.perf_counter() - start
+    spans = []  # (thread, phase, wall start, wall end, cpu s)
+
+    def timed(owner, name, phase, generator=False):
+        real = getattr(owner, name)
+
+        def note(t0, c0):
+            spans.append((threading.current_thread().name, phase, t0, time.perf_counter(), time.thread_time() - c0))
+
+        @functools.wraps(real)
+        def call(*a, **k):
+            t0, c0 = time.perf_counter(), time.thread_time()
+            try:
+                return real(*a, **k)
+            finally:
+                note(t0, c0)
+
+        @functools.wraps(real)
+        def items(*a, **k):  # each item of the generator, as its consumer waits for it
+            it = iter(real(*a, **k))
+            while True:
+                t0, c0 = time.perf_counter(), time.thread_time()
+                try:
+                    item = next(it)
+                except StopIteration:
+                    return
+                finally:
+                    note(t0, c0)
+                yield item
+
+        setattr(owner, name, items if generator else call)
+
+    for owner, name, phase, *generator in (
+        (source, "open_indexed", "open the index, start the hash"),
+        (run, "read_fields", "judge the fields (first pass, two threads)"),
+        (run, "read_ahead", "wait for the next block", True),
+        (run, "read_blocks", "read and assemble a block", True),
+        (feed.SegmentFeed, "push", "SegmentFeed.push (rails, calibration)"),
+        (feed.SegmentFeed, "take", "SegmentFeed.take (field, flags)"),
+        (bank.FilterBank, "_collect", "wait for the filters"),
+        (bank.FilterBank, "finish", "the filters' last samples"),
+        (arm_stream.ArmStream, "push_upper", "ArmStream.push_upper"),
+        (arm_stream.ArmStream, "push_forearm", "ArmStream.push_forearm"),
+        (arm_stream.SegmentStream, "push", "SegmentStream.push"),
+        (derivative.DerivativeStream, "push", "DerivativeStream.push"),
+        (stream, "eskf_forward", "eskf_forward (the kernel)"),
+        (writer.McapWriter, "write_topic", "McapWriter.write_topic (encode)"),
+        (writer.McapWriter, "flush_behind", "McapWriter.flush_behind (wait for the last)"),
+        (writer.McapWriter, "_write_chunks", "McapWriter._write_chunks (pack, compress)"),
+        (writer.McapWriter, "finish", "McapWriter.finish (the rest, the copy)"),
+        (source.IndexedSource, "sha256", "wait for the input's hash"),
+        (os, "fsync", "fsync the output"),
+        (os, "replace", "rename the output into place"),
+    ):
+        timed(owner, name, phase, *generator)
+    with tempfile.TemporaryDirectory(dir=os.path.dirname(os.path.abspath(path))) as tmp:
+        begun = time.perf_counter()
+        cli(["fuse", path, "-o", os.path.join(tmp, "fused.mcap"), "-q", *fuse_options], prog_name="armtrack",
+            standalone_mode=False)
+        ended = time.perf_counter()
+    use = resource.getrusage(resource.RUSAGE_SELF)
+    print(f"command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")
+    print(f"imports {imported:.2f} s, fuse {ended - begun:.2f} s wall; process {use.ru_utime:.2f} s user, "
+          f"{use.ru_stime:.2f} s sys")
+    print("\n| thread | phase | wall s | cpu s | calls | from s | to s |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
+    rows: dict[tuple[str, str], list] = {}
+    for thread, phase, t0, t1, cpu in spans:
+        r = rows.setdefault((thread, phase), [0.0, 0.0, 0, t0, t1])
+        r[0] += t1 - t0
+        r[1] += cpu
+        r[2] += 1
+        r[3], r[4] = min(r[3], t0), max(r[4], t1)
+    for (thread, phase), (wall, cpu, calls, t0, t1) in sorted(rows.items(), key=lambda kv: (kv[0][0], kv[1][3])):
+        print(f"| {thread} | {phase} | {wall:.2f} | {cpu:.2f} | {calls} | {t0 - begun:.2f} | {t1 - begun:.2f} |")
+    return 0
+
+
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] == "--phases":
+        if len(argv) < 2:
+            raise SystemExit("--phases needs the file to fuse")
+        return _phases(argv[1], argv[2:])
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--hours", type=float, default=1.0)
     p.add_argument("--repeat", type=int, default=3)
