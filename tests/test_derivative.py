@@ -48,6 +48,13 @@ def test_any_blocks_give_the_same_bits():
         assert np.array_equal(got, whole), sizes
 
 
+def test_the_window_is_odd():
+    # an even polyorder's least window (polyorder + 2) would put the derivative between two samples
+    t = np.arange(300) * 0.005
+    assert [savgol_window(t, w, p)[0] for w, p in ((0.005, 4), (0.005, 3), (0.16, 3), (0.16, 4), (0.02, 2))] == [
+        7, 5, 33, 33, 5]
+
+
 def test_short_recordings():
     # shorter than the window: the plain gradient; one sample: no rate change
     t, x = _rates(20, 0.005, seed=4)

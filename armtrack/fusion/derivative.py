@@ -24,7 +24,7 @@ def savgol_window(t: np.ndarray, window_s: float, polyorder: int, dt: float | No
     """(window in samples, odd; the nominal interval dt, s) of a Savitzky-Golay derivative over
     ``window_s`` at the times t: dt is :func:`nominal_interval` unless given."""
     dt = nominal_interval(t) if dt is None else dt
-    return max(polyorder + 2, int(round(window_s / dt)) | 1), dt
+    return max(polyorder + 2, int(round(window_s / dt))) | 1, dt  # odd: the derivative at a sample
 
 
 def derivative_at(t: np.ndarray, x: np.ndarray, index: np.ndarray, window_s: float, polyorder: int,
