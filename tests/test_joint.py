@@ -147,6 +147,42 @@ def test_a_trusted_field_steers_only_where_both_sensors_agree(chains):
     assert figures["elbow9_cal"] <= figures["elbow9_cal_nomag"] + 0.1, figures
 
 
+def test_a_trusted_field_on_a_wobbling_strap_helps_the_joint_and_never_hurts_it(tmp_path):
+    """A strapped elbow (the sensors wobble 8 deg on soft tissue), 9-axis, calibrated so that the
+    fusion trusts the fields: the joint filter weights the fields by how far they agree with the
+    joint and the tilts alone, so with them the relative orientation is better than without.
+    (Weighted as a fixed 5 deg over 2 s, the field made this chain worse: 0.97 against 0.89 deg.)"""
+    from click.testing import CliRunner
+
+    from armtrack.cli.main import cli
+    from armtrack.kinematics.joint_kernel import FLAG_MAG
+    from armtrack.metrics import relative_orientation, relative_orientation_errors
+    from armtrack.pipeline.kinematics.joint import track_joint
+    from armtrack.quaternion import quaternion_interpolate
+
+    runner = CliRunner()
+    raw = tmp_path / "s.mcap"
+    _run(runner, cli, "simulate", "--motion", "joint", "--duration", "60", "--rate", "40", "--profile", "modern",
+         "--seed", "2", "--joint", "elbow", "--mounts", "random", "--geometry", "unknown", "--wobble", "8",
+         "--local-disturbances", "0.02", "-q", "-o", raw)
+    (tmp_path / "cal.json").write_bytes(read_mcap(raw, []).attachment("truth_calibration.json").data)
+    rmse = {}
+    for mode in ("auto", "ignore"):
+        fused = tmp_path / f"f_{mode}.mcap"
+        _run(runner, cli, "fuse", raw, "--cal", tmp_path / "cal.json", "--compensation", "off", "--magnetometer",
+             mode, "-q", "-o", fused)
+        rec, x, gyro_heading, average = _inputs(fused)
+        tracked = track_joint(x, ArmGeometry(), fit=True, average_samples=average, gyro_heading=gyro_heading)
+        if mode == "auto":
+            assert ((tracked.relative.flags & FLAG_MAG) > 0).mean() > 0.5  # the fields were taken
+        truth = relative_orientation(*(quaternion_interpolate(x.t_ns, rec.topic(f"/truth/{s}/orientation").t,
+                                                              rec.topic(f"/truth/{s}/orientation")["quaternion"])
+                                       for s in ("upper_arm", "forearm")))
+        rmse[mode] = relative_orientation_errors(tracked.relative.q, truth, x.t_s - x.t_s[0] >= 5.0).rmse_deg
+    # measured: 0.77 with the fields, 0.89 deg without
+    assert rmse["auto"] < rmse["ignore"] - 0.05, rmse
+
+
 def test_too_little_motion_is_a_clear_error(chains, tmp_path):
     runner, cli, _ = chains
     # the upper arm hangs still while the elbow bends and turns: the axis's tilt tells nothing
@@ -269,14 +305,14 @@ def test_the_kernels_match_a_numpy_reference():
     j1, j2 = np.array([0.0, 0.6, 0.8]), np.array([1.0, 0.0, 0.0])
     settings = JointFilterSettings()
     model = JointModel("hinge", j1, j2)
-    c = coefficients(settings, model, True, 1.0 * DEG, 2.0 * DEG)
+    c = coefficients(settings, model, True, 1.0 * DEG, 2.0 * DEG, settings.mag_sigma)
     q0 = quaternion_normalize(np.array([0.9, 0.1, -0.3, 0.2]))
     P0 = initial_covariance(settings, u2[0])
     qf, qp, d2 = np.empty((n, 4)), np.empty((n, 4)), np.empty((n, 4))
     pf, pp = np.empty((n, 6)), np.empty((n, 6))
     res, tres, flags = np.empty(n), np.empty(n), np.zeros(n, np.uint8)
     joint_forward(t, w1, w2, u1, u2, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n), j1, j2, c, q0, P0, 0,
-                  qf, pf, qp, pp, d2, res, tres, flags)
+                  qf, pf, qp, pp, d2, res, tres, np.empty((n, 3)), flags)
     ref_f, ref_s = _reference_forward_and_rts(t, w1, w2, u1, u2, j1, j2, c, q0, P0)
     np.testing.assert_allclose(np.abs(np.sum(qf * ref_f, axis=1)), 1.0, atol=1e-12)
     qs = np.empty((n, 4))

@@ -11,7 +11,8 @@ the mounts are rigid, nor how good each filter's tilt is: both error levels are 
 the recording (the forward pass's residuals) and the filter runs again with them, so a
 wobbling sensor (soft tissue, straps) is followed by its gyro and pulled towards the model
 only as far as the model holds, and a lever-arm compensated tilt is trusted more than a
-plain one.
+plain one. A trusted field's error level is measured there too, against the joint without
+it: the field pulls as hard as it agrees with what the joint and the tilts say.
 
 This is the magnetometer-free relative heading of Laidig et al. (2017, hinge; 2019, elbow)
 as one filter: where their methods estimate a heading offset over windows, this one
@@ -27,7 +28,7 @@ import numpy as np
 
 from armtrack.errors import ArmtrackError
 from armtrack.kinematics.joint_heading import heading_offsets
-from armtrack.kinematics.joint_kernel import ELBOW, HINGE, JointCoefficients, joint_forward, smooth_range
+from armtrack.kinematics.joint_kernel import ELBOW, FLAG_MAG, HINGE, JointCoefficients, joint_forward, smooth_range
 from armtrack.quaternion import matrix_from_quaternion, quaternion_conjugate, quaternion_multiply
 from armtrack.units import DEG
 
@@ -56,7 +57,15 @@ class JointFilterSettings:
         model's misfit) over the recording's first ADAPT_S seconds measure them in the
         recording itself, and the filter runs with those (each kept within [sigma_min, sigma_max]).
     sigma_min, sigma_max: rad, the bounds of an adapted error level.
-    mag_sigma: rad, the error of a trusted field's direction; mag_tau_s: s, its correlation time;
+    mag_sigma: rad, the error of a trusted field's direction (a first guess too: with ``adapt``,
+        the fields' residuals against the filter without them, each averaged over windows of
+        mag_window_s s, less the share of the per-sample noise, measure it; kept within
+        [mag_sigma_min, sigma_max]); mag_tau_s: s, its correlation time;
+    mag_window_s: s, those windows (the white noise of the magnetometers averages out in them,
+        what stays over a window is what pulls the heading);
+    mag_sigma_min: rad, the least error an adapted field's direction is given (the hard- and
+        soft-iron residuals of a calibrated magnetometer: a few tenths of a degree over seconds,
+        more than a short recording can tell apart from the joint's own error);
     mag_gate: rad, the two fields' directions seen through the predicted relative orientation
         must agree within this, or the sample is left out (a disturbance near one sensor turns
         its field while its norm and dip may pass every other check).
@@ -78,6 +87,8 @@ class JointFilterSettings:
     mag_sigma: float = 5.0 * DEG
     mag_tau_s: float = 2.0
     mag_gate: float = 8.0 * DEG
+    mag_window_s: float = 0.5
+    mag_sigma_min: float = 0.5 * DEG
     lag_s: float = 5.0
     block_s: float = 10.0
     init_heading_sigma: float = 20.0 * DEG
@@ -114,14 +125,14 @@ class RelativeOrientation:
 
 
 def coefficients(settings: JointFilterSettings, model: JointModel, average_samples: bool, tilt_sigma: float,
-                 joint_sigma: float) -> JointCoefficients:
+                 joint_sigma: float, mag_sigma: float) -> JointCoefficients:
     """The kernel's coefficients: each correlated error (sigma, tau) as the white-noise density
-    2 tau sigma^2 that acts on the estimate alike."""
+    2 tau sigma^2 that acts on the estimate alike (mag_sigma 0: the fields measured, not taken)."""
     s = settings
     return JointCoefficients(
         gyro_var=s.gyro_noise_density**2, scale_var=s.gyro_scale_sigma**2,
         tilt_var=2.0 * s.tilt_tau_s * tilt_sigma**2, joint_var=2.0 * s.joint_tau_s * joint_sigma**2,
-        mag_var=2.0 * s.mag_tau_s * s.mag_sigma**2, cos_mag_gate=float(np.cos(s.mag_gate)),
+        mag_var=2.0 * s.mag_tau_s * mag_sigma**2, cos_mag_gate=float(np.cos(s.mag_gate)),
         kind=KINDS[model.kind], cos_alpha=float(model.cos_alpha),
         average_samples=average_samples)
 
@@ -271,17 +282,24 @@ class JointFilterStream:
         self.typical = field_interval
         self.q = np.asarray(q0, float)
         self.P = initial_covariance(settings, start.u2[0])
-        tilt_sigma, joint_sigma = settings.tilt_sigma, settings.joint_sigma
+        tilt_sigma, joint_sigma, mag_sigma = settings.tilt_sigma, settings.joint_sigma, settings.mag_sigma
         if settings.adapt:
-            # the error levels, met by a first forward pass over the recording's first ADAPT_S seconds
-            c = coefficients(settings, model, average_samples, tilt_sigma, joint_sigma)
+            # the error levels, met by a first forward pass over the recording's first ADAPT_S
+            # seconds; the fields measured there, not taken: their residuals against the joint
+            # and the tilts alone are their error (and the joint's: a field never pulls harder
+            # than it agrees with the joint)
+            c = coefficients(settings, model, average_samples, tilt_sigma, joint_sigma, 0.0)
             first = self._forward(start, c, self.q, self.P, 0, _intervals(start, None, self.typical))[0]
             tilt_sigma = float(np.clip(np.sqrt(np.mean(first["tilt_residual"] ** 2) / 2), settings.sigma_min,
                                        settings.sigma_max))
             joint_sigma = float(np.clip(np.sqrt(np.mean(first["residual"] ** 2)), settings.sigma_min,
                                         settings.sigma_max))
-        self.tilt_sigma, self.joint_sigma = tilt_sigma, joint_sigma
-        self.c = coefficients(settings, model, average_samples, tilt_sigma, joint_sigma)
+            taken = (first["flags"] & FLAG_MAG) > 0
+            if taken.sum() >= 2 and field_interval > 0:
+                level = field_level(start.t[taken], first["mag_residual"][taken], field_interval, settings.mag_window_s)
+                mag_sigma = float(np.clip(level, settings.mag_sigma_min, settings.sigma_max))
+        self.tilt_sigma, self.joint_sigma, self.mag_sigma = tilt_sigma, joint_sigma, mag_sigma
+        self.c = coefficients(settings, model, average_samples, tilt_sigma, joint_sigma, mag_sigma)
         self.block = max(1, int(round(settings.block_s * rate_hz)))
         self.lag = max(0, int(round(settings.lag_s * rate_hz)))
         self.before: JointRows | None = None  # the last two samples filtered (the increments reach back)
@@ -295,10 +313,10 @@ class JointFilterStream:
         n = len(rows)
         out = {"q_f": np.empty((n, 4)), "p_f": np.empty((n, 6)), "q_p": np.empty((n, 4)), "p_p": np.empty((n, 6)),
                "d2": np.empty((n, 4)), "residual": np.empty(n), "tilt_residual": np.empty(n),
-               "flags": np.zeros(n, np.uint8)}
+               "mag_residual": np.empty((n, 3)), "flags": np.zeros(n, np.uint8)}
         q_end, P_end = joint_forward(rows.t, rows.w1, rows.w2, rows.u1, rows.u2, rows.m1, rows.m2, mag_dt, self.j1,
                                      self.j2, c, q, P, start, out["q_f"], out["p_f"], out["q_p"], out["p_p"],
-                                     out["d2"], out["residual"], out["tilt_residual"], out["flags"])
+                                     out["d2"], out["residual"], out["tilt_residual"], out["mag_residual"], out["flags"])
         return {k: v[start:] for k, v in out.items()}, q_end, P_end
 
     def push(self, rows: JointRows) -> tuple:
@@ -364,3 +382,22 @@ def _intervals(rows: JointRows, last_trusted: float | None, typical: float) -> n
     before = typical if last_trusted is None else rows.t[at[0]] - last_trusted
     out[at] = np.minimum(np.r_[before, np.diff(rows.t[at])], typical)
     return out
+
+
+def field_level(t: np.ndarray, residual: np.ndarray, interval: float, window_s: float) -> float:
+    """rad per axis: what of the fields' residuals (n, 3) at t (n,) s stays over windows of
+    ``window_s`` s, their samples ``interval`` s apart: the windows' mean residuals' variance
+    less the share the per-sample noise leaves in a mean of m samples,
+    (var(mean) - var(sample) / m) / (1 - 1 / m) (the residual's slow part, which a filter
+    integrating the field over seconds would follow). Fields sampled too sparsely for a window
+    to hold a few: the per-sample residual."""
+    per_sample = float(np.mean(np.sum(residual * residual, axis=1)) / 2)
+    window = np.unique(((t - t[0]) // window_s).astype(np.int64), return_inverse=True)[1]
+    counts = np.bincount(window).astype(float)
+    full = counts >= 0.5 * window_s / interval
+    m = float(np.mean(counts[full])) if full.any() else 1.0
+    if m < 2.0:
+        return float(np.sqrt(per_sample))
+    means = np.stack([np.bincount(window, residual[:, i]) for i in range(3)], axis=1)[full] / counts[full, None]
+    slow = float(np.mean(np.sum(means * means, axis=1)) / 2)
+    return float(np.sqrt(max(slow - per_sample / m, 0.0) / (1.0 - 1.0 / m)))

@@ -16,7 +16,9 @@ Error state: dtheta (3), in S2 (q_true = q (x) exp(dtheta)). Per sample k:
   cos(alpha) - j1 . R j2 = (j2 x R^T j1) . dtheta. This is the heading's information;
 - update, magnetometer (where the caller trusts both fields, ``mag_dt`` > 0): the two sensors
   see the same field, m2 = R^T m1 (unit vectors), as the tilt, unless the two directions
-  disagree through the prediction by more than the gate (a disturbance near one sensor);
+  disagree through the prediction by more than the gate (a disturbance near one sensor); with
+  ``mag_var`` 0 the fields' residuals are measured and nothing is updated (the pass that
+  measures the fields' error level against the joint without them);
 - feed dtheta back into q, reset it.
 
 Every scalar update is in Joseph form. The pass backwards is the Rauch-Tung-Striebel smoother
@@ -52,7 +54,7 @@ class JointCoefficients(NamedTuple):
     scale_var: float  # fraction^2: gyro scale-factor error
     tilt_var: float  # rad^2 s: the fused tilt's error, as white noise density (sigma^2 * 2 tau)
     joint_var: float  # rad^2 s: the joint model's error (mounts that wobble, a joint not quite ideal)
-    mag_var: float  # rad^2 s: the field direction's error
+    mag_var: float  # rad^2 s: the field direction's error (0: residuals measured, no update)
     cos_mag_gate: float  # the two fields' directions, through the prediction, closer than this angle's cosine are left out
     kind: int  # HINGE or ELBOW
     cos_alpha: float  # elbow: cosine of the angle between the two axes
@@ -107,7 +109,7 @@ def _direction_update(P, dx, r, u1, u2, k, var):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def joint_forward(t, w1, w2, u1, u2, m1, m2, mag_dt, j1, j2, c: JointCoefficients, q0, P0, start,
-                  q_f, p_f, q_p, p_p, d2_out, residual, tilt_residual, flags):
+                  q_f, p_f, q_p, p_p, d2_out, residual, tilt_residual, mag_residual, flags):
     """The forward pass over samples start .. n-1 from the state (q0, P0) before sample ``start``
     (at ``start`` = 0: the state at sample 0, before its updates).
 
@@ -119,7 +121,9 @@ def joint_forward(t, w1, w2, u1, u2, m1, m2, mag_dt, j1, j2, c: JointCoefficient
     q_p, p_p: the prediction before the updates; d2_out (n, 4) the forearm's increment (for the
     pass backwards); residual (n,) rad: the joint model's misfit after the prediction;
     tilt_residual (n,) rad: the angle between the tilts the gyros predict and the two filters
-    give, after the prediction; flags.
+    give, after the prediction; mag_residual (n, 3): where a field sample passed the gate
+    (FLAG_MAG), m2 - R^T m1 after the prediction, in S2 (its norm about the angle between the
+    two directions, rad; 0 elsewhere); flags.
     Returns the state after the last sample (q (4,), P (3, 3)).
     """
     n = t.shape[0]
@@ -204,14 +208,17 @@ def joint_forward(t, w1, w2, u1, u2, m1, m2, mag_dt, j1, j2, c: JointCoefficient
             _scalar_update(P, dx, j2[1] * sz - j2[2] * sy, j2[2] * sx - j2[0] * sz, j2[0] * sy - j2[1] * sx, e,
                            c.joint_var / step)
         flag |= FLAG_JOINT
-        if mag_dt[k] > 0 and c.mag_var > 0:
+        mag_residual[k, 0], mag_residual[k, 1], mag_residual[k, 2] = 0.0, 0.0, 0.0
+        if mag_dt[k] > 0:
             # a disturbance near one sensor turns its field: the two directions, through the
             # predicted relative orientation, must agree within the gate
-            agree = (m2[k, 0] * (r[0] * m1[k, 0] + r[3] * m1[k, 1] + r[6] * m1[k, 2])
-                     + m2[k, 1] * (r[1] * m1[k, 0] + r[4] * m1[k, 1] + r[7] * m1[k, 2])
-                     + m2[k, 2] * (r[2] * m1[k, 0] + r[5] * m1[k, 1] + r[8] * m1[k, 2]))
-            if agree >= c.cos_mag_gate:
-                _direction_update(P, dx, r, m1, m2, k, c.mag_var / mag_dt[k])
+            hx = r[0] * m1[k, 0] + r[3] * m1[k, 1] + r[6] * m1[k, 2]
+            hy = r[1] * m1[k, 0] + r[4] * m1[k, 1] + r[7] * m1[k, 2]
+            hz = r[2] * m1[k, 0] + r[5] * m1[k, 1] + r[8] * m1[k, 2]
+            if m2[k, 0] * hx + m2[k, 1] * hy + m2[k, 2] * hz >= c.cos_mag_gate:
+                mag_residual[k, 0], mag_residual[k, 1], mag_residual[k, 2] = m2[k, 0] - hx, m2[k, 1] - hy, m2[k, 2] - hz
+                if c.mag_var > 0:
+                    _direction_update(P, dx, r, m1, m2, k, c.mag_var / mag_dt[k])
                 flag |= FLAG_MAG
             else:
                 flag |= FLAG_MAG_GATED

@@ -193,7 +193,8 @@ class JointTracking:
         self.notes.append(f"joint filter: error levels met, tilt {np.degrees(self.tilt_sigma):.2f} deg, joint model "
                           f"{np.degrees(self.joint_sigma):.2f} deg")
         if self.has_fields:
-            self.notes.append(f"magnetometers: both trusted at {100 * self.trusted / self.samples:.0f} % of the samples")
+            weight = f", their direction taken as {np.degrees(stream.mag_sigma):.2f} deg" if self.trusted else ""
+            self.notes.append(f"magnetometers: both trusted at {100 * self.trusted / self.samples:.0f} % of the samples{weight}")
         self.start = []
 
     def filter(self) -> JointFilterStream:
