@@ -183,6 +183,25 @@ def test_a_trusted_field_on_a_wobbling_strap_helps_the_joint_and_never_hurts_it(
     assert rmse["auto"] < rmse["ignore"] - 0.05, rmse
 
 
+def test_the_field_level_is_what_stays_over_a_window_not_the_white_noise():
+    """field_level on seeded residuals of known make-up (in the plane normal to the field, as
+    m2 - R^T m1 is): white noise of 1 deg per axis and sample averages out of 0.5 s windows; an
+    error that holds for 2 s at a time (0.3 deg per axis) stays, and is what is measured."""
+    from armtrack.kinematics.joint_filter import field_level
+
+    rng = np.random.default_rng(11)
+    n, dt = 60_000, 0.01
+    t = np.arange(n) * dt
+    plane = np.array([1.0, 1.0, 0.0])
+    white = rng.normal(0.0, 1.0 * DEG, (n, 3)) * plane
+    slow = rng.normal(0.0, 0.3 * DEG, (n // 200, 3)).repeat(200, axis=0) * plane  # a new value every 2 s
+    # measured: 0.02, 0.298 and 1.004 deg
+    assert np.degrees(field_level(t, white, dt, 0.5)) < 0.05
+    assert abs(np.degrees(field_level(t, white + slow, dt, 0.5)) - 0.3) < 0.03
+    # fields too sparse for a window to average: the per-sample level
+    assert abs(np.degrees(field_level(t[::100], white[::100], 1.0, 0.5)) - 1.0) < 0.1
+
+
 def test_too_little_motion_is_a_clear_error(chains, tmp_path):
     runner, cli, _ = chains
     # the upper arm hangs still while the elbow bends and turns: the axis's tilt tells nothing
