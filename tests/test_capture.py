@@ -267,11 +267,13 @@ def test_reconnect_continues_in_the_same_file(simulated, tmp_path):
         _write_paced(m1, data[: FRAME_SIZE * 400])
         _drained(s1)
         m2, s2 = os.openpty()  # the device's next life: another pty, so that its open can be told apart
+        # unplugged: its name goes first, so that the capture cannot open the pty number it leaves
+        # (another process's next pty, on a shared machine: once read as 1,760 frames too many)
+        os.unlink(link)
         os.close(s1)
-        os.close(m1)  # unplugged
+        os.close(m1)
         time.sleep(1.0)
-        os.unlink(link)  # plugged in again, under the same name
-        os.symlink(os.ttyname(s2), link)
+        os.symlink(os.ttyname(s2), link)  # plugged in again, under the same name
         _opened(proc, os.ttyname(s2))  # bytes written before the capture opens it again are flushed unseen
         _write_paced(m2, data[FRAME_SIZE * 400: FRAME_SIZE * 800])
         _drained(s2)
