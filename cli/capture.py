@@ -2,6 +2,7 @@
 
 import click
 
+from armtrack.cli.live import live_capture, live_options
 from armtrack.cli.progress import Progress
 from armtrack.device.profiles import PROFILES
 from armtrack.errors import ArmtrackError
@@ -28,15 +29,17 @@ from armtrack.pipeline.capture.run import PROTOCOLS, capture_file, capture_port
 @click.option("--start-time", type=float, help="Replay: the first frame's time, Unix seconds (default 0).")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
               help="Output MCAP file (- for stdout).")
+@live_options
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
 def command(port, baud, from_file, protocol, profile, duration, max_frames, flush_interval, reconnect, split_size,
-            split_duration, start_time, output, quiet) -> None:
+            split_duration, start_time, output, live, live_host, live_port, quiet) -> None:
     """Frames from the two sensor modules, split into /<segment>/imu and /<segment>/mag.
 
     \b
     Examples:
       armtrack capture --port /dev/ttyUSB0 --protocol binary -o raw.mcap
       armtrack capture --from-file bytes.bin --protocol binary -o raw.mcap
+      armtrack capture --port /dev/ttyUSB0 -o raw.mcap --live    # and watch it in Foxglove (docs/live.md)
     """
     if (port is None) == (from_file is None):
         raise ArmtrackError("give either --port (a live device) or --from-file (recorded bytes)")
@@ -45,15 +48,21 @@ def command(port, baud, from_file, protocol, profile, duration, max_frames, flus
         raise ArmtrackError("--split-size and --split-duration must be positive")
     split = {"split_bytes": None if split_size is None else int(split_size * 1e6), "split_s": split_duration}
     args = {"port": port, "from_file": from_file, "protocol": protocol, "profile": profile}
-    if from_file is not None:
-        report = capture_file(from_file, output, wire, start_ns=int(round((start_time or 0) * 1e9)), arguments=args,
-                              protocol=protocol, **split)
-    else:
-        progress = Progress("capture", quiet)
-        if flush_interval <= 0:
-            raise ArmtrackError("--flush-interval must be positive (seconds)")
-        report = capture_port(port, output, wire, baud=baud, duration_s=duration, max_frames=max_frames,
-                              flush_interval_s=flush_interval, reconnect=reconnect, arguments=args, status=progress,
-                              protocol=protocol, **split)
+    start_ns = int(round((start_time or 0) * 1e9))
+    if from_file is None and flush_interval <= 0:
+        raise ArmtrackError("--flush-interval must be positive (seconds)")
+    view = live_capture(live, wire, profile, live_host, live_port, start_ns if from_file is not None else None)
+    try:
+        if from_file is not None:
+            report = capture_file(from_file, output, wire, start_ns=start_ns, arguments=args, protocol=protocol,
+                                  live=view, **split)
+        else:
+            report = capture_port(port, output, wire, baud=baud, duration_s=duration, max_frames=max_frames,
+                                  flush_interval_s=flush_interval, reconnect=reconnect, arguments=args,
+                                  status=Progress("capture", quiet), protocol=protocol, live=view, **split)
+    finally:
+        shown = view.close() if view is not None else None
     if not quiet:
         click.echo(report.to_text(), err=True)
+        if shown:
+            click.echo(shown, err=True)

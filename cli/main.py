@@ -28,7 +28,7 @@ from armtrack.formats.io_faults import io_fault, is_broken_pipe
 COMMANDS = {
     "info": "info", "import": "import_", "export": "export", "recover": "recover", "capture": "capture",
     "emulate": "emulate", "simulate": "simulate", "merge": "merge", "calibrate": "calibrate", "fuse": "fuse",
-    "kinematics": "kinematics", "evaluate": "evaluate", "report": "report", "demo": "demo",
+    "kinematics": "kinematics", "evaluate": "evaluate", "report": "report", "replay": "replay", "demo": "demo",
 }
 
 

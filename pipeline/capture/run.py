@@ -407,8 +407,9 @@ def make_parser(protocol: str):
 
 def capture_file(source, output, wire: WireProfile | None = None, start_ns: int = 0,
                  arguments: dict | None = None, protocol: str = "binary", split_bytes: int | None = None,
-                 split_s: float | None = None) -> CaptureReport:
-    """Replay recorded bytes (a file, or '-' for stdin) into ``output`` (parts with a split)."""
+                 split_s: float | None = None, live=None) -> CaptureReport:
+    """Replay recorded bytes (a file, or '-' for stdin) into ``output`` (parts with a split);
+    ``live``: handed each parsed batch (:class:`armtrack.pipeline.live.capture.LiveCapture`)."""
     wire = wire or WireProfile.from_device("paper")
     if str(source) != "-" and os.path.isdir(str(source)):
         raise ArmtrackError(f"{source} is a folder; --from-file takes a file of recorded bytes")
@@ -426,7 +427,7 @@ def capture_file(source, output, wire: WireProfile | None = None, start_ns: int 
     # a replay's parts appear under their names when complete; after a failure, with what they hold
     cw = CaptureWriter(output, wire, report, start_ns, split_bytes, split_s, atomic=str(output) != "-")
     try:
-        _replay(f, str(source), parser, report, cw, arguments)
+        _replay(f, str(source), parser, report, cw, arguments, live)
     except CaptureFaultError:
         raise  # what was kept is kept, and said
     except BaseException:
@@ -438,7 +439,7 @@ def capture_file(source, output, wire: WireProfile | None = None, start_ns: int 
     return report
 
 
-def _replay(f, name: str, parser, report: CaptureReport, cw: CaptureWriter, arguments) -> None:
+def _replay(f, name: str, parser, report: CaptureReport, cw: CaptureWriter, arguments, live=None) -> None:
     """Read, parse and add in chunks (memory stays bounded), flushing every few megabytes."""
     since_flush = 0
     # with a split, parts are cut at flushes: flush every small read, so a part ends close to its limit
@@ -454,6 +455,8 @@ def _replay(f, name: str, parser, report: CaptureReport, cw: CaptureWriter, argu
         frames = parser.feed(chunk)
         if len(frames):
             cw.add(frames)
+            if live is not None:
+                live.offer(frames)
         since_flush += len(chunk)
         if since_flush >= 64 * READ_SIZE or cw.split_bytes or cw.split_s:  # parts are cut at flushes
             cw.flush(sync=False)
@@ -467,7 +470,7 @@ def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: in
                  duration_s: float | None = None, max_frames: int | None = None, flush_interval_s: float = 2.0,
                  reconnect: bool = False, arguments: dict | None = None, status=None,
                  protocol: str = "binary", split_bytes: int | None = None,
-                 split_s: float | None = None) -> CaptureReport:
+                 split_s: float | None = None, live=None) -> CaptureReport:
     """Read a serial port until ``duration_s``, ``max_frames``, Ctrl-C or SIGTERM, writing ``output`` as it goes.
 
     Every ``flush_interval_s`` the frames received are written to the file as chunks and synced to
@@ -475,6 +478,7 @@ def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: in
     An unplugged device ends the capture with everything received written, or, with
     ``reconnect``, capture waits for the device to come back and goes on in the same file.
     ``status(text)`` is called about once a second (the command's live status line).
+    ``live`` is handed each parsed batch as it arrives (:class:`armtrack.pipeline.live.capture.LiveCapture`).
     """
     import signal
     import time
@@ -543,6 +547,8 @@ def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: in
                                            host_clocks=host_clocks)
                     pending.append(frames)
                     n_frames += len(frames)
+                    if live is not None:
+                        live.offer(frames, arrived)
             if cw is not None and pending and now - last_flush >= flush_interval_s:
                 cw.add(Frames.concatenate(pending))
                 pending = []

@@ -59,9 +59,15 @@ def recorded_gyro_sampling(rec) -> str:
             arguments = json.loads(values.get("arguments", "{}"))
         except ValueError:
             arguments = {}
-        if stage == "simulate" or (stage == "capture" and arguments.get("profile") == "paper"):
+        if stage_gyro_sampling(stage, arguments) == "instant":
             return "instant"
     return "average"
+
+
+def stage_gyro_sampling(stage: str | None, arguments: dict) -> str:
+    """How the gyro samples of a recording that ``stage`` made with ``arguments`` were made
+    (:func:`recorded_gyro_sampling`)."""
+    return "instant" if stage == "simulate" or (stage == "capture" and arguments.get("profile") == "paper") else "average"
 
 
 def fusion_columns(t_ns: np.ndarray, main, comp) -> dict[str, np.ndarray]:
@@ -118,6 +124,13 @@ def _job(rec, compensation: str, arm_file: str | None, filter_kind: str, gyro_sa
     elif rec.attachment("arm.json") is not None:
         geometry = ArmGeometry.from_json(rec.attachment("arm.json").data.decode())
     sampling = recorded_gyro_sampling(rec) if gyro_sampling == "auto" else gyro_sampling
+    return fuse_job(geometry, sampling, compensation, filter_kind)
+
+
+def fuse_job(geometry: ArmGeometry | None, sampling: str, compensation: str = "both",
+             filter_kind: str = "armtrack") -> FuseJob:
+    """The filters fuse runs, and their settings: ``sampling`` (FusionSettings.gyro_sampling) as
+    the recording tells it, ``compensation`` and ``filter_kind`` as --compensation and --filter."""
     settings = replace(FusionSettings.paper() if filter_kind == "paper" else FusionSettings(), gyro_sampling=sampling)
     free_settings = replace(FusionSettings.free_imu(), gyro_sampling=sampling)
     arm_free_settings = replace(FusionSettings.free_arm(), gyro_sampling=sampling)

@@ -1,0 +1,82 @@
+"""The live view beside a recording: its own thread, behind a bounded queue.
+
+The capture's loop hands each parsed block to :meth:`LiveView.offer`, which never waits: when the
+live side has fallen :data:`QUEUE_BLOCKS` blocks behind, the block is dropped and counted, and
+the recording goes on as if nobody watched (what is recorded never depends on the view). A
+replay has nothing to protect and waits instead (``wait=True``): every block is shown.
+
+The thread runs ``consume(block)`` for each block (the live arm's push); an error there stops
+the view, not the recording, and is told at the end.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+
+#: blocks waiting for the live side at most (about 2-5 s of a capture's blocks)
+QUEUE_BLOCKS = 100
+_END = object()
+
+
+class LiveView:
+    """``consume(block)`` on a thread of its own, for every block offered (or dropped: see the
+    module docstring)."""
+
+    def __init__(self, consume, *, wait: bool = False):
+        self.consume = consume
+        self.wait = wait
+        self.queue: queue.Queue = queue.Queue(QUEUE_BLOCKS)
+        self.offered = self.dropped = self.shown = 0
+        self.failure: BaseException | None = None
+        self.thread = threading.Thread(target=self._run, name="armtrack-live", daemon=True)
+        self.thread.start()
+
+    def offer(self, block) -> None:
+        """Queue a block for the live side (never waits unless ``wait``; a full queue drops it)."""
+        self.offered += 1
+        if self.failure is not None:
+            self.dropped += 1
+            return
+        try:
+            if self.wait:
+                self.queue.put(block)
+            else:
+                self.queue.put_nowait(block)
+        except queue.Full:
+            self.dropped += 1
+
+    def _run(self) -> None:
+        while True:
+            block = self.queue.get()
+            if block is _END:
+                return
+            if self.failure is not None:
+                continue
+            try:
+                self.consume(block)
+                self.shown += 1
+            except Exception as e:  # noqa: BLE001 - the view stops; the recording must not
+                self.failure = e
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Let the blocks queued through (for ``timeout_s`` at most: the recording is complete,
+        and does not wait for its view), then stop the thread."""
+        end = time.monotonic() + timeout_s
+        try:
+            self.queue.put(_END, timeout=timeout_s)
+        except queue.Full:
+            return  # the thread (a daemon) ends with the process
+        self.thread.join(max(0.0, end - time.monotonic()))
+
+    def summary(self) -> str:
+        text = f"live view: {self.shown} of {self.offered} blocks shown"
+        if self.dropped:
+            text += f", {self.dropped} dropped (the live side fell behind; the recording has them all)"
+        waiting = self.offered - self.dropped - self.shown
+        if waiting and self.failure is None:
+            text += f", {waiting} not yet shown when it ended"
+        if self.failure is not None:
+            text += f"; it stopped: {type(self.failure).__name__}: {self.failure}"
+        return text

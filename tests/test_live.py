@@ -1,0 +1,233 @@
+"""The live view (capture --live, replay --live): what a Foxglove client receives, against fuse's
+output on the same file; a slow client against the recording; the encoder against the file
+writer's; the bounded queue; the errors a user can meet."""
+
+from __future__ import annotations
+
+import io
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("foxglove")
+pytest.importorskip("websockets")
+
+from live_client import Client, address_of  # noqa: E402
+
+from armtrack.formats.mcap.cdr import decode_message  # noqa: E402
+from armtrack.formats.mcap.reader import read_mcap  # noqa: E402
+from armtrack.formats.mcap.schemas import message_defs  # noqa: E402
+
+QUATERNION = "geometry_msgs/msg/QuaternionStamped"
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    """8 s of the fast motion at 200 Hz, the paper's hardware (seed 1), and fuse's
+    --compensation off output of it."""
+    d = tmp_path_factory.mktemp("live")
+    subprocess.run(["armtrack", "simulate", "--motion", "fast", "--duration", "8", "--rate", "200", "--profile",
+                    "paper", "--seed", "1", "-o", str(d / "sim.mcap")], check=True, capture_output=True)
+    subprocess.run(["armtrack", "fuse", str(d / "sim.mcap"), "--compensation", "off", "-o", str(d / "fused.mcap")],
+                   check=True, capture_output=True)
+    return d
+
+
+def _quaternions(payloads) -> np.ndarray:
+    defs = message_defs(QUATERNION)
+    q = [decode_message(defs, QUATERNION, p)["quaternion"] for p in payloads]
+    return np.array([[m["w"], m["x"], m["y"], m["z"]] for m in q])
+
+
+@pytest.mark.slow
+def test_replay_live_serves_the_orientations_fuse_writes(recording):
+    fused = read_mcap(recording / "fused.mcap", ["/upper_arm/orientation", "/forearm/orientation"])
+    proc = subprocess.Popen(["armtrack", "replay", str(recording / "sim.mcap"), "--live", "--live-port", "0",
+                             "--speed", "4", "--loop"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        url, _ = address_of(proc)
+        assert url.startswith("ws://127.0.0.1:")  # localhost unless another address is named
+        client = Client(url)
+        topics = ["/upper_arm/orientation", "/forearm/orientation"]
+        client.wait_for(topics)
+        client.subscribe(topics)
+        got = client.messages(600)
+        client.close()
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err.decode()
+    assert "stopped by SIGTERM" in err.decode()
+    for topic in topics:
+        mine = [(t, p) for name, t, p, _ in got if name == topic]
+        assert len(mine) >= 100, (topic, len(mine))
+        stamps = np.array([t for t, _ in mine], np.int64)
+        q = _quaternions([p for _, p in mine])
+        ref = fused.topic(topic)
+        at = np.searchsorted(ref.t, stamps)
+        assert np.array_equal(ref.t[at], stamps)  # every live message is one of fuse's samples
+        np.testing.assert_allclose(q, ref["quaternion"][at], atol=1e-9)  # the same filter, the same estimates
+
+
+def _feed(proc, data: bytes, client_ready=None) -> None:
+    """Write the bytes to the capture's stdin: the first MiB (one read of capture's), then, once
+    ``client_ready`` is set, the rest."""
+    first = 1 << 20
+    proc.stdin.write(data[:first])
+    proc.stdin.flush()
+    if client_ready is not None:
+        assert client_ready.wait(120)
+    proc.stdin.write(data[first:])
+    proc.stdin.close()
+
+
+def _messages(path) -> dict:
+    import mcap.reader
+
+    out: dict[str, list] = {}
+    with open(path, "rb") as f:
+        for _, channel, message in mcap.reader.make_reader(f).iter_messages(log_time_order=False):
+            out.setdefault(channel.topic, []).append((message.log_time, message.publish_time, message.data))
+    return out
+
+
+@pytest.mark.slow
+def test_a_slow_client_leaves_the_recording_as_it_is(recording, tmp_path):
+    sim = tmp_path / "long.mcap"
+    subprocess.run(["armtrack", "simulate", "--motion", "fast", "--duration", "120", "--rate", "200", "--profile",
+                    "paper", "--seed", "2", "-o", str(sim)], check=True, capture_output=True)
+    subprocess.run(["armtrack", "emulate", str(sim), "-o", str(tmp_path / "bytes.bin")], check=True,
+                   capture_output=True)
+    data = (tmp_path / "bytes.bin").read_bytes()
+    assert len(data) > 1 << 20  # two reads of capture's: the client subscribes after the first
+
+    plain = subprocess.Popen(["armtrack", "capture", "--from-file", "-", "-o", str(tmp_path / "plain.mcap")],
+                             stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+    _feed(plain, data)
+    assert plain.wait(120) == 0, plain.stderr.read().decode()
+
+    watched = subprocess.Popen(["armtrack", "capture", "--from-file", "-", "--live", "--live-port", "0", "-o",
+                                str(tmp_path / "watched.mcap")], stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+    ready = threading.Event()
+    writer = threading.Thread(target=_feed, args=(watched, data, ready))
+    writer.start()
+    try:
+        url, _ = address_of(watched)
+        client = Client(url)
+        client.wait_for(["/upper_arm/imu", "/forearm/imu", "/upper_arm/orientation"])
+        client.subscribe(sorted(client.channels))  # and never reads again
+        ready.set()
+        writer.join(120)
+        assert watched.wait(120) == 0, watched.stderr.read().decode()
+        err = watched.stderr.read().decode()
+        client.close()
+    finally:
+        ready.set()
+        if watched.poll() is None:
+            watched.kill()
+    assert "live view:" in err and "blocks shown" in err
+    a, b = _messages(tmp_path / "plain.mcap"), _messages(tmp_path / "watched.mcap")
+    assert sorted(a) == sorted(b)
+    for topic in a:
+        assert a[topic] == b[topic], topic
+    assert sum(len(v) for v in a.values()) > 40_000
+
+
+def test_the_encoder_gives_the_file_writers_bytes():
+    """One encoder: the live payloads are the messages the file writer writes for the same columns."""
+    import mcap.reader
+
+    from armtrack.formats.mcap.writer import McapWriter
+    from armtrack.pipeline.live.encode import TopicEncoder
+
+    rng = np.random.default_rng(3)
+    n = 7
+    t = np.arange(n, dtype=np.int64) * 5_000_000 + 1_700_000_000_000_000_000
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    topics = {
+        "/q": (QUATERNION, {"t": t, "quaternion": q}, "world", None),
+        "/joints": ("sensor_msgs/msg/JointState", {"t": t, "position": rng.normal(size=(n, 5)),
+                                                   "velocity": np.zeros((n, 0)), "effort": np.zeros((n, 0))},
+                    "", {"name": list("abcde")}),
+        "/tf": ("tf2_msgs/msg/TFMessage", {"transforms[0].header.stamp": t,
+                                           "transforms[0].transform.rotation": q,
+                                           "transforms[1].header.stamp": t,
+                                           "transforms[1].transform.translation": rng.normal(size=(n, 3))},
+                "", {"transforms[0].header.frame_id": "a", "transforms[0].child_frame_id": "b",
+                     "transforms[1].header.frame_id": "b", "transforms[1].child_frame_id": "c"}),
+    }
+    buf = io.BytesIO()
+    w = McapWriter(buf)
+    encoder = TopicEncoder()
+    mine = {}
+    for topic, (type_name, columns, frame_id, strings) in topics.items():
+        w.write_topic(topic, type_name, columns, frame_id=frame_id, strings=strings, log_time=t)
+        mine[topic] = [r.tobytes() for r in encoder.encode(topic, type_name, columns, frame_id, strings)]
+    w.finish()
+    buf.seek(0)
+    theirs: dict[str, list] = {}
+    for _, channel, message in mcap.reader.make_reader(buf).iter_messages():
+        theirs.setdefault(channel.topic, []).append(message.data)
+    assert theirs == mine
+
+
+def test_a_live_side_that_falls_behind_drops_blocks_and_never_holds_the_caller_up():
+    from armtrack.pipeline.live.view import QUEUE_BLOCKS, LiveView
+
+    release = threading.Event()
+    seen = []
+
+    def consume(block):
+        release.wait(30)
+        seen.append(block)
+
+    view = LiveView(consume)
+    t0 = time.perf_counter()
+    for i in range(3 * QUEUE_BLOCKS):
+        view.offer(i)
+    assert time.perf_counter() - t0 < 1.0  # never waited for the stuck consumer
+    release.set()
+    view.close()
+    assert view.dropped >= 3 * QUEUE_BLOCKS - QUEUE_BLOCKS - 1
+    assert len(seen) == 3 * QUEUE_BLOCKS - view.dropped
+    assert seen == sorted(seen)  # what is shown is shown in order
+    assert f"{view.dropped} dropped" in view.summary()
+
+
+def test_a_port_in_use_is_a_clear_error(recording):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        r = subprocess.run(["armtrack", "replay", str(recording / "sim.mcap"), "--live", "--live-port", str(port)],
+                           capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1
+    assert r.stderr.startswith(f"Error: the live view cannot listen on 127.0.0.1:{port}"), r.stderr
+    assert "--live-port" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_without_foxglove_sdk_the_error_says_what_to_install(recording, monkeypatch):
+    from click.testing import CliRunner
+
+    from armtrack.cli.main import cli
+
+    monkeypatch.setitem(sys.modules, "foxglove", None)  # as if it were not installed
+    r = CliRunner().invoke(cli, ["replay", str(recording / "sim.mcap"), "--live"])
+    assert r.exit_code == 1
+    assert "Error: the live view needs foxglove-sdk: pip install 'armtrack[live]'" in r.output
+
+
+def test_live_options_without_live_are_refused(recording, tmp_path):
+    r = subprocess.run(["armtrack", "capture", "--from-file", os.devnull, "--live-port", "9000", "-o",
+                        str(tmp_path / "x.mcap")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1 and "Error: --live-host and --live-port need --live" in r.stderr
+    r = subprocess.run(["armtrack", "replay", str(recording / "sim.mcap")], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 1 and "give --live" in r.stderr
