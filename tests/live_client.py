@@ -72,12 +72,14 @@ class Client:
     def messages(self, count: int, timeout: float = 60.0):
         """Up to ``count`` messages of the subscribed topics: (topic, log time ns, payload, arrival
         time.time_ns())."""
+        from websockets.exceptions import ConnectionClosed
+
         out = []
         end = time.monotonic() + timeout
         while len(out) < count and time.monotonic() < end:
             try:
                 msg = self.ws.recv(timeout=max(0.0, end - time.monotonic()))
-            except TimeoutError:
+            except (TimeoutError, ConnectionClosed):  # the server went away: what came until then
                 break
             arrived = time.time_ns()
             if isinstance(msg, str):

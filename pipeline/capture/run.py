@@ -514,7 +514,8 @@ def capture_port(port: str, output, wire: WireProfile | None = None, *, baud: in
     try:
         while stop["why"] is None:
             try:
-                chunk = dev.read(4096)
+                # live: what has come, at once (the view's latency), not a 50 ms timeout's worth
+                chunk = dev.read(4096 if live is None else min(4096, max(1, dev.in_waiting)))
             except (serial.SerialException, OSError) as e:
                 if not reconnect:
                     report.unplugged = str(e)

@@ -128,6 +128,31 @@ class LiveArm:
                              else "", log_time=piece.log_time)
 
 
+#: s of samples at rest that :func:`rehearse` pushes (more than a piece's start needs)
+REHEARSAL_S = 3.0
+
+
+def rehearse(make_arm, rate_hz: float = 200.0) -> None:
+    """A throwaway arm (``make_arm(out)``, its output discarded) fed :data:`REHEARSAL_S` of
+    samples at rest, so that the filters' kernels are compiled or loaded now."""
+    arm = make_arm(_Declaring(lambda topic, type_name: None))
+    t = np.arange(int(REHEARSAL_S * rate_hz), dtype=np.int64) * int(1e9 / rate_hz)
+    n = len(t)
+    pieces, known = {}, {}
+    for feed in arm.feeds.values():
+        for kind, topic in feed.topics.items():
+            if topic is None:
+                continue
+            if kind == "mag":
+                columns = {"t": t, "magnetic_field": np.tile([2e-5, 0.0, -4e-5], (n, 1))}
+            else:
+                columns = {"t": t, "angular_velocity": np.zeros((n, 3)),
+                           "linear_acceleration": np.tile([0.0, 0.0, 9.80665], (n, 1))}
+            pieces[topic] = TopicData(topic, "", t, columns, {})
+            known[topic] = int(t[-1])
+    arm.push(pieces, known)
+
+
 class _Declaring:
     """A writer that only declares the topics written to it."""
 

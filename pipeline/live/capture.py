@@ -11,14 +11,38 @@ would mislead (``fuse`` leaves out a field that looks uncalibrated); the arm is 
 
 from __future__ import annotations
 
+import os
+
 from armtrack.arm import ArmGeometry
+from armtrack.errors import ArmtrackError
 from armtrack.device.wire_profile import WireProfile
+from armtrack.formats.wire.binary import Frames
 from armtrack.pipeline.fuse.feed import SegmentFeed
 from armtrack.pipeline.fuse.run import fuse_job, stage_gyro_sampling
-from armtrack.pipeline.live.arm import LiveArm
+from armtrack.pipeline.live.arm import LiveArm, rehearse
 from armtrack.pipeline.live.frames import FrameSteps
 from armtrack.pipeline.live.server import DEFAULT_HOST, DEFAULT_PORT, LiveServer
 from armtrack.pipeline.live.view import LiveView
+
+#: s between the live arm's pushes at the least: a push's cost is mostly per push (a few ms),
+#: not per sample, and the filter waits for DELAY_AFTER samples after each sample anyway
+PUSH_INTERVAL_S = 0.01
+#: the share of one core the live side's thread takes at most (pushes are spaced to keep it);
+#: the environment's ARMTRACK_LIVE_CPU_SHARE sets another (docs/live.md)
+CPU_SHARE = 0.15
+
+
+def cpu_share() -> float:
+    text = os.environ.get("ARMTRACK_LIVE_CPU_SHARE")
+    if text is None:
+        return CPU_SHARE
+    try:
+        share = float(text)
+    except ValueError:
+        share = float("nan")
+    if not 0 < share <= 1:
+        raise ArmtrackError(f"ARMTRACK_LIVE_CPU_SHARE must be a share of one core, 0 < share <= 1, not {text!r}")
+    return share
 
 
 class LiveCapture:
@@ -27,13 +51,21 @@ class LiveCapture:
 
     def __init__(self, wire: WireProfile, profile: str, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, *,
                  start_ns: int | None = None, say=None):
+        share = cpu_share()
         self.server = LiveServer(host, port, say=say)
         self.steps = FrameSteps(wire, start_ns)
-        feeds = {seg: SegmentFeed(seg, f"/{seg}/imu", None, None, None, None) for seg in wire.modules.values()}
         job = fuse_job(None, stage_gyro_sampling("capture", {"profile": profile}), "off")
-        self.arm = LiveArm(self.server, feeds, job, ArmGeometry())
+
+        def make_arm(out) -> LiveArm:
+            feeds = {seg: SegmentFeed(seg, f"/{seg}/imu", None, None, None, None) for seg in wire.modules.values()}
+            return LiveArm(out, feeds, job, ArmGeometry())
+
+        # the filters' compiled kernels load (holding the interpreter) before the port is read,
+        # not on its first frames, whose arrival anchors the capture's host clock
+        rehearse(make_arm)
+        self.arm = make_arm(self.server)
         self.server.announce()
-        self.view = LiveView(self._show)
+        self.view = LiveView(self._show, merge=_merged, interval_s=PUSH_INTERVAL_S, cpu_share=share)
 
     def offer(self, frames, arrived_ns: int = 0) -> None:
         """A parsed batch, that arrived by ``arrived_ns`` (host clock; a live port's)."""
@@ -48,3 +80,8 @@ class LiveCapture:
         self.view.close()
         self.server.stop()
         return self.view.summary()
+
+
+def _merged(items: list) -> tuple:
+    """Batches that waited, as one: their frames, and the last one's arrival."""
+    return (items[0][0] if len(items) == 1 else Frames.concatenate([f for f, _ in items])), items[-1][1]

@@ -14,6 +14,7 @@ import re
 import numpy as np
 
 from armtrack.formats.mcap.cdr import Layout, compile_layout
+from armtrack.formats.mcap.cdr_kernels import gather_segments
 from armtrack.formats.mcap.ros2msg import normalize_type_name
 from armtrack.formats.mcap.schemas import message_defs
 
@@ -48,5 +49,11 @@ class TopicEncoder:
         if known is None or known[0] != type_name:
             template = shape_of(type_name, columns, frame_id, strings)
             known = self.layouts[topic] = (type_name, compile_layout(message_defs(type_name), type_name, template))
+        layout = known[1]
         n = len(next(iter(columns.values())))
-        return known[1].encode(columns, n)
+        # the layout's own copy, row by row, without its search for columns that never change:
+        # a live block's few rows gain nothing from it, and it was half of the encoding's time
+        out = np.empty((n, layout.itemsize), np.uint8)
+        template = layout.template_row()
+        gather_segments(template, n, *layout.segments(), tuple(layout.encode_inputs(columns, n)), out)
+        return out

@@ -5,7 +5,7 @@ as the file writer does (:meth:`write_topic`: columns, frame_id, strings, log ti
 stages' own writers (:class:`armtrack.pipeline.kinematics.write.ArmWriter`) publish through it
 unchanged. Each topic is a channel with the ``ros2msg`` schema the files embed and CDR
 payloads (:mod:`armtrack.pipeline.live.encode`), so one Foxglove layout serves files and the
-live view.
+live view. A topic no client subscribes to is not encoded (the cost follows what is watched).
 
 A slow client never holds anything up: the SDK keeps at most ``backlog`` messages queued per
 client and drops that client's oldest when more come (``message_backlog_size``); publishing
@@ -105,11 +105,13 @@ class LiveServer:
         """Publish the rows of ``columns`` as messages of ``topic`` (the file writer's arguments);
         ``log_time`` defaults to the header stamps ``t``."""
         type_name = normalize_type_name(type_name)
+        channel = self._channel(topic, type_name)
+        if topic not in LATCHED and not channel.has_sinks():
+            return  # nobody watches it: not even encoded
         rows = self.encoder.encode(topic, type_name, columns, frame_id, strings)
         stamps = np.asarray(columns["t"] if log_time is None else log_time, np.int64).tolist()
-        log = self._channel(topic, type_name).log
         for row, t in zip(rows, stamps):  # the SDK takes one message a call
-            log(row.tobytes(), log_time=t)
+            channel.log(row.tobytes(), log_time=t)
         self.published += len(stamps)
         if topic in LATCHED and len(stamps):
             self.latched[topic] = (rows[-1].tobytes(), stamps[-1])

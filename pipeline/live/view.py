@@ -5,7 +5,13 @@ live side has fallen :data:`QUEUE_BLOCKS` blocks behind, the block is dropped an
 the recording goes on as if nobody watched (what is recorded never depends on the view). A
 replay has nothing to protect and waits instead (``wait=True``): every block is shown.
 
-The thread runs ``consume(block)`` for each block (the live arm's push); an error there stops
+The thread runs ``consume(block)`` for each block (the live arm's push); with ``merge``, the
+blocks waiting when it comes for the next are merged into one first (``merge(blocks)``), so
+that a live side behind by a few blocks catches up at the cost of one; ``interval_s`` spaces
+the pushes (each costs about the same, whatever its size), and with ``cpu_share`` (of one
+core) each push is followed by a rest long enough that the live side's thread stays within
+that share: the view's latency then grows on a slow or busy machine, and the recording keeps
+its share. An error there stops
 the view, not the recording, and is told at the end.
 """
 
@@ -14,6 +20,8 @@ from __future__ import annotations
 import queue
 import threading
 import time
+
+import numpy as np
 
 #: blocks waiting for the live side at most (about 2-5 s of a capture's blocks)
 QUEUE_BLOCKS = 100
@@ -24,9 +32,14 @@ class LiveView:
     """``consume(block)`` on a thread of its own, for every block offered (or dropped: see the
     module docstring)."""
 
-    def __init__(self, consume, *, wait: bool = False):
+    def __init__(self, consume, *, wait: bool = False, merge=None, interval_s: float = 0.0,
+                 cpu_share: float | None = None):
         self.consume = consume
         self.wait = wait
+        self.merge = merge
+        self.interval_s = interval_s
+        self.cpu_share = cpu_share
+        self.spacing_s: list[float] = []  # the spacing each push was given, s
         self.queue: queue.Queue = queue.Queue(QUEUE_BLOCKS)
         self.offered = self.dropped = self.shown = 0
         self.failure: BaseException | None = None
@@ -49,16 +62,35 @@ class LiveView:
 
     def _run(self) -> None:
         while True:
-            block = self.queue.get()
-            if block is _END:
+            blocks = [self.queue.get()]
+            started, cpu = time.monotonic(), time.thread_time()
+            while self.merge is not None and blocks[-1] is not _END:
+                try:
+                    blocks.append(self.queue.get_nowait())
+                except queue.Empty:
+                    break
+            end = blocks[-1] is _END
+            blocks = blocks[:-1] if end else blocks
+            if blocks and self.failure is None:
+                self._show(blocks)
+            if end:
                 return
-            if self.failure is not None:
-                continue
+            spacing = self.interval_s
+            if self.cpu_share:
+                spacing = max(spacing, (time.thread_time() - cpu) / self.cpu_share)
+            self.spacing_s.append(spacing)
+            rest = started + spacing - time.monotonic()
+            if rest > 0:  # let the next blocks gather: each push costs the same, small or large
+                time.sleep(rest)
+
+    def _show(self, blocks: list) -> None:
+        for block in [self.merge(blocks)] if self.merge is not None else blocks:
             try:
                 self.consume(block)
-                self.shown += 1
             except Exception as e:  # noqa: BLE001 - the view stops; the recording must not
                 self.failure = e
+                return
+        self.shown += len(blocks)
 
     def close(self, timeout_s: float = 5.0) -> None:
         """Let the blocks queued through (for ``timeout_s`` at most: the recording is complete,
@@ -77,6 +109,8 @@ class LiveView:
         waiting = self.offered - self.dropped - self.shown
         if waiting and self.failure is None:
             text += f", {waiting} not yet shown when it ended"
+        if self.spacing_s:
+            text += f", a push every {1e3 * float(np.median(self.spacing_s)):.0f} ms (median)"
         if self.failure is not None:
             text += f"; it stopped: {type(self.failure).__name__}: {self.failure}"
         return text
