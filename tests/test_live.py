@@ -231,3 +231,13 @@ def test_live_options_without_live_are_refused(recording, tmp_path):
     r = subprocess.run(["armtrack", "replay", str(recording / "sim.mcap")], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 1 and "give --live" in r.stderr
+
+
+def test_a_bad_cpu_share_is_a_clear_error(monkeypatch):
+    from armtrack.device.wire_profile import WireProfile
+    from armtrack.errors import ArmtrackError
+    from armtrack.pipeline.live.capture import LiveCapture
+
+    monkeypatch.setenv("ARMTRACK_LIVE_CPU_SHARE", "lots")
+    with pytest.raises(ArmtrackError, match="ARMTRACK_LIVE_CPU_SHARE must be a share of one core"):
+        LiveCapture(WireProfile.from_device("paper"), "paper", port=0)

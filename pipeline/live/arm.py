@@ -34,6 +34,7 @@ from armtrack.pipeline.fuse.bank import ARM_SEGMENTS, FuseJob, kinds
 from armtrack.pipeline.fuse.feed import SegmentFeed
 from armtrack.pipeline.fuse.run import fusion_columns
 from armtrack.pipeline.kinematics.write import ArmWriter
+from armtrack.units import MICROTESLA, STANDARD_GRAVITY
 
 QUATERNION = "geometry_msgs/msg/QuaternionStamped"
 
@@ -45,17 +46,19 @@ def orientation_topic(seg: str) -> str:
 class LiveArm:
     """Every segment of ``feeds`` (segment -> SegmentFeed) fused as ``job`` says (its modes
     ``("off",)``), the arm's kinematics with ``geometry`` once both arm segments are fused;
-    ``forward``: publish the raw topics read as well."""
+    ``forward``: publish the raw topics given as well (the feeds' and ``others``: topic -> type,
+    topics the steps carry that no feed reads)."""
 
     def __init__(self, out, feeds: dict[str, SegmentFeed], job: FuseJob, geometry: ArmGeometry, *,
-                 forward: bool = True):
+                 forward: bool = True, others: dict[str, str] | None = None):
         self.out, self.feeds, self.forward = out, feeds, forward
+        self.others = dict(others or {})
         segments = sorted(feeds)
         made = kinds(segments, job)
         self.streams = {seg: SegmentStream(job.off_settings if made[seg] == ["uncompensated"] else
                                            job.free_for(seg, segments), has_mag=feeds[seg].topics["mag"] is not None)
                         for seg in segments}
-        self.raw = {t for feed in feeds.values() for t in feed.topics.values() if t is not None}
+        self.raw = {t for feed in feeds.values() for t in feed.topics.values() if t is not None} | set(self.others)
         self.joined = None
         self.known: dict[str, int] = {}
         if set(ARM_SEGMENTS) <= set(segments):
@@ -81,6 +84,8 @@ class LiveArm:
                 declare(topics["mag"], "sensor_msgs/msg/MagneticField")
             declare(orientation_topic(seg), QUATERNION)
             declare(f"/{seg}/fusion", "armtrack_msgs/msg/Fusion")
+        for topic, type_name in self.others.items():
+            declare(topic, type_name)
         if self.joined is not None:
             rest = np.array([[1.0, 0.0, 0.0, 0.0]])
             ArmWriter(_Declaring(declare), self.geometry, keep=False).write(
@@ -144,10 +149,10 @@ def rehearse(make_arm, rate_hz: float = 200.0) -> None:
             if topic is None:
                 continue
             if kind == "mag":
-                columns = {"t": t, "magnetic_field": np.tile([2e-5, 0.0, -4e-5], (n, 1))}
+                columns = {"t": t, "magnetic_field": np.tile([20.0, 0.0, -40.0], (n, 1)) * MICROTESLA}
             else:
                 columns = {"t": t, "angular_velocity": np.zeros((n, 3)),
-                           "linear_acceleration": np.tile([0.0, 0.0, 9.80665], (n, 1))}
+                           "linear_acceleration": np.tile([0.0, 0.0, STANDARD_GRAVITY], (n, 1))}
             pieces[topic] = TopicData(topic, "", t, columns, {})
             known[topic] = int(t[-1])
     arm.push(pieces, known)

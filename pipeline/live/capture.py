@@ -58,7 +58,9 @@ class LiveCapture:
 
         def make_arm(out) -> LiveArm:
             feeds = {seg: SegmentFeed(seg, f"/{seg}/imu", None, None, None, None) for seg in wire.modules.values()}
-            return LiveArm(out, feeds, job, ArmGeometry())
+            # the field is forwarded, not fused
+            field = {f"/{seg}/mag": "sensor_msgs/msg/MagneticField" for seg in wire.modules.values()}
+            return LiveArm(out, feeds, job, ArmGeometry(), others=field)
 
         # the filters' compiled kernels load (holding the interpreter) before the port is read,
         # not on its first frames, whose arrival anchors the capture's host clock

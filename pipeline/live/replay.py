@@ -38,13 +38,13 @@ BLOCK_S = 0.02
 class ReplayReport:
     passes: int = 0  # times the recording was played through
     duration_s: float = 0.0  # of one pass, log time
-    published: int = 0  # messages
+    published: int = 0  # messages sent (on the topics someone watched)
     stopped: str | None = None  # Ctrl-C or SIGTERM
     shown: str = ""  # the view's summary
 
     def to_text(self) -> str:
         text = (f"replayed {self.passes} time{'s' if self.passes != 1 else ''} ({self.duration_s:.1f} s of recording "
-                f"each), {self.published} messages published; {self.shown}")
+                f"each), {self.published} messages sent to the topics watched; {self.shown}")
         return text + (f"; stopped by {self.stopped}" if self.stopped else "")
 
 
