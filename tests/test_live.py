@@ -241,3 +241,73 @@ def test_a_bad_cpu_share_is_a_clear_error(monkeypatch):
     monkeypatch.setenv("ARMTRACK_LIVE_CPU_SHARE", "lots")
     with pytest.raises(ArmtrackError, match="ARMTRACK_LIVE_CPU_SHARE must be a share of one core"):
         LiveCapture(WireProfile.from_device("paper"), "paper", port=0)
+
+
+def _opened(proc, tty: str, timeout: float = 60.0) -> None:
+    """Wait until the capture holds the pty open (bytes written before its open are flushed)."""
+    end = time.monotonic() + timeout
+    fds = f"/proc/{proc.pid}/fd"
+    while time.monotonic() < end and proc.poll() is None:
+        try:
+            if any(os.path.realpath(os.path.join(fds, fd)) == tty for fd in os.listdir(fds)):
+                time.sleep(0.3)
+                return
+        except OSError:
+            pass
+        time.sleep(0.05)
+
+
+@pytest.mark.slow
+def test_capture_live_on_a_pty_serves_every_frame_fused(recording, tmp_path):
+    import signal
+
+    from armtrack.device.wire_profile import WireProfile
+    from armtrack.pipeline.capture.emulate import frame_stream
+
+    data, module, t_dev, _ = frame_stream(recording / "sim.mcap", WireProfile.from_device("paper"))
+    first = t_dev < t_dev[0] + 4.0  # 4 s of frames, at their own pace: the filter starts after 2
+    data, module = np.frombuffer(data, np.uint8).reshape(-1, 31)[first].tobytes(), module[first]
+    master, slave = os.openpty()
+    tty = os.ttyname(slave)
+    out = tmp_path / "live.mcap"
+    proc = subprocess.Popen(["armtrack", "capture", "--port", tty, "--live", "--live-port", "0", "-o", str(out)],
+                            stderr=subprocess.PIPE)
+    try:
+        url, _ = address_of(proc)
+        client = Client(url)
+        topics = ["/upper_arm/orientation", "/upper_arm/imu"]
+        client.wait_for(topics)  # declared before the address was printed
+        client.subscribe(topics)
+        _opened(proc, tty)
+        start = time.monotonic()
+        for k, i in enumerate(range(0, len(data), 31 * 4)):  # 4 frames every 10 ms: the recorded pace
+            os.write(master, data[i:i + 31 * 4])
+            time.sleep(max(0.0, start + (k + 1) * 0.01 - time.monotonic()))
+        n = int((module == 1).sum())
+        got = client.messages(2 * n - 4, timeout=60)
+        client.close()
+        proc.send_signal(signal.SIGINT)
+        err = proc.communicate(timeout=60)[1].decode()
+    finally:
+        os.close(master)
+        os.close(slave)
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "live view:" in err and "dropped" not in err
+    raw = np.array([t for topic, t, _, _ in got if topic == "/upper_arm/imu"], np.int64)
+    fused = [(t, p) for topic, t, p, _ in got if topic == "/upper_arm/orientation"]
+    assert len(raw) == n  # every frame, forwarded
+    assert len(fused) == n - 4  # every frame fused but the last 4, which the filter waits on
+    stamps = np.array([t for t, _ in fused], np.int64)
+    # each orientation at its frame's stamp, to the float seconds the filter keeps time in (as fuse's)
+    assert np.abs(stamps - raw[: len(stamps)]).max() < 1000
+    q = _quaternions([p for _, p in fused])
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-9)
+    recorded = read_mcap(out, ["/upper_arm/imu"]).topic("/upper_arm/imu").t
+    assert len(recorded) == n  # the recording has every frame too
+    # the view's host clock sees the arrivals the capture's sees: the stamps agree but for the
+    # offset (the capture's is the least latency of its first flush's frames, the view's of its
+    # first batch's: a few ms, more on a loaded machine)
+    offset = raw - recorded
+    assert np.ptp(offset) < 1e6 and abs(np.median(offset)) < 250e6, (np.ptp(offset), np.median(offset))
