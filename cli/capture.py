@@ -2,12 +2,13 @@
 
 import click
 
+from armtrack.cli.live import live_capture, live_options
 from armtrack.cli.progress import Progress
 from armtrack.device.profiles import PROFILES
 from armtrack.errors import ArmtrackError
 from armtrack.device.wire_profile import WireProfile
 from armtrack.formats.wire.protocols import PROTOCOLS
-from armtrack.pipeline.capture.ports import parse_port_specs
+from armtrack.pipeline.capture.ports import parse_port_specs, port_wire
 from armtrack.pipeline.capture.run import CaptureEndedError, capture_file, capture_port
 
 
@@ -38,9 +39,10 @@ from armtrack.pipeline.capture.run import CaptureEndedError, capture_file, captu
 @click.option("--start-time", type=float, help="Replay: the first frame's time, Unix seconds (default 0).")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
               help="Output MCAP file (- for stdout).")
+@live_options
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
 def command(ports, baud, from_file, protocol, profile, rate, configure, duration, max_frames, flush_interval,
-            reconnect, split_size, split_duration, start_time, output, quiet) -> None:
+            reconnect, split_size, split_duration, start_time, output, live, live_host, live_port, quiet) -> None:
     """Samples from the sensors, split into /<segment>/imu and /<segment>/mag.
 
     \b
@@ -50,14 +52,15 @@ def command(ports, baud, from_file, protocol, profile, rate, configure, duration
       armtrack capture --protocol witmotion --baud 115200 --rate 100 --configure \\
           --port upper_arm=/dev/ttyUSB0 --port forearm=/dev/ttyUSB1 -o raw.mcap
       armtrack capture --protocol ximu3 --port forearm=/dev/ttyACM0 -o raw.mcap
+      armtrack capture --port /dev/ttyUSB0 -o raw.mcap --live    # and watch it in Foxglove (docs/live.md)
     """
     if bool(ports) == (from_file is not None):
         raise ArmtrackError("give either --port (a live device) or --from-file (recorded bytes)")
     if rate is not None and rate <= 0:
         raise ArmtrackError("--rate must be positive (Hz)")
     if rate is not None and protocol in ("armtrack", "binary", "csv"):
-        raise ArmtrackError(f"--rate: armtrack's frames carry their device's time; --rate serves --protocol witmotion "
-                            f"(its stamps follow it) and --configure")
+        raise ArmtrackError("--rate: armtrack's frames carry their device's time; --rate serves --protocol witmotion "
+                            "(its stamps follow it) and --configure")
     if rate is not None and protocol == "ximu3" and not configure:
         raise ArmtrackError("--rate without --configure: an x-IMU3 stamps its own messages; add --configure to set "
                             "its rate")
@@ -67,25 +70,33 @@ def command(ports, baud, from_file, protocol, profile, rate, configure, duration
     split = {"split_bytes": None if split_size is None else int(split_size * 1e6), "split_s": split_duration}
     args = {"port": list(ports), "from_file": from_file, "protocol": protocol, "profile": profile, "rate": rate,
             "configure": configure}
-    if from_file is not None:
-        if configure:
-            raise ArmtrackError("--configure sets a live device: give --port")
-        (spec,) = parse_port_specs([from_file], "--from-file")
-        report = capture_file(spec.path, output, wire, start_ns=int(round((start_time or 0) * 1e9)), arguments=args,
-                              protocol=protocol, segment=spec.segment, rate_hz=rate, **split)
-    else:
-        progress = Progress("capture", quiet)
-        if flush_interval <= 0:
-            raise ArmtrackError("--flush-interval must be positive (seconds)")
-        say = None if quiet else (lambda text: click.echo(text, err=True))
-        try:
-            report = capture_port(parse_port_specs(ports), output, wire, baud=baud, duration_s=duration,
-                                  max_frames=max_frames, flush_interval_s=flush_interval, reconnect=reconnect,
-                                  arguments=args, status=progress, protocol=protocol, configure=configure,
-                                  rate_hz=rate, say=say, **split)
-        except CaptureEndedError as e:
-            if not quiet:
-                click.echo(e.report.to_text(), err=True)
-            raise
+    if from_file is not None and configure:
+        raise ArmtrackError("--configure sets a live device: give --port")
+    if from_file is None and flush_interval <= 0:
+        raise ArmtrackError("--flush-interval must be positive (seconds)")
+    specs = parse_port_specs([from_file], "--from-file") if from_file is not None else parse_port_specs(ports)
+    start_ns = int(round((start_time or 0) * 1e9))
+    view = live_capture(live, port_wire(specs, wire)[0], profile, live_host, live_port,
+                        start_ns if from_file is not None else None)
+    try:
+        if from_file is not None:
+            (spec,) = specs
+            report = capture_file(spec.path, output, wire, start_ns=start_ns, arguments=args, protocol=protocol,
+                                  segment=spec.segment, rate_hz=rate, live=view, **split)
+        else:
+            say = None if quiet else (lambda text: click.echo(text, err=True))
+            try:
+                report = capture_port(specs, output, wire, baud=baud, duration_s=duration, max_frames=max_frames,
+                                      flush_interval_s=flush_interval, reconnect=reconnect, arguments=args,
+                                      status=Progress("capture", quiet), protocol=protocol, configure=configure,
+                                      rate_hz=rate, say=say, live=view, **split)
+            except CaptureEndedError as e:
+                if not quiet:
+                    click.echo(e.report.to_text(), err=True)
+                raise
+    finally:
+        shown = view.close() if view is not None else None
     if not quiet:
         click.echo(report.to_text(), err=True)
+        if shown:
+            click.echo(shown, err=True)

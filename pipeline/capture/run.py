@@ -459,11 +459,12 @@ def _time_range(t0: int, t1: int) -> str:
 def capture_file(source, output, wire: WireProfile | None = None, start_ns: int = 0,
                  arguments: dict | None = None, protocol: str = "armtrack", split_bytes: int | None = None,
                  split_s: float | None = None, segment: str | None = None,
-                 rate_hz: float | None = None) -> CaptureReport:
+                 rate_hz: float | None = None, live=None) -> CaptureReport:
     """Replay recorded bytes (a file, or '-' for stdin) into ``output`` (parts with a split).
 
     segment: the one sensor the bytes are from (a WitMotion or x-IMU3 recording; armtrack's frames
-    name their modules); rate_hz: the output rate a WitMotion's stamps follow.
+    name their modules); rate_hz: the output rate a WitMotion's stamps follow; ``live``: handed
+    each parsed batch (:class:`armtrack.pipeline.live.capture.LiveCapture`).
     """
     wire = wire or WireProfile.from_device("paper")
     if str(source) != "-" and os.path.isdir(str(source)):
@@ -483,7 +484,7 @@ def capture_file(source, output, wire: WireProfile | None = None, start_ns: int 
     # a replay's parts appear under their names when complete; after a failure, with what they hold
     cw = CaptureWriter(output, wire, report, start_ns, split_bytes, split_s, atomic=str(output) != "-")
     try:
-        _replay(f, str(source), protocol, parser, report, cw, arguments)
+        _replay(f, str(source), protocol, parser, report, cw, arguments, live)
     except CaptureFaultError:
         raise  # what was kept is kept, and said
     except BaseException:
@@ -495,7 +496,8 @@ def capture_file(source, output, wire: WireProfile | None = None, start_ns: int 
     return report
 
 
-def _replay(f, name: str, protocol: str, parser, report: CaptureReport, cw: CaptureWriter, arguments) -> None:
+def _replay(f, name: str, protocol: str, parser, report: CaptureReport, cw: CaptureWriter, arguments,
+            live=None) -> None:
     """Read, parse and add in chunks (memory stays bounded), flushing every few megabytes."""
     since_flush = 0
     head = bytearray()  # the first bytes: which protocol they are, if none decodes
@@ -514,6 +516,8 @@ def _replay(f, name: str, protocol: str, parser, report: CaptureReport, cw: Capt
         samples = parser.feed(chunk)
         if len(samples):
             cw.add(samples)
+            if live is not None:
+                live.offer(samples)
         since_flush += len(chunk)
         if since_flush >= 64 * READ_SIZE or cw.split_bytes or cw.split_s:  # parts are cut at flushes
             cw.flush(sync=False)
@@ -521,6 +525,8 @@ def _replay(f, name: str, protocol: str, parser, report: CaptureReport, cw: Capt
     last = parser.finish()
     if len(last):
         cw.add(last)
+        if live is not None:
+            live.offer(last)
     report.count_rejected([parser])
     report.skipped_bytes += parser.pending  # a frame cut off at the end of the recording
     if not any(m.frames or m.field_samples for m in report.modules.values()) and not report.unknown_modules:
@@ -533,8 +539,9 @@ class _LiveRecording:
     """The samples of every port of a live capture on their way to the one writer: each module's
     device clock mapped to the host's as samples arrive, and what waits for the next flush."""
 
-    def __init__(self, output, wire: WireProfile, report: CaptureReport, split_bytes, split_s):
+    def __init__(self, output, wire: WireProfile, report: CaptureReport, split_bytes, split_s, live=None):
         self.output, self.wire, self.report, self.split = output, wire, report, (split_bytes, split_s)
+        self.live = live  # the live view, handed each batch as it arrives (it never makes this wait)
         self.cw: CaptureWriter | None = None  # made when the first sample arrives (its time starts the file)
         self.pending: list[Samples] = []
         self.host_clocks = {mid: HostClock() for mid in wire.modules}
@@ -553,6 +560,8 @@ class _LiveRecording:
                                     host_clocks=self.host_clocks)
         self.pending.append(samples)
         self.imu_samples += samples.imu_count
+        if self.live is not None:
+            self.live.offer(samples, arrived)
 
     def flush(self) -> None:
         """What arrived, into the file and onto the disk."""
@@ -595,7 +604,7 @@ def capture_port(port, output, wire: WireProfile | None = None, *, baud: int = 9
                  duration_s: float | None = None, max_frames: int | None = None, flush_interval_s: float = 2.0,
                  reconnect: bool = False, arguments: dict | None = None, status=None,
                  protocol: str = "armtrack", split_bytes: int | None = None, split_s: float | None = None,
-                 configure: bool = False, rate_hz: float | None = None, say=None) -> CaptureReport:
+                 configure: bool = False, rate_hz: float | None = None, say=None, live=None) -> CaptureReport:
     """Read serial ports until ``duration_s``, ``max_frames``, Ctrl-C or SIGTERM, writing ``output`` as it goes.
 
     port: a device path, or a list of :class:`PortSpec` (``SEGMENT=DEV``: one sensor per port, all
@@ -607,7 +616,8 @@ def capture_port(port, output, wire: WireProfile | None = None, *, baud: int = 9
     ports go on) and goes on in the same file. Bytes that arrive for ``MISMATCH_S`` without one
     sample decoding are an error naming the likely cause (baud, protocol). ``configure``: first set
     the device's rate (``rate_hz``) and outputs, and say what was set (``say(text)``).
-    ``status(text)`` is called about once a second (the command's live status line).
+    ``status(text)`` is called about once a second (the command's live status line). ``live`` is
+    handed each parsed batch as it arrives (:class:`armtrack.pipeline.live.capture.LiveCapture`).
     """
     import select
     import signal
@@ -632,7 +642,7 @@ def capture_port(port, output, wire: WireProfile | None = None, *, baud: int = 9
         stop["why"] = "Ctrl-C" if signum == signal.SIGINT else "SIGTERM"
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
-    rec = _LiveRecording(output, wire, report, split_bytes, split_s)
+    rec = _LiveRecording(output, wire, report, split_bytes, split_s, live)
     t_start = time.monotonic()
     last_flush = last_status = t_start
     failure: ArmtrackError | None = None  # what ends the capture as an error, once the file is written
