@@ -35,6 +35,8 @@ class Coefficients(NamedTuple):
     tilt_var_per_rate: float  # rad^2 / (rad/s)^2: the low-pass's error grows with the sensor's speed, ~ |w| r
     acc_lp_tau: float  # s; 0: no world-frame low-pass
     acc_lp_strapdown: bool  # the low-pass turns with the attitude's corrections (else it keeps the world's)
+    impact_jerk: float  # m/s^3: a specific force that changes faster is an impact (inf: none) ...
+    impact_s: float  # s: ... whose ringing lasts this long after it
     gravity: float  # m/s^2
     heading_var: float  # rad^2
     heading_bias: bool  # the heading's update corrects the bias and inclination too (else the heading only)

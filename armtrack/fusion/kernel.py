@@ -97,7 +97,8 @@ STATE_REST = 47  # the rest detector's low-passes of rate (3) and specific force
 STATE_GATE = 54  # the heading gate: time held out, catching up (2)
 STATE_FIELD = 56  # the field checker (_field_check): reference norm and dip sine, inside, candidate (4), disturbed
 STATE_REST_MEAN = 64  # the mean rate since the sensor became still (3; FusionSettings.rest_mean)
-STATE_SIZE = 67
+STATE_IMPACT = 67  # s left of the last impact (FusionSettings.impact_jerk)
+STATE_SIZE = 68
 
 
 def initial_state(q0, b0, P0, gyro0, acc0, c: Coefficients) -> np.ndarray:
@@ -159,6 +160,7 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
     ar = state[STATE_REST + 3:STATE_REST + 6].copy()
     still_s = state[STATE_REST + 6]
     wm = state[STATE_REST_MEAN:STATE_REST_MEAN + 3].copy()  # the mean rate since the sensor became still
+    impact_left = state[STATE_IMPACT]
     gated_s = state[STATE_GATE]  # how long the heading gate has held the field out
     catching_up = state[STATE_GATE + 1] != 0.0  # the gate gave up holding out: the heading follows the field
     ref_norm, ref_dip = state[STATE_FIELD], state[STATE_FIELD + 1]  # the field checker's state (_field_check)
@@ -217,7 +219,17 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
         an = np.sqrt(ax * ax + ay * ay + az * az)
         eps = an - c.gravity
         eps_out[k] = eps
-        if c.acc_lp_tau > 0 and acc_ok[k]:
+        # an impact (a tap, a knock) steps the specific force from one sample to the next as no
+        # body moves: it is neither gravity nor a motion whose velocity change averages out in the
+        # low-pass (it clips the accelerometer, so its impulse is not all there); it and its
+        # ringing, impact_s after it, give no tilt
+        impact_left -= step
+        if k > 0 and step > 0:
+            jx, jy, jz = acc[k, 0] - acc[k - 1, 0], acc[k, 1] - acc[k - 1, 1], acc[k, 2] - acc[k - 1, 2]
+            if jx * jx + jy * jy + jz * jz > (c.impact_jerk * step) ** 2:
+                impact_left = c.impact_s
+        acc_use = acc_ok[k] and impact_left <= 0.0
+        if c.acc_lp_tau > 0 and acc_use:
             # Motion accelerations average out over seconds (the sensor stays near the body),
             # gravity does not: observe the direction of the world-frame low-pass (as VQF does).
             wx_ = r00 * ax + r01 * ay + r02 * az
@@ -240,7 +252,7 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
         innov_out[k, 0] = innov_out[k, 1] = innov_out[k, 2] = np.nan
         if keep_field:
             field_out[k, 0] = field_out[k, 1] = np.nan
-        if acc_ok[k] and an > 0.1 * c.gravity:
+        if acc_use and an > 0.1 * c.gravity:
             var = c.tilt_var + c.tilt_var_per_eps * eps * eps + c.tilt_var_per_rate * (
                 (gyro[k, 0] - bx) ** 2 + (gyro[k, 1] - by) ** 2 + (gyro[k, 2] - bz) ** 2)
             # residual r = a/|a| - g = [g x] dtheta lies in the plane normal to g: its two
@@ -344,6 +356,7 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
     state[STATE_REST + 6] = still_s
     for i in range(3):
         state[STATE_REST_MEAN + i] = wm[i]
+    state[STATE_IMPACT] = impact_left
     state[STATE_GATE] = gated_s
     state[STATE_GATE + 1] = 1.0 if catching_up else 0.0
     state[STATE_FIELD], state[STATE_FIELD + 1], state[STATE_FIELD + 2] = ref_norm, ref_dip, inside_s

@@ -16,6 +16,9 @@ from armtrack.units import DEG, STANDARD_GRAVITY
 SAMPLING = ("average", "instant")
 #: where the specific force's low-pass is kept (FusionSettings.acc_lowpass_frame)
 LOWPASS_FRAMES = ("world", "strapdown")
+#: m/s^3, a change of the specific force that no body motion makes and an impact does
+#: (FusionSettings.impact_jerk of free_imu): 2000 g/s, almost three times BROAD's fastest motions
+IMPACT_JERK = 2000.0 * STANDARD_GRAVITY
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,14 @@ class FusionSettings:
         samples after it, which holds the tilt back for about the low-pass's time);
         ``strapdown``: in the frame the gyro integrates, as VQF keeps it (a correction turns
         the low-pass with the attitude).
+    impact_jerk: m/s^3; a specific force that changes faster than this from one sample to the
+        next is an impact (a tap, a knock), not a motion of the body: that sample and those of the
+        next impact_s (s), its ringing, give no tilt and do not enter the low-pass (inf: none). A
+        body's motion changes its acceleration smoothly (BROAD's fastest trials: at most 7.3e3
+        m/s^3, though they reach 10.7 g), an impact steps it by tens of g within a sample and clips
+        a consumer accelerometer (BROAD's at 16 g), so what the low-pass would keep of it is not a
+        velocity change that averages out but the part of its impulse the rail cut off. The
+        smoother takes the same decisions, so it carries no impact into the samples beside it.
     heading_sigma: rad, magnetometer heading observation noise.
     heading_steers_bias: the field's heading also corrects the gyro's bias (and, through their
         correlations, the inclination), as the optimal gain would; False: it turns the heading
@@ -123,6 +134,8 @@ class FusionSettings:
     acc_lowpass_tau_s: float = 0.0
     motion_lever_m: float = 0.0
     acc_lowpass_frame: str = "world"
+    impact_jerk: float = float("inf")
+    impact_s: float = 0.02
     heading_sigma: float = 3.0 * DEG
     heading_steers_bias: bool = True
     smoother_heading_factor: float = 1.25
@@ -196,9 +209,12 @@ class FusionSettings:
         settings. On the simulated arm with lever-arm compensation the arm settings are better
         (0.19 deg against 0.69 deg RMSE, upper arm). The smoother takes the gyro's noise as the
         recording shows it at rest (BROAD's twelve dev trials: smoother 1.75 -> 1.68 deg, issue 26).
+        An impact, a specific force stepping faster than IMPACT_JERK, gives no tilt
+        (``impact_jerk``; on BROAD only the tapping trial has one).
         """
         return cls(tilt_sigma=3.0 * DEG, heading_sigma=10.0 * DEG, tilt_sigma_per_eps=0.0,
-                   acc_lowpass_tau_s=2.0, heading_gate=0.0, smoother_measured_gyro_noise=True)
+                   acc_lowpass_tau_s=2.0, heading_gate=0.0, smoother_measured_gyro_noise=True,
+                   impact_jerk=IMPACT_JERK)
 
     @classmethod
     def free_arm(cls) -> "FusionSettings":
