@@ -64,3 +64,20 @@ def test_smooth_fast_motion_is_no_impact():
     b = estimate_orientation(t, gyro, acc, mag, settings=off)
     assert np.array_equal(a.q, b.q)
     assert np.all(a.flags & 1)  # every sample's tilt observed
+
+
+def test_an_impact_cut_by_blocks_gives_the_one_pass_result():
+    """The impact's ringing carries across a block's edge (the kernel's state): blocks cut inside
+    taps give the one-pass result to the bit."""
+    from armtrack.fusion.stream import ForwardFilter, concatenate_results
+
+    t, gyro, acc, mag = _tapped(5)
+    s = FusionSettings.free_imu()
+    whole = estimate_orientation(t, gyro, acc, mag, settings=s)
+    first_tap = int(2 * RATE)
+    cuts = [0] + [first_tap + k * int(RATE / 2) + j for k, j in ((0, 1), (3, 3), (8, 5))] + [len(t)]
+    f = ForwardFilter(s, has_mag=True)
+    parts = [f.push(t[a:b], gyro[a:b], acc[a:b], mag[a:b]) for a, b in zip(cuts[:-1], cuts[1:])]
+    streamed = concatenate_results(parts + [f.finish()])
+    assert not np.all(whole.flags & 1)  # the taps were found
+    assert np.array_equal(whole.q, streamed.q) and np.array_equal(whole.flags, streamed.flags)
