@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 from armtrack.errors import ArmtrackError
 from armtrack.formats.io_faults import io_fault
-from armtrack.pipeline.engine.read_ahead import import_behind
 from armtrack.pipeline.report.data import read_report_data
 from armtrack.pipeline.report.figures import all_figures
 from armtrack.pipeline.report.page import report_page, summary_rows
@@ -64,8 +63,6 @@ def report_file(source, directory: str, pdf: bool = False, truth=(), segment_map
 
     truth, segment_map: ``--truth`` and ``--segment`` values, as :func:`read_report_data` takes them.
     """
-    # matplotlib's core (about 0.5 s to import) loads on another thread while the recording is read
-    import_behind("matplotlib.figure", "matplotlib.backends.backend_agg")
     data = read_report_data(source, truth, segment_map)
     figures = all_figures(data)
     target = os.path.abspath(directory)
