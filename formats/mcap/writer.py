@@ -320,19 +320,7 @@ class McapWriter:
         type_name = normalize_type_name(type_name)
         defs = message_defs(type_name)
         n = _row_count(columns)
-        template: dict = {"header.frame_id": frame_id}
-        template.update(strings or {})
-        for field in defs[type_name].fields:
-            if field.is_sequence and not field.is_string and field.name in columns:
-                template[field.name] = np.asarray(columns[field.name]).shape[1]
-            elif field.is_sequence and not field.is_primitive and not field.is_string:
-                # a sequence of messages (TFMessage transforms): its length is the number of
-                # elements the columns and strings name, e.g. 'transforms[3].transform.rotation'
-                if field.name not in template:
-                    found = [re.match(rf"{re.escape(field.name)}\[(\d+)\]\.", k)
-                             for k in (*columns, *template)]
-                    template[field.name] = max((int(m.group(1)) + 1 for m in found if m), default=0)
-        layout = compile_layout(defs, type_name, template)
+        layout = compile_layout(defs, type_name, topic_template(type_name, columns, frame_id, strings))
         plan = layout.encode_plan(columns, n)
         if log_time is None:
             if "t" not in columns:
@@ -973,6 +961,23 @@ def _compressor(settings: WriterSettings):
         # The frame's own xxHash32 lets readers check the chunk faster than with its CRC.
         return lambda raw: lz4.frame.compress(raw, content_checksum=True)
     return None
+
+
+def topic_template(type_name: str, columns: dict, frame_id: str = "", strings: dict | None = None) -> dict:
+    """The template (strings, sequence lengths) of a topic given as columns (as
+    :meth:`McapWriter.write_topic` takes them): a numeric sequence's length from its column's
+    width, a sequence of messages' (TFMessage transforms) from the highest element the columns
+    and strings name, e.g. ``transforms[3].transform.rotation``."""
+    type_name = normalize_type_name(type_name)
+    template: dict = {"header.frame_id": frame_id, **(strings or {})}
+    for field in message_defs(type_name)[type_name].fields:
+        if field.is_sequence and not field.is_string and field.name in columns:
+            template[field.name] = np.asarray(columns[field.name]).shape[1]
+        elif field.is_sequence and not field.is_primitive and not field.is_string and field.name not in template:
+            element = re.compile(rf"{re.escape(field.name)}\[(\d+)\]\.")
+            found = [element.match(k) for k in (*columns, *template)]
+            template[field.name] = max((int(m.group(1)) + 1 for m in found if m), default=0)
+    return template
 
 
 def _row_count(columns: dict) -> int:

@@ -3,13 +3,12 @@
 The same columns, strings and types a stage gives :meth:`armtrack.formats.mcap.writer.McapWriter.write_topic`,
 encoded by the same compiled layouts (:func:`armtrack.formats.mcap.cdr.compile_layout`,
 :meth:`~armtrack.formats.mcap.cdr.Layout.encode`), so what the live view shows is, byte for byte,
-what a file would hold. A topic's shape (its frame_id, strings and sequence lengths) is fixed for
-the whole stream: its layout is compiled once.
+what a file would hold. A topic's shape (its frame_id, strings and sequence lengths:
+:func:`~armtrack.formats.mcap.writer.topic_template`) is fixed for the whole stream: its layout
+is compiled once.
 """
 
 from __future__ import annotations
-
-import re
 
 import numpy as np
 
@@ -17,22 +16,7 @@ from armtrack.formats.mcap.cdr import Layout, compile_layout
 from armtrack.formats.mcap.cdr_kernels import gather_segments
 from armtrack.formats.mcap.ros2msg import normalize_type_name
 from armtrack.formats.mcap.schemas import message_defs
-
-
-def shape_of(type_name: str, columns: dict[str, np.ndarray], frame_id: str, strings: dict | None) -> dict:
-    """The template (strings, sequence lengths) of a topic given as columns, as the file writer
-    reads it off them: a numeric sequence's length from its column's width, a sequence of
-    messages' from the highest element the columns and strings name (``transforms[3].``)."""
-    defs = message_defs(type_name)
-    template: dict = {"header.frame_id": frame_id, **(strings or {})}
-    for f in defs[type_name].fields:
-        if f.is_sequence and not f.is_string and f.name in columns:
-            template[f.name] = np.asarray(columns[f.name]).shape[1]
-        elif f.is_sequence and not f.is_primitive and not f.is_string and f.name not in template:
-            element = re.compile(rf"{re.escape(f.name)}\[(\d+)\]\.")
-            found = [element.match(k) for k in (*columns, *template)]
-            template[f.name] = max((int(m.group(1)) + 1 for m in found if m), default=0)
-    return template
+from armtrack.formats.mcap.writer import topic_template
 
 
 class TopicEncoder:
@@ -47,7 +31,7 @@ class TopicEncoder:
         type_name = normalize_type_name(type_name)
         known = self.layouts.get(topic)
         if known is None or known[0] != type_name:
-            template = shape_of(type_name, columns, frame_id, strings)
+            template = topic_template(type_name, columns, frame_id, strings)
             known = self.layouts[topic] = (type_name, compile_layout(message_defs(type_name), type_name, template))
         layout = known[1]
         n = len(next(iter(columns.values())))
