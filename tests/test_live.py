@@ -271,7 +271,7 @@ def test_capture_live_on_a_pty_serves_every_frame_fused(recording, tmp_path):
             os.write(master, data[i:i + 31 * 4])
             time.sleep(max(0.0, start + (k + 1) * 0.01 - time.monotonic()))
         n = int((module == 1).sum())
-        got = client.messages(2 * n - 4, timeout=60)
+        got = client.messages(2 * n, timeout=60)
         client.close()
         proc.send_signal(signal.SIGINT)
         err = proc.communicate(timeout=60)[1].decode()
@@ -285,7 +285,7 @@ def test_capture_live_on_a_pty_serves_every_frame_fused(recording, tmp_path):
     raw = np.array([t for topic, t, _, _ in got if topic == "/upper_arm/imu"], np.int64)
     fused = [(t, p) for topic, t, p, _ in got if topic == "/upper_arm/orientation"]
     assert len(raw) == n  # every frame, forwarded
-    assert len(fused) == n - 4  # every frame fused but the last 4, which the filter waits on
+    assert len(fused) == n  # every frame fused: 6-axis, the filter waits on no later sample
     stamps = np.array([t for t, _ in fused], np.int64)
     # each orientation at its frame's stamp, to the float seconds the filter keeps time in (as fuse's)
     assert np.abs(stamps - raw[: len(stamps)]).max() < 1000

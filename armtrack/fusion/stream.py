@@ -11,8 +11,8 @@ What it waits for before it filters a sample, and why:
   ``reinit_gap_s``): ``max(init_window_s, REFERENCE_WINDOW_S)`` seconds and
   :data:`NOMINAL_INTERVALS` intervals of it, for the initial attitude, the reference field and
   the nominal sample interval;
-- :data:`armtrack.fusion.magnetic.DELAY_AFTER` samples after it, which the magnetometer's delay
-  estimate at it needs;
+- with a magnetometer, :data:`armtrack.fusion.magnetic.DELAY_AFTER` samples after it, which the
+  magnetometer's delay estimate at it needs;
 - two samples after a gap, which decide whether the gap starts a piece (a piece is at least two
   samples long).
 
@@ -198,7 +198,9 @@ class ForwardFilter:
             elif final:
                 ready, piece_end = len(p), True
             else:
-                ready = (len(p) if undecided is None else undecided) - magnetic.DELAY_AFTER
+                # the field's delay estimate looks DELAY_AFTER samples ahead; without a field
+                # nothing does, and a live view gets each sample as soon as it is decided
+                ready = (len(p) if undecided is None else undecided) - (magnetic.DELAY_AFTER if self.has_mag else 0)
                 piece_end = False
             if ready <= 0:
                 if piece_end:  # a gap right after the last filtered sample: the next piece begins

@@ -42,6 +42,11 @@ from armtrack.pipeline.capture.ports import SNIFF_BYTES, PortGone, PortReader, P
 from armtrack.formats.mcap.writer import McapWriter, WriterSettings, Written
 
 READ_SIZE = 1 << 16
+#: s a live port's bytes gather between two reads, without a live view: each read costs its
+#: parse and host-clock step whatever it holds (a read per 5 ms burst took 24 % of a core for two
+#: sensors at 200 Hz, against 5 % in 50 ms reads), and the kernel's 4 KB line buffer holds 44 ms
+#: of a 921600-baud line, so 20 ms (1.8 KB) loses nothing; with a live view, bytes are read as they come
+READ_PERIOD_S = 0.02
 #: gaps logged one by one; beyond, one summary line
 MAX_GAP_LOGS = 1000
 
@@ -652,10 +657,14 @@ def capture_port(port, output, wire: WireProfile | None = None, *, baud: int = 9
             for r in readers:
                 r.write(sent[0])
                 (say or report.configured.append)(f"configured {r.spec.name}: " + "; ".join(sent[1]))
+        last_read = 0.0
         while stop["why"] is None and failure is None:
+            if live is None:  # the bytes of a short wait come in one read (READ_PERIOD_S)
+                time.sleep(max(0.0, last_read + READ_PERIOD_S - time.monotonic()))
+            last_read = time.monotonic()
             _reopen(readers, rec, time.monotonic(), t_start)
-            live = [r for r in readers if r.dev is not None]
-            ready = select.select(live, [], [], 0.05)[0] if live else time.sleep(0.05) or []
+            opened = [r for r in readers if r.dev is not None]
+            ready = select.select(opened, [], [], 0.05)[0] if opened else time.sleep(0.05) or []
             now = time.monotonic()
             for r in ready:
                 try:

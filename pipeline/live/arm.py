@@ -17,7 +17,8 @@ parses them (:mod:`armtrack.pipeline.live.frames`), and publishes to a writer-li
   :class:`~armtrack.pipeline.kinematics.write.ArmWriter`.
 
 What a sample waits for is the filter's: the start of a piece (about 2 s of samples for its
-initial attitude), then :data:`armtrack.fusion.magnetic.DELAY_AFTER` samples after it.
+initial attitude), then, where a field is fused, :data:`armtrack.fusion.magnetic.DELAY_AFTER`
+samples after it (6-axis: none).
 """
 
 from __future__ import annotations

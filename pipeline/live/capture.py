@@ -25,7 +25,7 @@ from armtrack.pipeline.live.server import DEFAULT_HOST, DEFAULT_PORT, LiveServer
 from armtrack.pipeline.live.view import LiveView
 
 #: s between the live arm's pushes at the least: a push's cost is mostly per push (a few ms),
-#: not per sample, and the filter waits for DELAY_AFTER samples after each sample anyway
+#: not per sample
 PUSH_INTERVAL_S = 0.01
 #: the share of one core the live side's thread takes at most (pushes are spaced to keep it);
 #: the environment's ARMTRACK_LIVE_CPU_SHARE sets another (docs/live.md)
