@@ -35,8 +35,9 @@ class HostClock:
             self._origin_ns = int(host_ns)
         k = int(device_s // self.bin_s)
         offset = (host_ns - self._origin_ns) / 1e9 - device_s
-        if k not in self._bins or offset < self._bins[k]:
-            self._bins[k] = offset
+        if k in self._bins and offset >= self._bins[k]:
+            return  # the envelope, and so the drift, is as it was: most arrivals, nothing to refit
+        self._bins[k] = offset
         keys = np.array(sorted(self._bins))
         if len(keys) >= 3 and (keys[-1] - keys[0]) * self.bin_s >= self.min_span_s:
             x = (keys + 0.5) * self.bin_s
