@@ -426,3 +426,28 @@ def test_of_elbow_fits_the_motion_cannot_tell_apart_the_one_nearest_90_degrees_w
     assert _most_likely([near, far], t) is near
     assert _most_likely([fit(3.3, 89.8), far], t) is far  # 13 % dearer: the motion tells
     assert _most_likely([far], t) is far
+
+
+def test_the_axis_fits_jacobians_are_the_derivatives_of_their_residuals():
+    """The hinge's and the elbow's residuals against scipy's central differences, on random
+    orientations in three windows, one of them in two runs (the window sums must gather both)."""
+    from scipy.optimize._numdiff import approx_derivative
+
+    from armtrack.kinematics.axis_fit import window_sums
+    from armtrack.kinematics.elbow_fit import _elbow_jacobian, _elbow_residual
+    from armtrack.kinematics.hinge_fit import _hinge_jacobian, _hinge_residual
+
+    rng = np.random.default_rng(11)
+    n = 90
+    r1 = matrix_from_quaternion(quaternion_normalize(rng.normal(size=(n, 4))))
+    r2 = matrix_from_quaternion(quaternion_normalize(rng.normal(size=(n, 4))))
+    win = np.repeat([0, 1, 0, 2], [20, 30, 10, 30])
+    x = rng.normal(size=(n, 2))
+    np.testing.assert_allclose(window_sums(win, x, 3), [[np.sum(x[win == k, c]) for c in (0, 1)] for k in range(3)],
+                               rtol=1e-12)
+    p = np.array([1.1, 0.3, 2.0, -0.7])
+    np.testing.assert_allclose(_hinge_jacobian(p, r1, r2, win),
+                               approx_derivative(_hinge_residual, p, method="3-point", args=(r1, r2, win)), atol=1e-6)
+    p = np.r_[p, 0.05, 0.4, -1.2, 2.5]
+    np.testing.assert_allclose(_elbow_jacobian(p, r1, r2, win).toarray(),
+                               approx_derivative(_elbow_residual, p, method="3-point", args=(r1, r2, win)), atol=1e-6)
