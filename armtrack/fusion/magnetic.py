@@ -114,15 +114,20 @@ def delay_of_blocks(blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray]]
 def _residuals(w: np.ndarray, m: np.ndarray, rows: np.ndarray, dt: float) -> np.ndarray:
     """|dm/dt + w(t - lag) x m| (lags, points), with centred 5-sample means and slopes, at the
     points' rows of w and m (indices into them)."""
-    near = (rows[:, None] - LAGS[None, :]).ravel()
-    w5 = (w[near - 2] + w[near - 1] + w[near] + w[near + 1] + w[near + 2]).reshape(len(rows), len(LAGS), 3) / 5
-    ms = (m[rows - 2] + m[rows - 1] + m[rows] + m[rows + 1] + m[rows + 2]) / 5
-    dm = (m[rows + 2] + m[rows + 1] - m[rows - 1] - m[rows - 2]) / (6.0 * dt)  # slope of the 5 samples
-    # dm + w(t - lag) x m, for every point and lag at once
-    cx = dm[:, None, 0] + w5[..., 1] * ms[:, None, 2] - w5[..., 2] * ms[:, None, 1]
-    cy = dm[:, None, 1] + w5[..., 2] * ms[:, None, 0] - w5[..., 0] * ms[:, None, 2]
-    cz = dm[:, None, 2] + w5[..., 0] * ms[:, None, 1] - w5[..., 1] * ms[:, None, 0]
-    return np.sqrt(cx * cx + cy * cy + cz * cz).T
+    near = rows[None, :] - LAGS[:, None]  # (lags, points)
+    # the 5-sample sums over the span the points need, then one gather per axis (five gathers of
+    # every point at every lag cost more than the rest; the same additions in the same order)
+    lo = int(near.min()) - 2
+    span = np.ascontiguousarray(w[lo:int(near.max()) + 3].T)
+    sums = span[:, :-4] + span[:, 1:-3] + span[:, 2:-2] + span[:, 3:-1] + span[:, 4:]
+    wx, wy, wz = (sums[i][near - lo - 2] / 5 for i in range(3))
+    ms = (m[rows - 2] + m[rows - 1] + m[rows] + m[rows + 1] + m[rows + 2]).T / 5
+    dm = (m[rows + 2] + m[rows + 1] - m[rows - 1] - m[rows - 2]).T / (6.0 * dt)  # slope of the 5 samples
+    # dm + w(t - lag) x m, for every lag and point at once
+    cx = dm[0] + wy * ms[2] - wz * ms[1]
+    cy = dm[1] + wz * ms[0] - wx * ms[2]
+    cz = dm[2] + wx * ms[1] - wy * ms[0]
+    return np.sqrt(cx * cx + cy * cy + cz * cz)
 
 
 class DelayTracker:
