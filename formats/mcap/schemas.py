@@ -7,6 +7,8 @@ full MCAP schema: its own definition, then each dependency after a separator lin
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from armtrack.formats.errors import UnknownSchemaError
@@ -136,6 +138,8 @@ def schema_text(type_name: str) -> str:
     return "\n".join(parts) + "\n"
 
 
+@functools.cache
 def message_defs(type_name: str) -> dict[str, MessageDef]:
-    """Parsed definitions of a known type and its dependencies."""
+    """Parsed definitions of a known type and its dependencies (parsed once per type: the
+    definitions are fixed, and a writer asks for them with every block; do not change the dict)."""
     return parse_schema(type_name, schema_text(type_name))

@@ -227,6 +227,7 @@ class McapWriter:
         self._schema_records: list[tuple[int, str, str, bytes]] = []
         self._channels: dict[str, _Channel] = {}
         self._sources: list[_Source] = []
+        self._layouts: dict[tuple, object] = {}  # (type, template): its compiled cdr.Layout
         self._verbatim: list = []  # reader.KeptChunk, copied as they are
         self._copying: list = []  # futures of kept ranges being copied into the file
         self._metadata: list[tuple[str, dict]] = []
@@ -320,7 +321,11 @@ class McapWriter:
         type_name = normalize_type_name(type_name)
         defs = message_defs(type_name)
         n = _row_count(columns)
-        layout = compile_layout(defs, type_name, topic_template(type_name, columns, frame_id, strings))
+        template = topic_template(type_name, columns, frame_id, strings)
+        key = (type_name, _frozen(template))
+        layout = self._layouts.get(key)
+        if layout is None:  # a stage writes each topic in blocks of one shape: compile it once
+            layout = self._layouts[key] = compile_layout(defs, type_name, template)
         plan = layout.encode_plan(columns, n)
         if log_time is None:
             if "t" not in columns:
@@ -978,6 +983,15 @@ def topic_template(type_name: str, columns: dict, frame_id: str = "", strings: d
             found = [element.match(k) for k in (*columns, *template)]
             template[field.name] = max((int(m.group(1)) + 1 for m in found if m), default=0)
     return template
+
+
+def _frozen(value):
+    """A template (dict, lists of strings, numbers) as a hashable key."""
+    if isinstance(value, dict):
+        return tuple(sorted((k, _frozen(v)) for k, v in value.items()))
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return tuple(_frozen(v) for v in value)
+    return value
 
 
 def _row_count(columns: dict) -> int:
