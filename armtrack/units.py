@@ -21,3 +21,5 @@ DEG = math.pi / 180.0
 GAUSS = 1e-4
 MICROTESLA = 1e-6
 NANOTESLA = 1e-9
+#: the vacuum permeability over 4 pi, T m / A (mu_0 / 4 pi; the SI's since 2019 differs by 5e-10)
+MU0_OVER_4PI = 1e-7

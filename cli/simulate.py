@@ -38,6 +38,16 @@ def _load_arm(path: str) -> ArmGeometry:
               help="Magnetic disturbances per second (20 uT bumps of about 3 s).")
 @click.option("--local-disturbances", type=float, default=0.0,
               help="Magnetic disturbances per second seen by one sensor only (a magnet or steel near one module).")
+@click.option("--magnets", type=float, default=0.0,
+              help="Magnets fixed in the room, per second of recording, each 3-10 cm from where a sensor passes: "
+                   "a dipole whose strongest field at a sensor is 50-500 uT.")
+@click.option("--attached-magnets", type=float, default=0.0,
+              help="Stretches per second with a magnet stuck to one module (20-100 uT fixed in its frame, about 12 s).")
+@click.option("--impacts", type=float, default=0.0,
+              help="Taps per second, each on one module: a 20-150 m/s^2 spike of 2-10 ms with its ringing "
+                   "(60-150 Hz, 30-200 deg/s).")
+@click.option("--vibration", type=float, default=0.0,
+              help="Stretches of vibration per second, each of one module (about 6 s at 10-45 Hz: 1-5 m/s^2, 0.5-5 deg/s).")
 @click.option("--joint", type=click.Choice(JOINT_KINDS),
               help="elbow: flexion and pronation; hinge: flexion only, pronation held at 0 [default: arm.json's, "
                    "else elbow].")
@@ -69,7 +79,7 @@ def _load_arm(path: str) -> ArmGeometry:
               help="Output MCAP file (- for stdout); a folder with --split-clocks.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
 def command(motion, duration, rate, mag_rate, profile, seed, ideal, dropouts, jitter, disturbances,
-            local_disturbances, joint, mounts, mount_values, wobble, six_axis, geometry, heading, arm_file,
+            local_disturbances, magnets, attached_magnets, impacts, vibration, joint, mounts, mount_values, wobble, six_axis, geometry, heading, arm_file,
             upper_arm_length, forearm_length, split_clocks, clocks, sync_taps, output, quiet) -> None:
     """Simulate both arm IMUs, exactly, with the device's errors and full ground truth.
 
@@ -87,6 +97,8 @@ def command(motion, duration, rate, mag_rate, profile, seed, ideal, dropouts, ji
                                   profile=profile, seed=seed, sensor_errors=not ideal,
                                   dropout_rate_per_s=dropouts, jitter_s=jitter,
                                   disturbance_rate_per_s=disturbances, local_disturbance_rate_per_s=local_disturbances,
+                                  magnet_rate_per_s=magnets, attached_magnet_rate_per_s=attached_magnets,
+                                  impact_rate_per_s=impacts, vibration_rate_per_s=vibration,
                                   joint=joint, mounts=mounts, mount=_mounts(mount_values), wobble_rad=math.radians(wobble),
                                   six_axis=six_axis, geometry_known=geometry == "known", geometry=arm)
     progress = Progress("simulate", quiet)

@@ -24,11 +24,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from armtrack.arm import (
-    JOINT_KINDS, JOINTS, PRONATION_JOINT_INDEX, ArmGeometry, compose, lever_acceleration,
+    JOINT_KINDS, JOINTS, PRONATION_JOINT_INDEX, ArmGeometry, SegmentMotion, compose, lever_acceleration,
     point_position, segment_motion,
 )
 from armtrack.errors import ArmtrackError
+from armtrack.simulation.housing import Shake, shaken
+from armtrack.simulation.impacts import draw_impacts
+from armtrack.simulation.magnets import Dipole, attached_magnets, room_magnets
 from armtrack.simulation.motion import named_motion
+from armtrack.simulation.vibration import draw_vibration
 from armtrack.simulation.wobble import Wobble, draw_wobble
 from armtrack.quaternion import (
     matrix_from_quaternion, quaternion_from_matrix, quaternion_from_rotation_vector, quaternion_multiply,
@@ -93,10 +97,11 @@ def sample_times(duration_s: float, rate_hz: float) -> np.ndarray:
 
 
 def arm_truth(motion, t_ns: np.ndarray, geometry: ArmGeometry, env: Environment,
-              wobbles: dict[str, Wobble] | None = None) -> ArmTruth:
+              wobbles: dict[str, Wobble] | None = None, shakes: dict[str, list[Shake]] | None = None) -> ArmTruth:
     """The exact state of arm and sensors at the given times; ``wobbles``: segment -> the wobble
-    of its sensor's mount (none: the mounts are rigid). A hinge (``geometry.joint``) holds the
-    motion's pronation at 0."""
+    of its sensor's mount (none: the mounts are rigid); ``shakes``: segment -> its module's impacts
+    and vibration (:mod:`.housing`), real motion of the sensor on its mount. A hinge
+    (``geometry.joint``) holds the motion's pronation at 0."""
     t = t_ns / 1e9
     if geometry.joint == "hinge":
         motion = motion.holding(PRONATION_JOINT_INDEX)
@@ -116,21 +121,30 @@ def arm_truth(motion, t_ns: np.ndarray, geometry: ArmGeometry, env: Environment,
     for name, (seg, mount, pos, acc) in parts.items():
         m = matrix_from_quaternion(np.asarray(mount, float))  # R_seg<-S
         wobble = (wobbles or {}).get(name)
-        mount_truth = None
-        if wobble is None:
+        shake = (shakes or {}).get(name)
+        mount_truth, relative = None, 0.0
+        if wobble is None and not shake:
             r_ws = seg.rotation @ m
             w_s = seg.angular_velocity @ m  # M^T w, row-wise
         else:
-            moving = wobble.motion(t, m)  # M(t) with its own body rate
+            n = len(t)
+            # M(t) with its own body rate
+            moving = wobble.motion(t, m) if wobble is not None else SegmentMotion(
+                np.broadcast_to(m, (n, 3, 3)).copy(), np.zeros((n, 3)), np.zeros((n, 3)))
             sensor = compose(seg, moving)
+            if shake:
+                sensor, p, relative = shaken(sensor, t, shake)
+                pos = pos + np.einsum("nij,nj->ni", sensor.rotation, p)
             r_ws, w_s = sensor.rotation, sensor.angular_velocity
-            mount_truth = quaternion_from_matrix(moving.rotation)
+            if wobble is not None:  # q_seg<-S, the shakes' turns included
+                mount_truth = quaternion_from_matrix(np.transpose(seg.rotation, (0, 2, 1)) @ r_ws if shake
+                                                     else moving.rotation)
         r_sw = np.transpose(r_ws, (0, 2, 1))
         truth.sensors[name] = SensorTruth(
             t_ns=t_ns,
             orientation=quaternion_from_matrix(r_ws),
             angular_velocity=w_s,
-            specific_force=np.einsum("nij,nj->ni", r_sw, acc - env.g_world),
+            specific_force=np.einsum("nij,nj->ni", r_sw, acc - env.g_world) + relative,
             magnetic_field=np.einsum("nij,j->ni", r_sw, env.m_world),
             position=pos,
             mount=mount_truth,
@@ -170,6 +184,11 @@ class SimulationSettings:
         both magnetometers; the disturbance field is written as truth.
     local_disturbance_rate_per_s: disturbances seen by one magnetometer only (a magnet or steel
         near one module), events per second; each event picks a sensor, its bump as above.
+    impact_rate_per_s: taps on the modules, per second (:mod:`.impacts`), each on one module.
+    vibration_rate_per_s: stretches of vibration, per second (:mod:`.vibration`), each of one module.
+    magnet_rate_per_s: magnets fixed in the room, per second of recording, each placed near
+        where a sensor passes (:mod:`.magnets`); both sensors see all of them.
+    attached_magnet_rate_per_s: stretches with a magnet stuck to one module, per second.
     joint: the elbow's kind (:data:`armtrack.arm.JOINT_KINDS`); None: the geometry's.
     mounts: the sensors' mean mounts: None (the geometry's), "aligned" or "random"
         (:data:`MOUNT_CHOICES`); ``mount`` then sets some of them: segment -> q_seg<-S (w, x, y, z).
@@ -194,6 +213,10 @@ class SimulationSettings:
     disturbance_field: float = 20e-6
     disturbance_s: float = 3.0
     local_disturbance_rate_per_s: float = 0.0
+    impact_rate_per_s: float = 0.0
+    vibration_rate_per_s: float = 0.0
+    magnet_rate_per_s: float = 0.0
+    attached_magnet_rate_per_s: float = 0.0
     joint: str | None = None
     mounts: str | None = None
     mount: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)
@@ -233,6 +256,9 @@ class Simulation:
     #: segment -> (m, 3) T, world: all that disturbed that sensor's field (both kinds), at mag_t_ns;
     #: None without local disturbances
     sensor_disturbance: dict[str, np.ndarray] | None = None
+    #: segment -> its module's impacts and vibration; the room's magnets
+    shakes: dict[str, list[Shake]] = field(default_factory=dict)
+    magnets: list[Dipole] = field(default_factory=list)
 
     @property
     def duration_s(self) -> float:
@@ -293,12 +319,15 @@ def simulate(settings: SimulationSettings) -> Simulation:
 
     device = devices.profile(settings.profile)
     rate, mag_rate = _rates(settings, device)
-    if settings.local_disturbance_rate_per_s < 0:
-        raise ArmtrackError("the local disturbance rate must be >= 0 (events per second)")
-    # the streams of the settings before mounts, wobble and local disturbances come first, so that
-    # adding these leaves every other draw of a seed as it was
-    seeds = np.random.SeedSequence(settings.seed).spawn(1 + 2 * len(SEGMENTS) + 3)
-    mount_seed, wobble_seed, local_seed = seeds[-3:]
+    for what, events in (("local disturbance", settings.local_disturbance_rate_per_s),
+                       ("impact", settings.impact_rate_per_s), ("vibration", settings.vibration_rate_per_s),
+                       ("magnet", settings.magnet_rate_per_s), ("attached magnet", settings.attached_magnet_rate_per_s)):
+        if not events >= 0:
+            raise ArmtrackError(f"the {what} rate must be >= 0 (events per second), got {events:g}")
+    # the streams of the settings before mounts, wobble, local disturbances, impacts, vibration and
+    # magnets come first, so that adding these leaves every other draw of a seed as it was
+    seeds = np.random.SeedSequence(settings.seed).spawn(1 + 2 * len(SEGMENTS) + 7)
+    mount_seed, wobble_seed, local_seed, impact_seed, vibration_seed, magnet_seed, attached_seed = seeds[-7:]
     geometry = true_geometry(settings, np.random.default_rng(mount_seed))
     motion = named_motion(settings.motion, settings.duration_s, np.random.default_rng(seeds[0]))
     t_imu = sample_times(motion.duration, rate)
@@ -309,16 +338,38 @@ def simulate(settings: SimulationSettings) -> Simulation:
     if settings.wobble_rad != 0:
         wobbles = {seg: draw_wobble(settings.wobble_rad, motion.duration, np.random.default_rng(s))
                    for seg, s in zip(SEGMENTS, wobble_seed.spawn(len(SEGMENTS)))}
-    truth = arm_truth(motion, t_imu, geometry, settings.environment, wobbles)
-    truth_mag = arm_truth(motion, t_mag, geometry, settings.environment, wobbles)
+    shakes = {}
+    if settings.vibration_rate_per_s > 0 or settings.impact_rate_per_s > 0:
+        vib = draw_vibration(settings.vibration_rate_per_s, motion.duration, SEGMENTS, np.random.default_rng(vibration_seed))
+        imp = draw_impacts(settings.impact_rate_per_s, motion.duration, SEGMENTS, np.random.default_rng(impact_seed))
+        shakes = {seg: vib[seg] + imp[seg] for seg in SEGMENTS}
+    truth = arm_truth(motion, t_imu, geometry, settings.environment, wobbles, shakes)
+    truth_mag = arm_truth(motion, t_mag, geometry, settings.environment, wobbles, shakes)
     disturbance = None
     seen = dict.fromkeys(SEGMENTS, 0.0)  # what disturbs each sensor's field, world
     if settings.disturbance_rate_per_s > 0:
         disturbance = disturbance_field(t_mag / 1e9, settings, np.random.default_rng(seeds[0].spawn(1)[0]))
         seen = dict.fromkeys(SEGMENTS, disturbance)
-    sensor_disturbance = None
+    sensor_disturbance, magnets = None, []
+    local = {seg: np.zeros((len(t_mag), 3)) for seg in SEGMENTS}
     if settings.local_disturbance_rate_per_s > 0:
         local = local_disturbance_fields(t_mag / 1e9, settings, np.random.default_rng(local_seed))
+    if settings.magnet_rate_per_s > 0:
+        paths = {seg: truth_mag.sensors[seg].position for seg in SEGMENTS}
+        magnets = room_magnets(settings.magnet_rate_per_s, motion.duration, t_mag / 1e9, paths,
+                               np.random.default_rng(magnet_seed))
+        for seg in SEGMENTS:
+            local[seg] = local[seg] + sum(d.field(paths[seg]) for d in magnets)
+    if settings.attached_magnet_rate_per_s > 0:
+        stuck = attached_magnets(settings.attached_magnet_rate_per_s, motion.duration, SEGMENTS,
+                                 np.random.default_rng(attached_seed))
+        for seg in SEGMENTS:
+            if stuck[seg]:
+                r_ws = matrix_from_quaternion(truth_mag.sensors[seg].orientation)
+                on_sensor = sum(a.sensor_field(t_mag / 1e9) for a in stuck[seg])
+                local[seg] = local[seg] + np.einsum("nij,nj->ni", r_ws, on_sensor)
+    if (settings.local_disturbance_rate_per_s > 0 or settings.magnet_rate_per_s > 0
+            or settings.attached_magnet_rate_per_s > 0):
         sensor_disturbance = seen = {seg: seen[seg] + local[seg] for seg in SEGMENTS}
     for seg, s_ in truth_mag.sensors.items():
         if disturbance is not None or sensor_disturbance is not None:
@@ -360,7 +411,8 @@ def simulate(settings: SimulationSettings) -> Simulation:
             recordings[segment].mag_t_ns = recordings[segment].mag = recordings[segment].mag_saturated = None
             del errors["magnetometer"]
         cal["segments"][segment] = {name: sm.calibration_truth(e) for name, e in errors.items()}
-    return Simulation(settings, truth, recordings, cal, t_mag, disturbance, geometry, wobbles, sensor_disturbance)
+    return Simulation(settings, truth, recordings, cal, t_mag, disturbance, geometry, wobbles, sensor_disturbance,
+                      shakes, magnets)
 
 
 def _bumps(t_s: np.ndarray, rate_per_s: float, settings: SimulationSettings, rng: np.random.Generator):

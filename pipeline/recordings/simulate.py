@@ -125,6 +125,10 @@ def chain_record(sim: Simulation) -> dict[str, str]:
         "magnetometer": json.dumps(not st.six_axis),
         "disturbances_per_s": json.dumps(st.disturbance_rate_per_s),
         "local_disturbances_per_s": json.dumps(st.local_disturbance_rate_per_s),
+        "magnets_per_s": json.dumps(st.magnet_rate_per_s),
+        "attached_magnets_per_s": json.dumps(st.attached_magnet_rate_per_s),
+        "impacts_per_s": json.dumps(st.impact_rate_per_s),
+        "vibration_per_s": json.dumps(st.vibration_rate_per_s),
     }
     for seg, mount in (("upper_arm", g.upper_mount), ("forearm", g.forearm_mount)):
         record[f"{seg}.mount"] = json.dumps(list(mount))
