@@ -30,7 +30,7 @@ from armtrack.arm import (
 from armtrack.errors import ArmtrackError
 from armtrack.simulation.housing import Shake, shaken
 from armtrack.simulation.impacts import draw_impacts
-from armtrack.simulation.magnets import Dipole, attached_magnets, room_magnets
+from armtrack.simulation.magnets import AttachedMagnet, Dipole, attached_magnets, room_magnets
 from armtrack.simulation.motion import named_motion
 from armtrack.simulation.vibration import draw_vibration
 from armtrack.simulation.wobble import Wobble, draw_wobble
@@ -256,9 +256,10 @@ class Simulation:
     #: segment -> (m, 3) T, world: all that disturbed that sensor's field (both kinds), at mag_t_ns;
     #: None without local disturbances
     sensor_disturbance: dict[str, np.ndarray] | None = None
-    #: segment -> its module's impacts and vibration; the room's magnets
+    #: segment -> its module's impacts and vibration; the room's magnets; segment -> the magnets stuck to it
     shakes: dict[str, list[Shake]] = field(default_factory=dict)
     magnets: list[Dipole] = field(default_factory=list)
+    attached: dict[str, list[AttachedMagnet]] = field(default_factory=dict)
 
     @property
     def duration_s(self) -> float:
@@ -350,7 +351,7 @@ def simulate(settings: SimulationSettings) -> Simulation:
     if settings.disturbance_rate_per_s > 0:
         disturbance = disturbance_field(t_mag / 1e9, settings, np.random.default_rng(seeds[0].spawn(1)[0]))
         seen = dict.fromkeys(SEGMENTS, disturbance)
-    sensor_disturbance, magnets = None, []
+    sensor_disturbance, magnets, stuck = None, [], {}
     local = {seg: np.zeros((len(t_mag), 3)) for seg in SEGMENTS}
     if settings.local_disturbance_rate_per_s > 0:
         local = local_disturbance_fields(t_mag / 1e9, settings, np.random.default_rng(local_seed))
@@ -412,7 +413,7 @@ def simulate(settings: SimulationSettings) -> Simulation:
             del errors["magnetometer"]
         cal["segments"][segment] = {name: sm.calibration_truth(e) for name, e in errors.items()}
     return Simulation(settings, truth, recordings, cal, t_mag, disturbance, geometry, wobbles, sensor_disturbance,
-                      shakes, magnets)
+                      shakes, magnets, stuck)
 
 
 def _bumps(t_s: np.ndarray, rate_per_s: float, settings: SimulationSettings, rng: np.random.Generator):
