@@ -186,11 +186,13 @@ class Layout:
         template[self._const_index] = self._const_bytes
         return template
 
-    def encode_inputs(self, columns: dict[str, np.ndarray], n: int) -> list[np.ndarray]:
+    def encode_inputs(self, columns: dict[str, np.ndarray], n: int, stamps: dict | None = None) -> list[np.ndarray]:
         """The columns as (n, row bytes) uint8 views, in segment order, ready to encode.
 
         Arrays already of the wire dtype and C-contiguous are viewed, not copied; stamps are
         packed to (sec, nanosec) and missing columns are zeros (identity for quaternions).
+        ``stamps``: the caller's memo of packed stamps by column name, (array, packed), for
+        topics that share one array of stamps (each topic of a block packed it again).
         """
         ins = []
         for c in self.columns:
@@ -212,27 +214,27 @@ class Layout:
                         f"not {value.shape}"
                     )
             if c.kind == "time":
-                ns = value.astype(np.int64, copy=False)
-                sec = ns // NS_PER_S
-                if len(sec) and (sec.min() < -(2**31) or sec.max() >= 2**31):
-                    raise ValueError(f"column {c.name!r}: time out of the int32 seconds range")
-                packed = np.empty((n, 2), np.uint32)
-                packed[:, 0] = sec.astype(np.int32).view(np.uint32)
-                packed[:, 1] = ns - sec * NS_PER_S
-                value = packed
+                known = stamps.get(c.name) if stamps is not None else None
+                if known is not None and known[0] is value:
+                    value = known[1]
+                else:
+                    packed = _wire_stamps(value, c.name)
+                    if stamps is not None:
+                        stamps[c.name] = (value, packed)
+                    value = packed
             else:
                 value = np.ascontiguousarray(value, dtype=dtype)
             ins.append(_bytes_view(value))
         return ins
 
-    def encode_plan(self, columns: dict[str, np.ndarray], n: int):
+    def encode_plan(self, columns: dict[str, np.ndarray], n: int, stamps: dict | None = None):
         """What encoding n messages takes: (template row, segments, column byte views).
 
         Columns equal in every row (covariances, usually) are folded into the template, so
-        only the columns that change are copied per message.
+        only the columns that change are copied per message. ``stamps``: as :meth:`encode_inputs`.
         """
         template = self.template_row()
-        inputs = self.encode_inputs(columns, n)
+        inputs = self.encode_inputs(columns, n, stamps)
         src, col, dst, length = self.segments()
         keep = np.ones(len(inputs), bool)
         for ci, view in enumerate(inputs):
@@ -253,6 +255,18 @@ class Layout:
         if inputs:
             K.gather_segments(template, n, *segments, tuple(inputs), out)
         return out
+
+
+def _wire_stamps(value: np.ndarray, name: str) -> np.ndarray:
+    """int64 ns stamps (n,) as the wire's (sec, nanosec) pairs, (n, 2) uint32."""
+    ns = value.astype(np.int64, copy=False)
+    sec = ns // NS_PER_S
+    if len(sec) and (sec.min() < -(2**31) or sec.max() >= 2**31):
+        raise ValueError(f"column {name!r}: time out of the int32 seconds range")
+    packed = np.empty((len(ns), 2), np.uint32)
+    packed[:, 0] = sec.astype(np.int32).view(np.uint32)
+    packed[:, 1] = ns - sec * NS_PER_S
+    return packed
 
 
 #: the view a skipped column's place in the kernel's tuple holds (never written)

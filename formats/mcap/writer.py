@@ -228,6 +228,7 @@ class McapWriter:
         self._channels: dict[str, _Channel] = {}
         self._sources: list[_Source] = []
         self._layouts: dict[tuple, object] = {}  # (type, template): its compiled cdr.Layout
+        self._stamps: dict = {}  # the last stamps packed, by column (the topics of a block share them)
         self._verbatim: list = []  # reader.KeptChunk, copied as they are
         self._copying: list = []  # futures of kept ranges being copied into the file
         self._metadata: list[tuple[str, dict]] = []
@@ -326,7 +327,7 @@ class McapWriter:
         layout = self._layouts.get(key)
         if layout is None:  # a stage writes each topic in blocks of one shape: compile it once
             layout = self._layouts[key] = compile_layout(defs, type_name, template)
-        plan = layout.encode_plan(columns, n)
+        plan = layout.encode_plan(columns, n, self._stamps)
         if log_time is None:
             if "t" not in columns:
                 raise ValueError(f"topic {topic}: give a 't' column or log_time")
