@@ -276,8 +276,14 @@ _SKIPPED = np.zeros((1, 1), np.uint8)
 def _constant(view: np.ndarray) -> bool:
     """Every row of the (n, row bytes) ``view`` is its first; a few rows spread over it are looked
     at first, so that a column that changes (most do) is not compared whole."""
-    probe = view[:: max(1, len(view) // 8)]
-    return bool((probe == view[0]).all()) and bool((view == view[0]).all())
+    width = next(w for w in (8, 4, 2, 1) if view.shape[1] % w == 0)
+    words = view.view(f"<u{width}")  # the same bits, compared a word at a time (8x fewer for doubles)
+    probe = words[:: max(1, len(words) // 8)]
+    if not (probe == words[0]).all():
+        return False
+    # each row equals the one before it: one flat comparison, shifted by a row
+    flat, k = words.reshape(-1), words.shape[1]
+    return bool((flat[k:] == flat[:-k]).all())
 
 
 def _bytes_view(a: np.ndarray) -> np.ndarray:

@@ -229,6 +229,7 @@ class McapWriter:
         self._sources: list[_Source] = []
         self._layouts: dict[tuple, object] = {}  # (type, template): its compiled cdr.Layout
         self._stamps: dict = {}  # the last stamps packed, by column (the topics of a block share them)
+        self._sequence = np.zeros(0, np.uint32)
         self._verbatim: list = []  # reader.KeptChunk, copied as they are
         self._copying: list = []  # futures of kept ranges being copied into the file
         self._metadata: list[tuple[str, dict]] = []
@@ -337,8 +338,9 @@ class McapWriter:
             raise ValueError(f"topic {topic}: log_time must have shape ({n},)")
         cid = self._topic_channel(topic, type_name)
         if n:
-            self._sources.append(_Source(cid, log_time, log_time, np.arange(n, dtype=np.uint32),
-                                         layout=layout, plan=plan))
+            if len(self._sequence) < n:  # the sequence numbers 0..n-1, shared read-only by the topics
+                self._sequence = np.arange(n, dtype=np.uint32)
+            self._sources.append(_Source(cid, log_time, log_time, self._sequence[:n], layout=layout, plan=plan))
 
     def write_messages(self, topic: str, type_name: str, messages: list[dict], log_time) -> None:
         """Encode messages one by one (for low-rate topics with varying strings, e.g. logs)."""
