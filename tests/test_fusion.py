@@ -426,3 +426,18 @@ def test_the_uncompensated_baseline_stays_bounded(motion, profile, rate, seed):
         assert e_off.total_rmse_deg < 2.5, (seg, e_off)
         assert e_on.total_rmse_deg < e_off.total_rmse_deg, (seg, e_on, e_off)
         assert e_on.inclination_rmse_deg < e_off.inclination_rmse_deg / 2, (seg, e_on, e_off)
+
+
+def test_rows_sampled_alike_are_the_rows_interpolation_gives():
+    """A query on a run of the samples' own stamps takes those rows, to the bit of np.interp's;
+    any other query is interpolated (ends held)."""
+    from armtrack.fusion.arm import interpolate_rows
+
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.integers(4_000_000, 6_000_000, 200)).astype(np.int64)
+    values = rng.normal(size=(200, 4))
+    reference = lambda q: np.stack([np.interp(q, t, values[:, i]) for i in range(4)], axis=1)  # noqa: E731
+    for q in (t[17:150], t, t[:1], t[199:]):
+        assert np.array_equal(interpolate_rows(q, t, values), reference(q))
+    between = np.r_[t[0] - 5, t[10:20] + 1_000_000, t[-1] + 7]
+    np.testing.assert_array_equal(interpolate_rows(between, t, values), reference(between))

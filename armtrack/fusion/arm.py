@@ -42,8 +42,10 @@ class SegmentOutput:
 
 def interpolate_rows(t_new, t, values):
     """Each column of ``values`` (n, k), sampled at ``t``, linearly interpolated at ``t_new``."""
-    if len(t_new) == len(t) and np.array_equal(t_new, t):  # sampled alike: what interp would give, to the bit
-        return np.array(values, float)
+    # sampled alike (t_new a run of t's stamps, as two topics of one device give): those rows
+    j = int(np.searchsorted(t, t_new[0])) if len(t_new) else 0
+    if j + len(t_new) <= len(t) and np.array_equal(t[j:j + len(t_new)], t_new):
+        return np.array(values[j:j + len(t_new)], float)
     return np.stack([np.interp(t_new, t, values[:, i]) for i in range(values.shape[1])], axis=1)
 
 
