@@ -36,9 +36,7 @@ def derivative_at(t: np.ndarray, x: np.ndarray, index: np.ndarray, window_s: flo
     window, dt = savgol_window(t, window_s, polyorder, dt)
     half = window // 2
     offsets = np.arange(-half, half + 1)
-    # the least-squares polynomial through the window, differentiated at its centre: the
-    # coefficients of scipy's savgol_coeffs(deriv=1) (numpy's own: scipy.signal takes a second to import)
-    coeffs = np.linalg.pinv(np.vander(offsets.astype(float), polyorder + 1, increasing=True))[1] / dt
+    coeffs = savgol_coeffs(window, polyorder, dt)[::-1]  # the convolution's, as a weighted sum over the window
     return np.einsum("kwj,w->kj", np.asarray(x, float)[np.asarray(index)[:, None] + offsets[None, :]], coeffs)
 
 
