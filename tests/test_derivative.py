@@ -74,3 +74,17 @@ def test_fuse_does_not_import_scipy_signal():
             "print('scipy.signal' in sys.modules, 'scipy.ndimage' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.split() == ["False", "False"]
+
+
+def test_derivative_at_chosen_samples_is_scipys_savgol_derivative_there():
+    from scipy.signal import savgol_filter
+
+    from armtrack.fusion.derivative import derivative_at, savgol_window
+
+    rng = np.random.default_rng(5)
+    t = np.arange(500) * 0.005
+    x = np.cumsum(rng.normal(size=(500, 3)), axis=0)
+    window, dt = savgol_window(t, 0.1, 3)
+    index = np.array([window // 2, 100, 257, 499 - window // 2])
+    np.testing.assert_allclose(derivative_at(t, x, index, 0.1, 3),
+                               savgol_filter(x, window, 3, deriv=1, delta=dt, axis=0)[index], rtol=1e-12, atol=1e-9)
