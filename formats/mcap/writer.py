@@ -246,6 +246,7 @@ class McapWriter:
         self._marks: list[Mark] = []
         self._behind = None  # the future of a flush_behind running
         self._behind_pool = None
+        self._compress_pool = None  # the chunks' compressors (_write_chunks), shut down by finish
 
     @property
     def position(self) -> int:
@@ -484,6 +485,8 @@ class McapWriter:
         if self._behind_pool is not None:
             self._behind_pool.shutdown()
         self._flush(behind=True)
+        if self._compress_pool is not None:
+            self._compress_pool.shutdown()
         self._finished = True
         self._write_tail(self._out, self._schema_records, list(self._channels.values()), self._chunk_indexes,
                          self._stats, self._metadata, self._attachments)
@@ -794,8 +797,12 @@ class McapWriter:
         # Pack chunk k+1 (numba, no GIL) while the chunks before it are compressed: compressing
         # takes longer than packing, so two workers, and the main thread's waits give them a core;
         # the disk takes the packed chunks from a third.
-        with ThreadPoolExecutor(max_workers=COMPRESS_WORKERS) as pool, \
-                (self._out.writing_behind() if behind else contextlib.nullcontext()):
+        # one pool for the writer's life: two new threads a flush cost more than some flushes' work
+        if self._compress_pool is None:
+            self._compress_pool = ThreadPoolExecutor(max_workers=COMPRESS_WORKERS,
+                                                     thread_name_prefix="armtrack-compress")
+        pool = self._compress_pool
+        with (self._out.writing_behind() if behind else contextlib.nullcontext()):
             in_flight: deque = deque()
             for a, b in bounds:
                 size = int(record_end[b - 1] - (record_end[a - 1] if a else 0))
