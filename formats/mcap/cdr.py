@@ -13,6 +13,7 @@ of the 4-byte encapsulation header; strings are a uint32 length (with the NUL) a
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass, field
 
@@ -193,37 +194,47 @@ class Layout:
         packed to (sec, nanosec) and missing columns are zeros (identity for quaternions).
         """
         ins = []
-        for c in self.columns:
-            shape = (n,) if c.kind == "time" else (n, len(c.paths))
-            if c.kind == "plain":
-                sub = self.dtype.fields[c.paths[0]][0]
-                shape, dtype = (n,) + sub.shape, sub.base
-            else:
-                dtype = np.float64
-            if c.name not in columns:
+        for name, kind, inner, dtype in self._column_specs():
+            shape = (n, *inner)
+            value = columns.get(name)
+            if value is None:
                 value = np.zeros(shape, dtype)
-                if c.kind == "quaternion":  # a zero quaternion is no rotation at all
+                if kind == "quaternion":  # a zero quaternion is no rotation at all
                     value[:, 0] = 1.0
             else:
-                value = np.asarray(columns[c.name])
+                value = np.asarray(value)
                 if value.shape != shape:
                     raise ValueError(
-                        f"column {c.name!r} of {self.type_name} must have shape {shape}, "
+                        f"column {name!r} of {self.type_name} must have shape {shape}, "
                         f"not {value.shape}"
                     )
-            if c.kind == "time":
-                ns = value.astype(np.int64, copy=False)
-                sec = ns // NS_PER_S
+            if kind == "time":
+                sec, nanosec = np.divmod(value.astype(np.int64, copy=False), NS_PER_S)
                 if len(sec) and (sec.min() < -(2**31) or sec.max() >= 2**31):
-                    raise ValueError(f"column {c.name!r}: time out of the int32 seconds range")
+                    raise ValueError(f"column {name!r}: time out of the int32 seconds range")
                 packed = np.empty((n, 2), np.uint32)
                 packed[:, 0] = sec.astype(np.int32).view(np.uint32)
-                packed[:, 1] = ns - sec * NS_PER_S
+                packed[:, 1] = nanosec
                 value = packed
             else:
                 value = np.ascontiguousarray(value, dtype=dtype)
             ins.append(_bytes_view(value))
         return ins
+
+    def _column_specs(self) -> list[tuple[str, str, tuple, np.dtype]]:
+        """Per column: its name, kind, shape after the row axis, and dtype (made once: a live
+        view encodes a few rows at a time, where looking these up per call was most of the cost)."""
+        specs = self.__dict__.get("_specs")
+        if specs is None:
+            specs = []
+            for c in self.columns:
+                inner, dtype = ((), np.dtype(np.int64)) if c.kind == "time" else ((len(c.paths),), np.dtype(np.float64))
+                if c.kind == "plain":
+                    sub = self.dtype.fields[c.paths[0]][0]
+                    inner, dtype = sub.shape, sub.base
+                specs.append((c.name, c.kind, inner, dtype))
+            self.__dict__["_specs"] = specs
+        return specs
 
     def encode_plan(self, columns: dict[str, np.ndarray], n: int):
         """What encoding n messages takes: (template row, segments, column byte views).
@@ -268,7 +279,7 @@ def _constant(view: np.ndarray) -> bool:
 
 def _bytes_view(a: np.ndarray) -> np.ndarray:
     """A C-contiguous array's bytes as (n, row bytes) uint8."""
-    row_bytes = a.itemsize * int(np.prod(a.shape[1:], dtype=np.int64))
+    row_bytes = a.itemsize * math.prod(a.shape[1:])
     return a.view(np.uint8).reshape(len(a), row_bytes)
 
 
