@@ -112,7 +112,7 @@ class CaptureReport:
         self.implausible = sum(getattr(p, "implausible", 0) for p in parsers)
 
 
-class _Counter:
+class WrappingCounter:
     """A counter that wraps at ``modulus``, unwrapped across batches (each step the forward one)."""
 
     def __init__(self, modulus: int):
@@ -169,8 +169,8 @@ class CaptureWriter:
             raise ArmtrackError("--split-size and --split-duration need a file name, not stdout")
         self.output, self.wire, self.report, self.start_ns = output, wire, report, int(start_ns)
         self.split_bytes, self.split_s, self.atomic = split_bytes, split_s, atomic
-        self.seq = {mid: _Counter(1 << 16) for mid in wire.modules}
-        self.clock = {mid: _Counter(1 << 32) for mid in wire.modules}
+        self.seq = {mid: WrappingCounter(1 << 16) for mid in wire.modules}
+        self.clock = {mid: WrappingCounter(1 << 32) for mid in wire.modules}
         self.last_seq: dict[int, int] = {}
         self.last_t: dict[int, int] = {}
         self.last_track_t: dict = {}  # (module id, IMU samples or field samples) -> the last stamp written
@@ -550,7 +550,7 @@ class _LiveRecording:
         self.cw: CaptureWriter | None = None  # made when the first sample arrives (its time starts the file)
         self.pending: list[Samples] = []
         self.host_clocks = {mid: HostClock() for mid in wire.modules}
-        self.device_clock = {mid: _Counter(1 << 32) for mid in wire.modules}  # the device times the clocks see
+        self.device_clock = {mid: WrappingCounter(1 << 32) for mid in wire.modules}  # the device times the clocks see
         self.imu_samples = 0
 
     def arrived(self, samples: Samples) -> None:

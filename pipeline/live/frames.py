@@ -20,7 +20,7 @@ from armtrack.device.wire_profile import WireProfile
 from armtrack.formats.mcap.chunk_stream import Step
 from armtrack.formats.mcap.topic_data import TopicData
 from armtrack.formats.wire.samples import Samples
-from armtrack.pipeline.capture.run import _Counter as WrappingCounter
+from armtrack.pipeline.capture.run import WrappingCounter
 
 
 class SampleSteps:
@@ -30,6 +30,7 @@ class SampleSteps:
     def __init__(self, wire: WireProfile, start_ns: int | None):
         self.wire = wire
         self.start_ns = start_ns
+        self.modules = sorted(wire.modules.items())
         self.clock = {mid: WrappingCounter(1 << 32) for mid in wire.modules}
         self.host = None if start_ns is not None else {mid: HostClock() for mid in wire.modules}
         self.last = {mid: -1 for mid in wire.modules}
@@ -39,32 +40,36 @@ class SampleSteps:
 
     def step(self, samples: Samples, arrived_ns: int) -> Step:
         """The pieces of a parsed batch (that arrived by ``arrived_ns``, host clock), and how far
-        each module's topics are known."""
+        each module's topics are known. A batch holds a few samples: each column is indexed
+        once per module, only where it is read."""
         pieces = {}
-        for mid, seg in sorted(self.wire.modules.items()):
-            sel = samples.module == mid
-            if not sel.any():
+        for mid, seg in self.modules:
+            at = np.flatnonzero(samples.module == mid)
+            if not len(at):
                 continue
-            t_us = self.clock[mid].unwrap(samples.t_us[sel])
+            t_us = self.clock[mid].unwrap(samples.t_us[at])
             if self.host is not None:
                 self.host[mid].observe(t_us[-1] / 1e6, arrived_ns)
                 t_ns = self.host[mid].map(t_us / 1e6)
             else:
                 t_ns = self.start_ns + t_us * 1000
-            keep = t_ns > np.maximum.accumulate(np.r_[self.last[mid], t_ns[:-1]])
-            if not keep.any():
-                continue
-            rows = samples.select(np.flatnonzero(sel)[keep])
-            t_ns = t_ns[keep]
+            if t_ns[0] <= self.last[mid] or (len(t_ns) > 1 and not (np.diff(t_ns) > 0).all()):
+                keep = t_ns > np.maximum.accumulate(np.r_[self.last[mid], t_ns[:-1]])
+                if not keep.any():
+                    continue
+                at, t_ns = at[keep], t_ns[keep]
             self.last[mid] = int(t_ns[-1])
             imu, field = self.topics(seg)
-            if rows.imu.any():
-                pieces[imu] = TopicData(imu, "sensor_msgs/msg/Imu", t_ns[rows.imu],
-                                        {"t": t_ns[rows.imu], "angular_velocity": rows.gyro[rows.imu],
-                                         "linear_acceleration": rows.acc[rows.imu]}, {"frame_id": seg})
-            if rows.mag_fresh.any():
-                fresh = rows.mag_fresh
-                pieces[field] = TopicData(field, "sensor_msgs/msg/MagneticField", t_ns[fresh],
-                                          {"t": t_ns[fresh], "magnetic_field": rows.mag[fresh]}, {"frame_id": seg})
-        known = {topic: self.last[mid] for mid, seg in self.wire.modules.items() for topic in self.topics(seg)}
+            is_imu = samples.imu[at]
+            rows, t = (at, t_ns) if is_imu.all() else (at[is_imu], t_ns[is_imu])
+            if len(rows):
+                pieces[imu] = TopicData(imu, "sensor_msgs/msg/Imu", t, {"t": t, "angular_velocity": samples.gyro[rows],
+                                                                        "linear_acceleration": samples.acc[rows]},
+                                        {"frame_id": seg})
+            fresh = samples.mag_fresh[at]
+            if fresh.any():
+                rows, t = at[fresh], t_ns[fresh]
+                pieces[field] = TopicData(field, "sensor_msgs/msg/MagneticField", t,
+                                          {"t": t, "magnetic_field": samples.mag[rows]}, {"frame_id": seg})
+        known = {topic: self.last[mid] for mid, seg in self.modules for topic in self.topics(seg)}
         return Step(pieces, known)
