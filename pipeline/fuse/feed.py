@@ -61,18 +61,20 @@ class SegmentFeed:
     seg: the segment; imu: the IMU topic fused; raw: the raw IMU topic, where ``imu`` is
     calibrated (for clipping); mag, saturated: the field and saturation topics, or None; cal: the
     segment's cal.json block (raw topics) or None; indexed: the pieces come from a file's index
-    (else the whole recording comes in one step).
+    (else the whole recording comes in one step); rails: track the rates' rails for
+    :meth:`finish`'s check of clipping (a live view's feed, never finished, does without: the
+    tracking was half the cost of a block of a few samples).
     """
 
     def __init__(self, seg: str, imu: str, raw: str | None, mag: str | None, saturated: str | None,
-                 cal: dict | None, *, indexed: bool = True):
+                 cal: dict | None, *, indexed: bool = True, rails: bool = True):
         self.seg = seg
         self.indexed = indexed
         self.gyro_sat: np.ndarray | None = None  # the whole recording's clipped axes (not indexed)
         self.topics = {"imu": imu, "raw": raw, "mag": mag, "saturated": saturated}
         self.cal = cal or {}
         self.known = {kind: (ALL if topic is None else -1) for kind, topic in self.topics.items()}
-        self.rails = RailTracker()
+        self.rails = RailTracker() if rails else None
         # IMU samples calibrated, not yet handed on: (t, gyro, acc) pieces, joined when taken
         self.imu_parts: list[tuple] = []
         self.pending = 0
@@ -108,7 +110,7 @@ class SegmentFeed:
         if imu is not None and len(imu):
             self._imu(imu)
         raw = pieces.get(self.topics["raw"]) if self.topics["raw"] else None
-        if raw is not None and len(raw):
+        if raw is not None and len(raw) and self.rails is not None:
             self.rails.push(raw["angular_velocity"])
         if not self.indexed:  # the whole recording: its rails are known now
             clipping = raw if self.topics["raw"] else imu
@@ -137,7 +139,7 @@ class SegmentFeed:
                 f"fix the recording's clock (armtrack info shows where) before fusing")
         self.last_t = int(t[-1])
         gyro = piece["angular_velocity"]
-        if not self.topics["raw"]:
+        if not self.topics["raw"] and self.rails is not None:
             self.rails.push(gyro)
         gyro = apply_sensor(gyro, self.cal.get("gyroscope"), "gyroscope")
         if not np.isfinite(gyro).all():
@@ -217,7 +219,7 @@ class SegmentFeed:
             if self.indexed:
                 raise NeedsWholeRecording("too few samples")
             raise ArmtrackError(f"/{self.seg}/imu has {self.samples + self.pending} samples; fusion needs at least 2")
-        if self.indexed and self.rails.clipped():  # the whole recording's rail flags the rates it fused
+        if self.indexed and self.rails is not None and self.rails.clipped():  # the whole recording's rail flags the rates it fused
             raise NeedsWholeRecording("clipped rates")
         return self.take() if self.pending else None
 
