@@ -19,7 +19,7 @@ from armtrack.device.wire_profile import WireProfile
 from armtrack.formats.wire.samples import Samples
 from armtrack.pipeline.fuse.feed import SegmentFeed
 from armtrack.pipeline.fuse.run import fuse_job, stage_gyro_sampling
-from armtrack.pipeline.live.arm import LiveArm, rehearse
+from armtrack.pipeline.live.arm import OTHERS_INTERVAL_S, LiveArm, rehearse
 from armtrack.pipeline.live.frames import SampleSteps
 from armtrack.pipeline.live.server import DEFAULT_HOST, DEFAULT_PORT, LiveServer
 from armtrack.pipeline.live.view import LiveView
@@ -57,7 +57,7 @@ class LiveCapture:
         job = fuse_job(None, stage_gyro_sampling("capture", {"profile": profile}), "off")
 
         def make_arm(out) -> LiveArm:
-            feeds = {seg: SegmentFeed(seg, f"/{seg}/imu", None, None, None, None) for seg in wire.modules.values()}
+            feeds = {seg: SegmentFeed(seg, f"/{seg}/imu", None, None, None, None, rails=False) for seg in wire.modules.values()}
             # the field is forwarded, not fused
             field = {f"/{seg}/mag": "sensor_msgs/msg/MagneticField" for seg in wire.modules.values()}
             return LiveArm(out, feeds, job, ArmGeometry(), others=field)
@@ -67,7 +67,8 @@ class LiveCapture:
         rehearse(make_arm)
         self.arm = make_arm(self.server)
         self.server.announce()
-        self.view = LiveView(self._show, merge=_merged, interval_s=PUSH_INTERVAL_S, cpu_share=share)
+        self.view = LiveView(self._show, merge=_merged, interval_s=PUSH_INTERVAL_S, cpu_share=share,
+                             idle=self.arm.flush, idle_s=OTHERS_INTERVAL_S)
 
     def offer(self, samples: Samples, arrived_ns: int = 0) -> None:
         """A parsed batch, that arrived by ``arrived_ns`` (host clock; a live port's)."""

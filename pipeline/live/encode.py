@@ -20,10 +20,10 @@ from armtrack.formats.mcap.writer import topic_template
 
 
 class TopicEncoder:
-    """Each topic's compiled layout, made at its first block and kept."""
+    """Each topic's compiled layout and template row, made at its first block and kept."""
 
     def __init__(self):
-        self.layouts: dict[str, tuple[str, Layout]] = {}
+        self.layouts: dict[str, tuple[str, Layout, np.ndarray]] = {}
 
     def encode(self, topic: str, type_name: str, columns: dict[str, np.ndarray], frame_id: str = "",
                strings: dict | None = None) -> np.ndarray:
@@ -32,12 +32,12 @@ class TopicEncoder:
         known = self.layouts.get(topic)
         if known is None or known[0] != type_name:
             template = topic_template(type_name, columns, frame_id, strings)
-            known = self.layouts[topic] = (type_name, compile_layout(message_defs(type_name), type_name, template))
-        layout = known[1]
+            layout = compile_layout(message_defs(type_name), type_name, template)
+            known = self.layouts[topic] = (type_name, layout, layout.template_row())
+        _, layout, template = known
         n = len(next(iter(columns.values())))
         # the layout's own copy, row by row, without its search for columns that never change:
         # a live block's few rows gain nothing from it, and it was half of the encoding's time
         out = np.empty((n, layout.itemsize), np.uint8)
-        template = layout.template_row()
         gather_segments(template, n, *layout.segments(), tuple(layout.encode_inputs(columns, n)), out)
         return out

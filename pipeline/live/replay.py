@@ -26,7 +26,7 @@ from armtrack.pipeline.engine.source import run_streamed
 from armtrack.pipeline.fuse import magnetometer
 from armtrack.pipeline.fuse.bank import read_fields, segment_feed
 from armtrack.pipeline.fuse.run import _sensor_topic, fuse_job, recorded_gyro_sampling
-from armtrack.pipeline.live.arm import LiveArm
+from armtrack.pipeline.live.arm import OTHERS_INTERVAL_S, LiveArm
 from armtrack.pipeline.live.server import DEFAULT_HOST, DEFAULT_PORT, LiveServer
 from armtrack.pipeline.live.view import LiveView
 
@@ -103,7 +103,7 @@ def _replay(src, server: LiveServer, speed: float, loop: bool, stop: threading.E
         arm = LiveArm(server, feeds(), job, geometry or ArmGeometry())
         if not report.passes:
             server.announce()
-        view = LiveView(lambda step: arm.push(*step), wait=True)
+        view = LiveView(lambda step: arm.push(*step), wait=True, idle=arm.flush, idle_s=OTHERS_INTERVAL_S)
         try:
             report.duration_s = _play(src, arm, view, speed, stop)
         finally:

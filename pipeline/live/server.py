@@ -100,21 +100,29 @@ class LiveServer:
                                                               context=self.context)
         return ch
 
+    def watched(self, topic: str) -> bool:
+        """Whether a client subscribes to the topic now (what nobody watches need not be made)."""
+        ch = self.channels.get(topic)
+        return ch is not None and ch.has_sinks()
+
     def write_topic(self, topic: str, type_name: str, columns: dict[str, np.ndarray], *, frame_id: str = "",
                     strings: dict | None = None, log_time: np.ndarray | None = None) -> None:
         """Publish the rows of ``columns`` as messages of ``topic`` (the file writer's arguments);
         ``log_time`` defaults to the header stamps ``t``."""
-        type_name = normalize_type_name(type_name)
-        channel = self._channel(topic, type_name)
+        channel = self.channels.get(topic)
+        if channel is None:
+            channel = self._channel(topic, normalize_type_name(type_name))
         if topic not in LATCHED and not channel.has_sinks():
             return  # nobody watches it: not even encoded
         rows = self.encoder.encode(topic, type_name, columns, frame_id, strings)
         stamps = np.asarray(columns["t"] if log_time is None else log_time, np.int64).tolist()
-        for row, t in zip(rows, stamps):  # the SDK takes one message a call
-            channel.log(row.tobytes(), log_time=t)
+        data, size = rows.tobytes(), rows.shape[1]
+        log = channel.base.log  # the SDK takes one message a call; its wrapper's checks skipped
+        for i, t in enumerate(stamps):
+            log(data[i * size:(i + 1) * size], t, None)
         self.published += len(stamps)
         if topic in LATCHED and len(stamps):
-            self.latched[topic] = (rows[-1].tobytes(), stamps[-1])
+            self.latched[topic] = (data[-size:], stamps[-1])
 
     def flush_behind(self) -> None:
         """Nothing is held back: each message went out as it was written (the file writer's call)."""

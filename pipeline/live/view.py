@@ -5,14 +5,16 @@ live side has fallen :data:`QUEUE_BLOCKS` blocks behind, the block is dropped an
 the recording goes on as if nobody watched (what is recorded never depends on the view). A
 replay has nothing to protect and waits instead (``wait=True``): every block is shown.
 
-The thread runs ``consume(block)`` for each block (the live arm's push); with ``merge``, the
+The thread runs ``consume(block)`` for each block (the live arm's push), and ``idle()`` when
+no block has come for ``idle_s`` and at the end (the live arm's :meth:`flush`); with ``merge``, the
 blocks waiting when it comes for the next are merged into one first (``merge(blocks)``), so
 that a live side behind by a few blocks catches up at the cost of one; ``interval_s`` spaces
 the pushes (each costs about the same, whatever its size), and with ``cpu_share`` (of one
-core) each push is followed by a rest long enough that the live side's thread stays within
-that share: the view's latency then grows on a slow or busy machine, and the recording keeps
-its share. An error there stops
-the view, not the recording, and is told at the end.
+core) the pushes rest long enough that the live side's thread stays within that share on
+average: a push dearer than the others (the live arm's every few) is paid for by the cheaper
+ones around it, within :data:`CPU_CREDIT_S`, rather than by a long rest after it. The view's
+latency then grows on a slow or busy machine, and the recording keeps its share. An error
+there stops the view, not the recording, and is told at the end.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ import numpy as np
 
 #: blocks waiting for the live side at most (about 2-5 s of a capture's blocks)
 QUEUE_BLOCKS = 100
+#: s of CPU the live side may have spent under its share and spend later at most (a burst)
+CPU_CREDIT_S = 0.02
 _END = object()
 
 
@@ -33,13 +37,18 @@ class LiveView:
     module docstring)."""
 
     def __init__(self, consume, *, wait: bool = False, merge=None, interval_s: float = 0.0,
-                 cpu_share: float | None = None):
+                 cpu_share: float | None = None, idle=None, idle_s: float = 0.05):
         self.consume = consume
+        self.idle, self.idle_s = idle, idle_s
         self.wait = wait
         self.merge = merge
         self.interval_s = interval_s
         self.cpu_share = cpu_share
         self.spacing_s: list[float] = []  # the spacing each push was given, s
+        self.cpu_s = 0.0  # CPU time the pushes took, s
+        self.owed_s = 0.0  # CPU time spent over the share so far (negative: under it), s
+        self.started = self.last = time.monotonic()
+        self.ended: float | None = None
         self.queue: queue.Queue = queue.Queue(QUEUE_BLOCKS)
         self.offered = self.dropped = self.shown = 0
         self.failure: BaseException | None = None
@@ -62,7 +71,11 @@ class LiveView:
 
     def _run(self) -> None:
         while True:
-            blocks = [self.queue.get()]
+            try:
+                blocks = [self.queue.get(timeout=self.idle_s if self.idle is not None else None)]
+            except queue.Empty:
+                self._idle()
+                continue
             started, cpu = time.monotonic(), time.thread_time()
             while self.merge is not None and blocks[-1] is not _END:
                 try:
@@ -74,14 +87,32 @@ class LiveView:
             if blocks and self.failure is None:
                 self._show(blocks)
             if end:
+                self._idle()
+                self.cpu_s += time.thread_time() - cpu
+                self.ended = time.monotonic()
                 return
-            spacing = self.interval_s
+            now = time.monotonic()
+            used = time.thread_time() - cpu
+            self.cpu_s += used
+            rest = started + self.interval_s - now
             if self.cpu_share:
-                spacing = max(spacing, (time.thread_time() - cpu) / self.cpu_share)
-            self.spacing_s.append(spacing)
-            rest = started + spacing - time.monotonic()
+                self.owed_s = max(-CPU_CREDIT_S, self.owed_s + used - self.cpu_share * (now - self.last))
+                rest = max(rest, self.owed_s / self.cpu_share)
+            self.last = now
+            self.spacing_s.append(now - started + max(rest, 0.0))
             if rest > 0:  # let the next blocks gather: each push costs the same, small or large
                 time.sleep(rest)
+
+    def _idle(self) -> None:
+        """Nothing came for ``idle_s`` (or the end came): ``idle()``, what was held back shown."""
+        if self.idle is None or self.failure is not None:
+            return
+        cpu = time.thread_time()
+        try:
+            self.idle()
+        except Exception as e:  # noqa: BLE001 - the view stops; the recording must not
+            self.failure = e
+        self.cpu_s += time.thread_time() - cpu
 
     def _show(self, blocks: list) -> None:
         for block in [self.merge(blocks)] if self.merge is not None else blocks:
@@ -111,6 +142,8 @@ class LiveView:
             text += f", {waiting} not yet shown when it ended"
         if self.spacing_s:
             text += f", a push every {1e3 * float(np.median(self.spacing_s)):.0f} ms (median)"
+            wall = (self.ended or time.monotonic()) - self.started
+            text += f", {100 * self.cpu_s / wall:.1f} % of a core"
         if self.failure is not None:
             text += f"; it stopped: {type(self.failure).__name__}: {self.failure}"
         return text
