@@ -298,3 +298,92 @@ def test_capture_live_on_a_pty_serves_every_frame_fused(recording, tmp_path):
     # first batch's: a few ms, more on a loaded machine)
     offset = raw - recorded
     assert np.ptp(offset) < 1e6 and abs(np.median(offset)) < 250e6, (np.ptp(offset), np.median(offset))
+
+
+def test_the_cpu_budget_keeps_its_share_on_average_and_lets_a_dear_push_through():
+    from armtrack.pipeline.live.view import CpuBudget
+
+    def run(costs_s, interval_s=0.01, share=0.15):
+        """Pushes of the given CPU costs (each taking its cost of wall time), every interval_s at
+        the soonest, as LiveView spaces them: the rests, and the share of one core taken."""
+        budget, now, last_end, rests = CpuBudget(share), 0.0, 0.0, []
+        for cost in costs_s:
+            end = now + cost
+            rest = budget.rest(cost, end - last_end)
+            rests.append(rest)
+            last_end = end
+            now = end + max(rest, interval_s - cost)
+        return np.array(rests), sum(costs_s) / now
+
+    rests, share = run([0.001] * 1000)  # 10 % of a core: under the share, never held back
+    assert rests.max() == 0.0 and share == pytest.approx(0.1, rel=0.01)
+    rests, share = run(([0.004] + [0.001] * 3) * 250)  # 17.5 % on average: held to 15 %
+    assert share == pytest.approx(0.15, rel=0.02)
+    rests, _ = run([0.001] * 50 + [0.003] + [0.001] * 50)  # one dear push, paid by the credit
+    assert rests.max() == 0.0  # (a rest after each push of its cost / share would be 20 ms)
+
+
+def test_the_live_arm_sends_the_orientations_at_once_and_the_rest_with_the_arm(monkeypatch):
+    import armtrack.pipeline.live.arm as live_arm
+    from armtrack.arm import ArmGeometry
+    from armtrack.formats.mcap.topic_data import TopicData
+    from armtrack.pipeline.fuse.feed import SegmentFeed
+    from armtrack.pipeline.fuse.run import fuse_job, stage_gyro_sampling
+    from armtrack.pipeline.live.arm import LiveArm, orientation_topic
+    from armtrack.units import STANDARD_GRAVITY
+
+    class Out:
+        def __init__(self):
+            self.written: list[tuple[str, int]] = []  # (topic, rows), in order
+
+        def declare(self, topic, type_name):
+            pass
+
+        def watched(self, topic):
+            return True
+
+        def write_topic(self, topic, type_name, columns, **_):
+            self.written.append((topic, len(columns["t"]) if "t" in columns else len(_["log_time"])))
+
+        def rows(self, topic):
+            return sum(n for t, n in self.written if t == topic)
+
+    out = Out()
+    segments = ("forearm", "upper_arm")
+    feeds = {seg: SegmentFeed(seg, f"/{seg}/imu", None, None, None, None, rails=False) for seg in segments}
+    arm = LiveArm(out, feeds, fuse_job(None, stage_gyro_sampling("capture", {"profile": "paper"}), "off"), ArmGeometry())
+    rng = np.random.default_rng(3)
+
+    def push(k0, n):
+        t = (np.arange(k0, k0 + n, dtype=np.int64) + 1000) * 5_000_000
+        pieces = {f"/{seg}/imu": TopicData(f"/{seg}/imu", "sensor_msgs/msg/Imu", t,
+                                           {"t": t, "angular_velocity": rng.normal(0, 0.1, (n, 3)),
+                                            "linear_acceleration": np.tile([0.0, 0.0, STANDARD_GRAVITY], (n, 1))},
+                                           {"frame_id": seg}) for seg in segments}
+        arm.push(pieces, {topic: int(t[-1]) for topic in pieces})
+
+    class Clock:  # a push every 10.1 ms (10 ms of samples)
+        now = 0.0
+
+        @classmethod
+        def monotonic(cls):
+            return cls.now
+
+    monkeypatch.setattr(live_arm, "time", Clock)
+    push(0, 600)  # 3 s: the filters start, and give them all
+    k = 600
+    for _ in range(30):  # 10 ms of samples each
+        Clock.now += 0.0101
+        before = len(out.written)
+        push(k, 2)
+        k += 2
+        for seg in segments:  # every sample's orientation, out as the push returns
+            assert out.rows(orientation_topic(seg)) == k
+        assert {t for t, _ in out.written[before:before + 2]} == {orientation_topic(s) for s in segments}  # first
+    blocks = [n for t, n in out.written if t == "/arm/joint_angles"][1:]
+    every = int(np.ceil(live_arm.OTHERS_INTERVAL_S / 0.0101))  # pushes
+    assert 1 < every < 30 and len(blocks) == 30 // every and set(blocks) == {2 * every}
+    arm.flush()
+    for topic in ("/arm/joint_angles", "/tf", "/arm/markers", "/upper_arm/fusion", "/forearm/fusion",
+                  "/upper_arm/imu"):
+        assert out.rows(topic) == k, topic  # ...and, flushed, every sample is in every topic

@@ -45,7 +45,7 @@ QUATERNION = "geometry_msgs/msg/QuaternionStamped"
 #: s between the blocks of the topics other than the orientations, at the least: the arm's dozen
 #: topics and the others cost most of a push, per block whatever its length, and a plot or a 3D
 #: view needs no more than 25 of them a second; the orientations go out at every push
-OTHERS_INTERVAL_S = 0.04
+OTHERS_INTERVAL_S = 0.05
 
 
 def orientation_topic(seg: str) -> str:

@@ -29,7 +29,25 @@ import numpy as np
 QUEUE_BLOCKS = 100
 #: s of CPU the live side may have spent under its share and spend later at most (a burst)
 CPU_CREDIT_S = 0.02
+#: pushes over which what is owed to the share is rested: a dear push (the arm's every few)
+#: spaces the next ones a little, rather than leaving one long gap in the view
+CPU_SPREAD = 4
 _END = object()
+
+
+class CpuBudget:
+    """A share of one core (``share``) kept on average over pushes: CPU spent under it is kept
+    as a credit of ``credit_s`` at most, so that a push dearer than most costs no longer rest,
+    and what is spent over it is rested over the next :data:`CPU_SPREAD` pushes."""
+
+    def __init__(self, share: float, credit_s: float = CPU_CREDIT_S):
+        self.share, self.credit_s = share, credit_s
+        self.owed_s = -credit_s  # CPU time spent over the share so far (negative: under it), s
+
+    def rest(self, used_s: float, elapsed_s: float) -> float:
+        """s to rest after a push that took ``used_s`` of CPU, ``elapsed_s`` after the end of the one before."""
+        self.owed_s = max(-self.credit_s, self.owed_s + used_s - self.share * elapsed_s)
+        return max(0.0, self.owed_s / self.share / CPU_SPREAD)
 
 
 class LiveView:
@@ -46,7 +64,7 @@ class LiveView:
         self.cpu_share = cpu_share
         self.spacing_s: list[float] = []  # the spacing each push was given, s
         self.cpu_s = 0.0  # CPU time the pushes took, s
-        self.owed_s = 0.0  # CPU time spent over the share so far (negative: under it), s
+        self.budget = CpuBudget(cpu_share) if cpu_share else None
         self.started = self.last = time.monotonic()
         self.ended: float | None = None
         self.queue: queue.Queue = queue.Queue(QUEUE_BLOCKS)
@@ -95,9 +113,8 @@ class LiveView:
             used = time.thread_time() - cpu
             self.cpu_s += used
             rest = started + self.interval_s - now
-            if self.cpu_share:
-                self.owed_s = max(-CPU_CREDIT_S, self.owed_s + used - self.cpu_share * (now - self.last))
-                rest = max(rest, self.owed_s / self.cpu_share)
+            if self.budget is not None:
+                rest = max(rest, self.budget.rest(used, now - self.last))
             self.last = now
             self.spacing_s.append(now - started + max(rest, 0.0))
             if rest > 0:  # let the next blocks gather: each push costs the same, small or large
