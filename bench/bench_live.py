@@ -15,9 +15,11 @@ steps, while ``armtrack capture --port PTY --live`` records it and a Foxglove We
    its k-th frame (the filter gives every sample, none is dropped here). The first
    ``--settle`` seconds are left out: the filter starts once it has 2 s of samples (the initial
    attitude), and gives those at once.
-2. The capture process's CPU time (user + system, from the kernel's accounting of the finished
-   child) as a % of one core over the wall time, with and without ``--live`` (the client
-   connected and subscribed to every topic), start-up and the final write included.
+2. The capture process's CPU time (user + system, from ``/proc``) as a % of one core over the
+   steady wall time (after ``--settle``) and over the whole run (the kernel's accounting of the
+   finished child, start-up and the final write included), with and without ``--live`` (the
+   client subscribed to the layout's topics, or to every topic); with ``--live``, split by
+   thread: the capture's loop (main), the live side's, foxglove-sdk's server threads.
 """
 
 from __future__ import annotations
@@ -63,17 +65,35 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _thread_cpu_s(pid: int) -> dict[str, float]:
+    """User + system CPU time of each thread of a running process so far, s, by kind: the main
+    thread (the capture's loop), the live side's thread, and foxglove-sdk's server threads."""
+    out = {"main": 0.0, "live": 0.0, "server": 0.0}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/stat") as f:
+                text = f.read()
+        except OSError:
+            continue
+        name = text[text.index("(") + 1:text.rindex(")")]
+        fields = text.rsplit(")", 1)[1].split()
+        kind = "main" if int(tid) == pid else "server" if name.startswith("tokio") else "live"
+        out[kind] += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return out
+
+
 def _stream(master: int, data: bytes, t_dev: np.ndarray, step_s: float, pid: int, settle_s: float):
     """Write each 31-byte frame when its device time comes, in steps: the wall time (time_ns) at
-    which each frame was written, and the process's CPU time and the wall time from ``settle_s``
-    after the start to the end of the stream (s)."""
+    which each frame was written, and the process's CPU time (s, per kind of thread:
+    :func:`_thread_cpu_s`) and the wall time from ``settle_s`` after the start to the end of the
+    stream (s)."""
     written_at = np.zeros(len(t_dev), np.int64)
     t0 = time.monotonic()
     done = 0
     steady = None
     for step in np.arange(step_s, t_dev[-1] + 2 * step_s, step_s):
         if steady is None and step >= settle_s:
-            steady = (_cpu_s(pid), time.monotonic())
+            steady = (_cpu_s(pid), time.monotonic(), _thread_cpu_s(pid))
         due = int(np.searchsorted(t_dev, step - t_dev[0], side="right"))
         if due > done:
             os.write(master, data[31 * done:31 * due])
@@ -82,7 +102,8 @@ def _stream(master: int, data: bytes, t_dev: np.ndarray, step_s: float, pid: int
         delay = t0 + step - time.monotonic()
         if delay > 0:
             time.sleep(delay)
-    return written_at, _cpu_s(pid) - steady[0], time.monotonic() - steady[1]
+    threads = {k: v - steady[2][k] for k, v in _thread_cpu_s(pid).items()}
+    return written_at, (_cpu_s(pid) - steady[0], threads), time.monotonic() - steady[1]
 
 
 def _layout_topics(channels) -> list[str]:
@@ -152,6 +173,7 @@ def main(argv=None) -> int:
     p.add_argument("--settle", type=float, default=5.0, help="s at the start left out of the latency")
     args = p.parse_args(argv)
     print(f"command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")
+    print(f"load average at the start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     with tempfile.TemporaryDirectory() as d:
         sim = os.path.join(d, "sim.mcap")
         subprocess.run(["armtrack", "simulate", "--motion", "session", "--rate", "200", "--profile", "paper",
@@ -161,14 +183,16 @@ def main(argv=None) -> int:
     print(f"\n2 sensors x 200 Hz over a pty for {args.seconds:g} s, written in {args.step_ms:g} ms steps")
     for what, label in ((None, "without --live"), ("layout", "--live, the layout's topics watched"),
                         ("all", "--live, every topic watched")):
-        cpu, wall, steady_cpu, steady_wall, *_, err = runs[what]
+        cpu, wall, (steady_cpu, threads), steady_wall, *_, err = runs[what]
         print(f"  capture CPU {label}: {100 * steady_cpu / steady_wall:.1f} % of one core after the first "
               f"{args.settle:g} s ({steady_cpu:.2f} s over {steady_wall:.1f} s)" + ("" if what is None else
                                                                                      " (target <= 30 %)")
               + f"; {100 * cpu / wall:.1f} % over the whole run, start-up and final write included")
         if what is not None:
+            print("    threads: " + ", ".join(f"{k} {100 * v / steady_wall:.1f} %" for k, v in threads.items()))
             print("    " + next((line for line in err.splitlines() if line.startswith("live view:") and "blocks" in line),
                               ""))
+    print(f"  load average at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     *_, got, module, t_dev, written_at, _ = runs["layout"]
     print("  latency, the layout's topics watched:")
     for topic, mid in zip(ORIENTATIONS, (1, 2)):

@@ -18,7 +18,8 @@ parses them (:mod:`armtrack.pipeline.live.frames`), and publishes to a writer-li
 
 What a sample waits for is the filter's: the start of a piece (about 2 s of samples for its
 initial attitude), then, where a field is fused, :data:`armtrack.fusion.magnetic.DELAY_AFTER`
-samples after it (6-axis: none).
+samples after it (6-axis: none). The orientations go out as they are fused; the other topics
+every :data:`OTHERS_INTERVAL_S` (:meth:`LiveArm.push`).
 """
 
 from __future__ import annotations
@@ -43,9 +44,10 @@ from armtrack.units import MICROTESLA, STANDARD_GRAVITY
 
 QUATERNION = "geometry_msgs/msg/QuaternionStamped"
 #: s between the blocks of the topics other than the orientations, at the least: the arm's dozen
-#: topics and the others cost most of a push, per block whatever its length, and a plot or a 3D
-#: view needs no more than 25 of them a second; the orientations go out at every push
-OTHERS_INTERVAL_S = 0.05
+#: topics, /fusion and the raw ones cost 3 ms a block (2 sensors, the layout's topics watched),
+#: whatever its length, which 20 times a second would take the live side over its share of a
+#: core (15 %: the orientations' pushes take 11 %); the orientations go out at every push
+OTHERS_INTERVAL_S = 0.1
 
 
 def orientation_topic(seg: str) -> str:

@@ -24,8 +24,8 @@ from armtrack.pipeline.live.frames import SampleSteps
 from armtrack.pipeline.live.server import DEFAULT_HOST, DEFAULT_PORT, LiveServer
 from armtrack.pipeline.live.view import LiveView
 
-#: s between the live arm's pushes at the least: a push's cost is mostly per push (a few ms),
-#: not per sample
+#: s between the live arm's pushes at the least: a push's cost is mostly per push (about 1 ms
+#: for two sensors: the filters' and the encoding's calls), not per sample
 PUSH_INTERVAL_S = 0.01
 #: the share of one core the live side's thread takes at most (pushes are spaced to keep it);
 #: the environment's ARMTRACK_LIVE_CPU_SHARE sets another (docs/live.md)
