@@ -15,6 +15,11 @@ steps, while ``armtrack capture --port PTY --live`` records it and a Foxglove We
    its k-th frame (the filter gives every sample, none is dropped here). The first
    ``--settle`` seconds are left out: the filter starts once it has 2 s of samples (the initial
    attitude), and gives those at once.
+With ``--push-cost``, instead: the CPU time of each push of the live capture's arm, in this
+process (a client subscribed to the layout's topics in a thread beside it), fed the frames'
+samples in 10 ms batches as a capture parses them: p50, mean and p99 over the pushes after the
+first 6 s, ms (robust to the machine's load, unlike the latency).
+
 2. The capture process's CPU time (user + system, from ``/proc``) as a % of one core over the
    steady wall time (after ``--settle``) and over the whole run (the kernel's accounting of the
    finished child, start-up and the final write included), with and without ``--live`` (the
@@ -161,6 +166,54 @@ def _run(sim: str, d: str, seconds: float, step_s: float, subscribe: str | None,
     return cpu, wall, steady_cpu, steady_wall, got, module, t_dev, written_at, err
 
 
+def _push_cost(sim: str, seconds: float) -> None:
+    """Print the CPU time of each push of a LiveCapture's arm (see the module docstring)."""
+    from armtrack.device.wire_profile import WireProfile
+    from armtrack.formats.wire.binary import FrameParser
+    from armtrack.formats.wire.samples import frames_to_samples
+    from armtrack.pipeline.capture.emulate import frame_stream
+    from armtrack.pipeline.live.capture import LiveCapture
+
+    wire = WireProfile.from_device("paper")
+    data, _, t_dev, _ = frame_stream(sim, wire)
+    keep = t_dev < t_dev[0] + seconds
+    samples = frames_to_samples(FrameParser().feed(np.frombuffer(data, np.uint8).reshape(-1, 31)[keep].tobytes()),
+                                wire)
+    t_dev = t_dev[keep] - t_dev[0]
+    live = LiveCapture(wire, "paper", port=0, say=lambda text: None)
+    live.view.close()  # pushed here, by hand
+    client = Client(f"ws://127.0.0.1:{live.server.port}")
+    client.wait_for(ORIENTATIONS)
+    client.subscribe(_layout_topics(client.channels))
+    time.sleep(0.5)
+    done = threading.Event()
+
+    def read():  # as a client would: what it is sent, read as it comes
+        while not done.is_set():
+            client.messages(10_000, timeout=0.5)
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    costs, start = [], 0
+    host_ns = time.time_ns()
+    for end in np.searchsorted(t_dev, np.arange(0.01, seconds, 0.01)):
+        if end <= start:
+            continue
+        cpu = time.thread_time()
+        live._show((samples.select(np.arange(start, end)), host_ns + int(t_dev[end - 1] * 1e9)))
+        costs.append(time.thread_time() - cpu)
+        start = end
+        time.sleep(0.008)  # the view's spacing, about
+    done.set()
+    reader.join(5)
+    client.close()
+    live.server.stop()
+    ms = 1e3 * np.array(costs[600:])
+    print(f"\na push of the live capture's arm (2 sensors x 200 Hz, 10 ms of samples, the layout's topics "
+          f"watched), {len(ms)} pushes after the first 6 s: CPU p50 {np.median(ms):.2f} ms, mean {ms.mean():.2f} ms, "
+          f"p99 {np.percentile(ms, 99):.2f} ms")
+
+
 def _percentiles(x_ms: np.ndarray) -> str:
     p50, p99 = np.percentile(x_ms, [50, 99])
     return f"p50 {p50:.1f} ms, p99 {p99:.1f} ms, max {x_ms.max():.1f} ms"
@@ -171,6 +224,7 @@ def main(argv=None) -> int:
     p.add_argument("--seconds", type=float, default=30.0, help="s of frames streamed per run")
     p.add_argument("--step-ms", type=float, default=5.0, help="ms between writes into the pty")
     p.add_argument("--settle", type=float, default=5.0, help="s at the start left out of the latency")
+    p.add_argument("--push-cost", action="store_true", help="measure the CPU time of a push in-process instead")
     args = p.parse_args(argv)
     print(f"command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")
     print(f"load average at the start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
@@ -178,6 +232,9 @@ def main(argv=None) -> int:
         sim = os.path.join(d, "sim.mcap")
         subprocess.run(["armtrack", "simulate", "--motion", "session", "--rate", "200", "--profile", "paper",
                         "--seed", "1", "-o", sim], check=True, capture_output=True)
+        if args.push_cost:
+            _push_cost(sim, args.seconds)
+            return 0
         runs = {what: _run(sim, d, args.seconds, args.step_ms / 1e3, what, args.settle)
                 for what in (None, "layout", "all")}
     print(f"\n2 sensors x 200 Hz over a pty for {args.seconds:g} s, written in {args.step_ms:g} ms steps")
