@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import json
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
@@ -165,10 +166,12 @@ class Scoring:
     :func:`evaluate_recording` takes it. offset_free: the offset-free figures of the joint
     (the errors kept on disk for them, :mod:`armtrack.pipeline.engine.spill`); without (the
     report's summary, which shows none), the joint angles' offset-free figures are NaN and the
-    relative orientation is not scored.
+    relative orientation is not scored. scored: which estimate topics get a row (every one where
+    None; the report shows only some, and each row is a topic read and aligned).
     """
 
-    def __init__(self, src, referenced: set[str] = frozenset(), mocap: dict | None = None, offset_free: bool = True):
+    def __init__(self, src, referenced: set[str] = frozenset(), mocap: dict | None = None, offset_free: bool = True,
+                 scored: Callable[[str], bool] | None = None):
         self.src = src
         self.names = {t for t in src.names() if evaluated_topic(t)}
         self.referenced = set(referenced)
@@ -178,6 +181,8 @@ class Scoring:
         for topic in sorted(self.names):
             parts = topic.strip("/").split("/")
             if topic.startswith("/truth/") or len(parts) < 2 or parts[1] != "orientation":
+                continue
+            if scored is not None and not scored(topic):
                 continue
             ref = f"/truth{topic}" if topic in self.referenced else f"/truth/{parts[0]}/orientation"
             if ref not in self.names:

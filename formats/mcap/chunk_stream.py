@@ -125,7 +125,8 @@ class ChunkStream:
             d.layouts = self.layouts[cid]  # shared: a shape compiled once serves every chunk
             decoders[cid] = d
         if decoders:
-            present = np.unique(chan)
+            # a chunk of one channel (a writer's usual) needs no sort to say so
+            present = chan[:1] if len(chan) and chan.min() == chan.max() else np.unique(chan)
             for cid in present.tolist():
                 if cid in self.channels and cid not in decoders:
                     raise CorruptFileError(f"{self.name}: the chunk at byte {ref.start} holds messages "

@@ -82,11 +82,21 @@ class _Unwrap:
         if not len(x):
             return x
         if self.last_raw is None:
-            out = np.unwrap(x, axis=0)
+            out = _unwrap(x)
         else:
-            out = np.unwrap(np.concatenate([self.last_raw[None], x]), axis=0)[1:] + (self.last_out - self.last_raw)
+            out = _unwrap(np.concatenate([self.last_raw[None], x]))[1:] + (self.last_out - self.last_raw)
         self.last_raw, self.last_out = x[-1].copy(), out[-1].copy()
         return out
+
+
+def _unwrap(x: np.ndarray) -> np.ndarray:
+    """np.unwrap(x, axis=0), to the bit; a block with no step of pi or more (the usual) without
+    its corrections' arithmetic (np.unwrap adds their zero sum to every row but the first)."""
+    if len(x) > 1 and (np.abs(np.diff(x, axis=0)) < np.pi).all():
+        out = x.copy()
+        out[1:] += 0.0
+        return out
+    return np.unwrap(x, axis=0)
 
 
 class _Waiting:
@@ -106,8 +116,11 @@ class _Waiting:
         if not len(t):
             return
         later = len(self.t) and t[0] < self.t[-1]
-        self.t, self.log = np.concatenate([self.t, t]), np.concatenate([self.log, log])
-        self.cols = {k: np.concatenate([self.cols[k], v]) if k in self.cols else v for k, v in cols.items()}
+        if len(self.t):
+            self.t, self.log = np.concatenate([self.t, t]), np.concatenate([self.log, log])
+            self.cols = {k: np.concatenate([self.cols[k], v]) if k in self.cols else v for k, v in cols.items()}
+        else:  # nothing waits (the usual step): the piece's own arrays, not copies (none is written to)
+            self.t, self.log, self.cols = t, log, dict(cols)
         if later or np.any(np.diff(t) < 0):
             order = np.argsort(self.t, kind="stable")
             self.t, self.log = self.t[order], self.log[order]
@@ -181,10 +194,17 @@ class _Follower:
         if not len(tr.t):
             return np.full((len(t), 4 if kind != "rows" else 1), np.nan)
         v = tr.cols["v"]
-        places = np.searchsorted(tr.t, t)
-        if places[-1] < len(tr.t) and np.array_equal(tr.t[places], t):
+        first = int(np.searchsorted(tr.t, t[0]))
+        hit = None
+        if first + len(t) <= len(tr.t) and np.array_equal(tr.t[first:first + len(t)], t):
+            hit = v[first:first + len(t)]  # the stamps rise: consecutive samples, no search
+            hit = hit.copy() if kind == "rows" else hit  # the others' normalizing copies
+        else:
+            places = np.searchsorted(tr.t, t)
+            if places[-1] < len(tr.t) and np.array_equal(tr.t[places], t):
+                hit = v[places]
+        if hit is not None:
             # sampled alike (a simulation's topics): what the interpolation gives at its samples, to the bit
-            hit = v[places]
             return unit_quaternions(hit) if kind == "slerp" else quaternion_normalize(hit) if kind == "quaternion" else hit
         if kind == "slerp":
             return align_to(tr.t, v, t, np.zeros((len(t), 4)))[0]
@@ -204,11 +224,14 @@ class _Follower:
 class Joined:
     """The clock topic ``clock`` (its columns ``columns``, those it has) and the followers
     ``follows`` (key -> :class:`Follow`; a follower whose topic the source lacks is left out by
-    the caller)."""
+    the caller). every: only the clock's samples at places ``index % every == 0`` are given,
+    the followers interpolated there alone (a figure's samples: the values are those of every
+    sample's join at those places, to the bit)."""
 
-    def __init__(self, clock: str, columns, follows: dict[str, Follow]):
+    def __init__(self, clock: str, columns, follows: dict[str, Follow], every: int = 1):
         self.clock = clock
         self.columns = tuple(columns)
+        self.every = every
         self.followers = {key: _Follower(f) for key, f in follows.items()}
         self.waiting = _Waiting(clock)
         self.t = np.zeros(0, np.int64)
@@ -257,16 +280,20 @@ class Joined:
         stop = len(self.t) if limit == ALL else int(np.searchsorted(self.t, limit, side="right"))
         if stop == 0:
             return None
-        t = self.t[:stop]
-        block = JoinedBlock(t, np.arange(self.given, self.given + stop), {c: v[:stop] for c, v in self.cols.items()})
+        last = int(self.t[stop - 1])
+        index = np.arange(self.given, self.given + stop)
+        keep = slice(None) if self.every == 1 else index % self.every == 0
+        t = self.t[:stop][keep]
+        block = JoinedBlock(t, index[keep], {c: v[:stop][keep] for c, v in self.cols.items()})
         for key, fl in self.followers.items():
-            block.values[key] = fl.at(t)
-            block.inside[key] = fl.inside(t)
-            fl.track.drop_before(int(t[-1]))
+            if len(t):
+                block.values[key] = fl.at(t)
+                block.inside[key] = fl.inside(t)
+            fl.track.drop_before(last)
         self.t = self.t[stop:]
         self.cols = {c: v[stop:] for c, v in self.cols.items()}
         self.given += stop
-        return block
+        return block if len(t) else None
 
 
 def run_pass(src, joins: list) -> None:

@@ -35,6 +35,9 @@ MAX_POINTS = 6000
 #: the calibration figure's static intervals are found in the first this many IMU samples
 #: (30 min at 200 Hz: a calibration is made at the start), so that the figure's memory is bounded
 STATIC_SAMPLES = 360_000
+#: the orientation estimates the summary shows: topic suffix after ``/<segment>/orientation`` -> the
+#: name in its keys (None: "compensated" or "fused", as the segment is); only these are scored
+SHOWN = {"": None, "/uncompensated": "uncompensated", "/device": "device"}
 
 
 @dataclass
@@ -130,7 +133,8 @@ def _report_data(src, referenced: set[str] = frozenset(), alignments=()) -> Repo
     arm = ArmStream(src, names) if "/arm/wrist" in names else None
     scoring = None
     if any(s.truth for s in streams):
-        scoring = Scoring(src, referenced, offset_free=False)
+        aligned = {ta.estimate for ta in alignments}  # the page gives each one's RMSE
+        scoring = Scoring(src, referenced, offset_free=False, scored=lambda t: t in aligned or _shown(t) is not None)
     joins = [j for part in (*streams, *raws, arm) if part is not None for j in part.joins()]
     scored = scoring.joins() if scoring is not None else []
     run_pass(src, joins + scored)
@@ -148,18 +152,17 @@ def _report_data(src, referenced: set[str] = frozenset(), alignments=()) -> Repo
     return data
 
 
-class _Thinned:
-    """The samples at a clock's :func:`thinned` places, gathered from its blocks."""
+class _Drawn:
+    """The samples a figure draws, gathered from the blocks of a :class:`Joined` given only
+    those (``every=_step(n)``: the :func:`thinned` places)."""
 
-    def __init__(self, n: int):
-        self.step = _step(n)
+    def __init__(self):
         self.parts: dict[str, list] = {}
 
-    def add(self, b: JoinedBlock, **columns) -> None:
-        keep = b.index % self.step == 0
+    def add(self, **columns) -> None:
         for key, values in columns.items():
             if values is not None:
-                self.parts.setdefault(key, []).append(np.asarray(values)[keep])
+                self.parts.setdefault(key, []).append(np.asarray(values))
 
     def get(self, key: str):
         parts = self.parts.get(key)
@@ -215,14 +218,23 @@ class SegmentStream:
             if topic in referenced:
                 follows[key] = Follow(f"/truth{topic}", "quaternion", "quaternion")
         self.truth = "truth" in follows
-        self.joined = Joined(self.fusion, self.columns, follows)
-        self.thin = _Thinned(src.count(self.fusion))
+        # every sample for the summary's sums (the attitude errors need the force and the truth);
+        # the figure's samples alone for the rest
+        summed = {k: follows[k] for k in ("acc", "truth") if k in follows} if self.truth else {}
+        self.joined = Joined(self.fusion, self.columns, summed)
+        self.drawn_joined = Joined(self.fusion, self.columns, follows, every=_step(src.count(self.fusion)))
+        self.drawn = _Drawn()
         self.sums = {k: Squares() for k in ("eps_raw", "eps_comp", "obs_raw", "obs_comp")}
         self.comp_finite = self.eps_comp_finite = self.force_seen = False
         self.t0: int | None = None
 
     def joins(self):
-        return [(self.joined, self.push)]
+        return [(self.joined, self.push), (self.drawn_joined, self.draw)]
+
+    @staticmethod
+    def _force(b: JoinedBlock):
+        """The specific force as fused: the fusion topic's, else the IMU's (calibrated)."""
+        return b.clock["specific_force"] if "specific_force" in b.clock else b.values.get("acc")
 
     def push(self, b: JoinedBlock) -> None:
         if self.t0 is None:
@@ -233,7 +245,7 @@ class SegmentStream:
         if eps_comp is not None:
             self.sums["eps_comp"].add(_finite(eps_comp))
             self.eps_comp_finite |= bool(np.isfinite(eps_comp).any())
-        force = c["specific_force"] if "specific_force" in c else v.get("acc")
+        force = self._force(b)
         self.force_seen |= force is not None
         comp = c.get("specific_force_compensated")
         if comp is not None:
@@ -242,11 +254,15 @@ class SegmentStream:
             self.sums["obs_raw"].add(_finite(observation_tilt_error(force, v["truth"])))
             if comp is not None:
                 self.sums["obs_comp"].add(_finite(observation_tilt_error(comp, v["truth"])))
-        self.thin.add(b, t=b.t, eps_raw=eps_raw, eps_comp=eps_comp, force=force, comp=comp,
-                      **{k: v.get(k) for k in (*self.QUATERNIONS, "mag", "ref uncompensated", "ref device")})
+
+    def draw(self, b: JoinedBlock) -> None:
+        c, v = b.clock, b.values
+        self.drawn.add(t=b.t, eps_raw=c["epsilon_raw"], eps_comp=c.get("epsilon_compensated"), force=self._force(b),
+                       comp=c.get("specific_force_compensated"),
+                       **{k: v.get(k) for k in (*self.QUATERNIONS, "mag", "ref uncompensated", "ref device")})
 
     def series(self, t0: int) -> SegmentSeries:
-        g = self.thin.get
+        g = self.drawn.get
         comp = g("comp") if self.comp_finite else None
         t = g("t")
         return SegmentSeries(
@@ -276,25 +292,26 @@ class RawStream:
 
     def __init__(self, src, names: set[str], seg: str):
         self.seg = seg
-        self.imu = Joined(f"/{seg}/imu", ("angular_velocity", "linear_acceleration"), {})
-        self.thin = _Thinned(src.count(f"/{seg}/imu"))
-        self.mag = Joined(f"/{seg}/mag", ("magnetic_field",), {}) if f"/{seg}/mag" in names else None
-        self.mag_thin = _Thinned(src.count(f"/{seg}/mag"))
+        imu = f"/{seg}/imu"
+        self.imu = Joined(imu, ("angular_velocity", "linear_acceleration"), {})
+        self.imu_drawn = Joined(imu, ("angular_velocity",), {}, every=_step(src.count(imu)))
+        mag = f"/{seg}/mag"
+        self.mag = Joined(mag, ("magnetic_field",), {}, every=_step(src.count(mag))) if mag in names else None
+        self.drawn = _Drawn()
+        self.mag_drawn = _Drawn()
         self.head: dict[str, list] = {"t": [], "gyro": [], "acc": []}
         self.kept = 0
 
     def joins(self):
-        out = [(self.imu, self.push)]
+        out = [(self.imu, self.push), (self.imu_drawn, lambda b: self.drawn.add(t=b.t, gyro=b.clock["angular_velocity"]))]
         if self.mag is not None:
-            out.append((self.mag, lambda b: self.mag_thin.add(b, mag=b.clock["magnetic_field"])))
+            out.append((self.mag, lambda b: self.mag_drawn.add(mag=b.clock["magnetic_field"])))
         return out
 
     def push(self, b: JoinedBlock) -> None:
-        gyro, acc = b.clock["angular_velocity"], b.clock["linear_acceleration"]
-        self.thin.add(b, t=b.t, gyro=gyro)
         take = min(len(b), STATIC_SAMPLES - self.kept)
         if take > 0:
-            for key, values in (("t", b.t), ("gyro", gyro), ("acc", acc)):
+            for key, values in (("t", b.t), ("gyro", b.clock["angular_velocity"]), ("acc", b.clock["linear_acceleration"])):
                 self.head[key].append(np.asarray(values[:take], float if key != "t" else np.int64))
             self.kept += take
 
@@ -303,9 +320,9 @@ class RawStream:
         iv = static_intervals((t - t0) / 1e9, np.concatenate(self.head["gyro"]) if self.kept else np.zeros((0, 3)),
                               np.concatenate(self.head["acc"]) if self.kept else np.zeros((0, 3)))
         t_s = (t - t0) / 1e9
-        thin_t = self.thin.get("t")
-        return {"t_s": (thin_t - t0) / 1e9 if thin_t is not None else np.zeros(0), "gyro": self.thin.get("gyro"),
-                "mag": self.mag_thin.get("mag"),
+        drawn_t = self.drawn.get("t")
+        return {"t_s": (drawn_t - t0) / 1e9 if drawn_t is not None else np.zeros(0), "gyro": self.drawn.get("gyro"),
+                "mag": self.mag_drawn.get("mag"),
                 "static_s": np.column_stack([t_s[iv.start], t_s[iv.stop - 1]]) if len(iv) else np.zeros((0, 2))}
 
 
@@ -321,14 +338,14 @@ class ArmStream:
             follows["joints"] = Follow("/arm/joint_angles", "position")
             if "/truth/arm/joint_angles" in names:
                 follows["true_joints"] = Follow("/truth/arm/joint_angles", "position", unwrap=True)
-        self.joined = Joined("/arm/wrist", ("point",), follows)
-        self.thin = _Thinned(src.count("/arm/wrist"))
+        self.joined = Joined("/arm/wrist", ("point",), follows, every=_step(src.count("/arm/wrist")))
+        self.drawn = _Drawn()
 
     def joins(self):
-        return [(self.joined, lambda b: self.thin.add(b, t=b.t, wrist=b.clock["point"], **b.values))]
+        return [(self.joined, lambda b: self.drawn.add(t=b.t, wrist=b.clock["point"], **b.values))]
 
     def series(self, t0: int) -> dict:
-        g = self.thin.get
+        g = self.drawn.get
         t = g("t")
         arm = {"t_s": (t - t0) / 1e9 if t is not None else np.zeros(0), "wrist": g("wrist"), "elbow": g("elbow")}
         for key in ("true_wrist", "true_elbow"):
@@ -347,6 +364,13 @@ class ArmStream:
         return arm
 
 
+def _shown(topic: str) -> str | None:
+    """The :data:`SHOWN` suffix of an orientation estimate topic, or None."""
+    main = f"/{topic.strip('/').split('/')[0]}/orientation"
+    suffix = topic[len(main):]
+    return suffix if topic.startswith(main) and suffix in SHOWN else None
+
+
 def summarize(data: ReportData, rows: dict[str, dict]) -> dict:
     """The summary table: epsilon, observation and orientation errors per segment (``rows``: each
     segment's own figures); arm errors."""
@@ -355,15 +379,11 @@ def summarize(data: ReportData, rows: dict[str, dict]) -> dict:
         row = dict(rows[seg])
         if data.evaluation is not None:
             for topic, e in data.evaluation.rows:
-                if topic == f"/{seg}/orientation":
-                    key = "compensated" if s.compensated is not None else "fused"
-                    row[f"orientation_{key}_rmse_deg"], row[f"orientation_{key}_peak_deg"] = e.total_rmse_deg, e.total_peak_deg
-                elif topic == f"/{seg}/orientation/uncompensated":
-                    row["orientation_uncompensated_rmse_deg"] = e.total_rmse_deg
-                    row["orientation_uncompensated_peak_deg"] = e.total_peak_deg
-                elif topic == f"/{seg}/orientation/device":
-                    row["orientation_device_rmse_deg"] = e.total_rmse_deg
-                    row["orientation_device_peak_deg"] = e.total_peak_deg
+                suffix = _shown(topic)
+                if suffix is None or not topic.startswith(f"/{seg}/"):
+                    continue
+                key = SHOWN[suffix] or ("compensated" if s.compensated is not None else "fused")
+                row[f"orientation_{key}_rmse_deg"], row[f"orientation_{key}_peak_deg"] = e.total_rmse_deg, e.total_peak_deg
         out["segments"][seg] = row
     if data.alignments:
         out["alignment"] = {ta.estimate: alignment_dict(ta) for ta in data.alignments}
