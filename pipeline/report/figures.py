@@ -9,12 +9,14 @@ Figure names: ``epsilon_<segment>`` (the paper's Figs. 6a/7a), ``attitude_<segme
 from __future__ import annotations
 
 import io
+import threading
 
 import numpy as np
 
 from armtrack.metrics import orientation_error
 from armtrack.fusion.observation import attitude_from_vectors, course_pitch_roll, course_pitch_roll_of_quaternions
 from armtrack.pipeline.report.data import ReportData, SegmentSeries
+from armtrack.pipeline.report.drawing import FigureJob, draw_figures
 from armtrack.units import G
 
 DPI = 110
@@ -167,24 +169,38 @@ def calibration_figure(seg: str, raw: dict, block: dict) -> bytes:
     return _png(fig)
 
 
-def all_figures(data: ReportData) -> dict[str, bytes]:
-    """Every figure the data supports, by name."""
-    figures: dict[str, bytes] = {}
+def figure_jobs(data: ReportData) -> list[FigureJob]:
+    """Every figure the data supports, to be drawn (:func:`draw_figures`)."""
+    jobs: list[FigureJob] = []
     for seg, s in data.segments.items():
-        figures[f"epsilon_{seg}"] = epsilon_figure(s)
+        jobs.append(FigureJob(f"epsilon_{seg}", epsilon_figure, (s,)))
         if s.specific_force is not None:
-            figures[f"attitude_{seg}"] = attitude_figure(s)
+            jobs.append(FigureJob(f"attitude_{seg}", attitude_figure, (s,), cost=2))
         if s.truth is not None and s.fused is not None:
-            figures[f"orientation_error_{seg}"] = orientation_error_figure(s)
+            jobs.append(FigureJob(f"orientation_error_{seg}", orientation_error_figure, (s,)))
     arm = data.arm
     if arm is not None:
         if "true_joints" in arm:
-            figures["joint_errors"] = joint_error_figure(arm)
+            jobs.append(FigureJob("joint_errors", joint_error_figure, (arm,)))
         if "true_wrist" in arm:
-            figures["position_error"] = position_error_figure(arm)
-        figures["trajectories"] = trajectory_figure(arm)
+            jobs.append(FigureJob("position_error", position_error_figure, (arm,)))
+        jobs.append(FigureJob("trajectories", trajectory_figure, (arm,), cost=4))
     if data.calibration is not None:
         for seg, block in data.calibration["segments"].items():
             if seg in data.raw and block:
-                figures[f"calibration_{seg}"] = calibration_figure(seg, data.raw[seg], block)
-    return figures
+                jobs.append(FigureJob(f"calibration_{seg}", calibration_figure, (seg, data.raw[seg], block), cost=3))
+    return jobs
+
+
+def all_figures(data: ReportData) -> dict[str, bytes]:
+    """Every figure the data supports, by name."""
+    _pyplot()  # once, before a fork: the copy that draws some of them finds it loaded
+    return draw_figures(figure_jobs(data))
+
+
+def load_in_background() -> threading.Thread:
+    """matplotlib loaded on another thread (about 0.5 s), while the pass over the recording
+    leaves time free; join it before drawing."""
+    thread = threading.Thread(target=_pyplot, name="armtrack-matplotlib", daemon=True)
+    thread.start()
+    return thread

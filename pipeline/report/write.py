@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from armtrack.errors import ArmtrackError
 from armtrack.formats.io_faults import io_fault
 from armtrack.pipeline.report.data import read_report_data
-from armtrack.pipeline.report.figures import all_figures
+from armtrack.pipeline.report.figures import all_figures, load_in_background
 from armtrack.pipeline.report.page import report_page, summary_rows
 from armtrack.pipeline.batch.stages import REPORT_MARKER as MARKER
 
@@ -63,7 +63,9 @@ def report_file(source, directory: str, pdf: bool = False, truth=(), segment_map
 
     truth, segment_map: ``--truth`` and ``--segment`` values, as :func:`read_report_data` takes them.
     """
+    loading = load_in_background()
     data = read_report_data(source, truth, segment_map)
+    loading.join()
     figures = all_figures(data)
     target = os.path.abspath(directory)
     parent = os.path.dirname(target)
