@@ -215,3 +215,22 @@ def test_a_stamp_out_of_order_is_an_error(tmp_path):
     j = Joined("/a", ("quaternion",), {"b": Follow("/b", "quaternion", "slerp")})
     with pytest.raises(ArmtrackError, match=r"/b holds the stamp 0.000000002 s twice or out of order"):
         j.push({"/a": piece([1, 2, 3]), "/b": piece([1, 2, 2, 3])}, {"/a": 10, "/b": 10})
+
+
+def test_the_report_reads_only_the_topics_it_shows(files, monkeypatch):
+    from armtrack.pipeline.engine.source import IndexedSource
+
+    read: list[str] = []
+    steps = IndexedSource.steps
+
+    def spy(self, topics, fields=None, pick=None):
+        read.extend(topics)
+        return steps(self, topics, fields, pick)
+
+    monkeypatch.setattr(IndexedSource, "steps", spy)
+    data = read_report_data(files / "many.mcap")
+    names = open_indexed(files / "many.mcap", required=False).names()
+    assert "/forearm/orientation/constrained" in names and "/forearm/orientation/constrained" not in read
+    assert {"/forearm/orientation", "/truth/forearm/orientation", "/arm/joint_angles"} <= set(read)
+    assert not any(t.startswith(("/tf", "/arm/markers", "/arm/body")) for t in read)
+    assert "orientation_compensated_rmse_deg" in data.summary["segments"]["forearm"]
