@@ -123,10 +123,13 @@ def wrapped(x: np.ndarray) -> np.ndarray:
 class JointSums:
     """:func:`armtrack.metrics.joint_angle_errors` of ``k`` joint angles at once: :meth:`add`,
     then :meth:`residual`, as for :class:`RelativeSums`. The error is wrapped into [-pi, pi)
-    (the metric's np.angle gives (-pi, pi]: the same squares and magnitudes)."""
+    (the metric's np.angle gives (-pi, pi]: the same squares and magnitudes). offset: whether
+    the mean error (and so the offset-free figures) is wanted: without, its sums (a cosine and a
+    sine per sample and angle) are not taken, and the offset is NaN."""
 
-    def __init__(self, k: int):
+    def __init__(self, k: int, offset: bool = True):
         self.sum2, self.peak, self.n = np.zeros(k), np.full(k, -np.inf), np.zeros(k, np.int64)
+        self.with_offset = offset
         self.cos, self.sin = np.zeros(k), np.zeros(k)
         self.offset: np.ndarray | None = None
         self.free2 = np.zeros(k)
@@ -142,12 +145,13 @@ class JointSums:
         self.sum2 += (z * z).sum(axis=0)
         self.peak = np.maximum(self.peak, np.where(sel, np.abs(z), -np.inf).max(axis=0, initial=-np.inf))
         self.n += sel.sum(axis=0)
-        self.cos += np.where(sel, np.cos(z), 0.0).sum(axis=0)
-        self.sin += np.where(sel, np.sin(z), 0.0).sum(axis=0)
+        if self.with_offset:
+            self.cos += np.where(sel, np.cos(z), 0.0).sum(axis=0)
+            self.sin += np.where(sel, np.sin(z), 0.0).sum(axis=0)
         return e
 
     def settle(self) -> None:
-        self.offset = np.arctan2(self.sin, self.cos)
+        self.offset = np.arctan2(self.sin, self.cos) if self.with_offset else None
 
     def residual(self, e: np.ndarray) -> None:
         """e: errors as :meth:`add` returned them."""

@@ -165,8 +165,8 @@ class Scoring:
     motion-capture one) rather than their segment's ``/truth/<segment>/orientation``; mocap: as
     :func:`evaluate_recording` takes it. offset_free: the offset-free figures of the joint
     (the errors kept on disk for them, :mod:`armtrack.pipeline.engine.spill`); without (the
-    report's summary, which shows none), the joint angles' offset-free figures are NaN and the
-    relative orientation is not scored. scored: which estimate topics get a row (every one where
+    report's summary, which shows none), the joint angles' offsets and offset-free figures are NaN
+    and the relative orientation is not scored. scored: which estimate topics get a row (every one where
     None; the report shows only some, and each row is a topic read and aligned).
     """
 
@@ -294,7 +294,8 @@ class Scoring:
                       "shoulder_isb_plane_of_elevation": isb_ok, "shoulder_isb_axial_rotation": isb_ok}
             inside = b.inside["truth"]
             mask = np.column_stack([inside if paired.get(n) is None else inside & paired[n] for _, n in names])
-            sums = self.sums.setdefault("joints", (JointSums(len(names)), [n for _, n in names]))[0]
+            sums = self.sums.setdefault("joints", (JointSums(len(names), offset=self.offset_free),
+                                                   [n for _, n in names]))[0]
             est = b.clock["position"][:, [i for i, _ in names]]
             self._keep("joints", sums.add(est, truth[:, [idx[n] for _, n in names]], mask))
         return consume

@@ -121,3 +121,22 @@ def test_the_work_is_shared_by_cost():
     theirs = drawing._share(jobs)
     there = sum(j.cost for j in theirs)
     assert there == sum(j.cost for j in jobs) - there == 7
+
+
+def test_joint_sums_without_the_offset_give_the_same_errors():
+    from armtrack.error_sums import JointSums
+    from armtrack.metrics import joint_angle_errors
+
+    est, true = rng.normal(0, 2, (2, 500, 3))
+    mask = rng.random((500, 3)) > 0.1
+    with_offset, without = JointSums(3), JointSums(3, offset=False)
+    for sums in (with_offset, without):
+        for part in np.array_split(np.arange(500), 4):
+            sums.add(est[part], true[part], mask[part])
+        sums.settle()
+    for j in range(3):
+        a, b = with_offset.result(j), without.result(j)
+        whole = joint_angle_errors(est[mask[:, j], j], true[mask[:, j], j])
+        assert (a.rmse_deg, a.peak_deg, a.samples) == (b.rmse_deg, b.peak_deg, b.samples)
+        assert abs(a.rmse_deg - whole.rmse_deg) < 1e-9 and abs(a.offset_deg - whole.offset_deg) < 1e-9
+        assert np.isnan(b.offset_deg) and np.isnan(b.offset_free_rmse_deg)

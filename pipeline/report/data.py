@@ -218,11 +218,13 @@ class SegmentStream:
             if topic in referenced:
                 follows[key] = Follow(f"/truth{topic}", "quaternion", "quaternion")
         self.truth = "truth" in follows
-        # every sample for the summary's sums (the attitude errors need the force and the truth);
-        # the figure's samples alone for the rest
-        summed = {k: follows[k] for k in ("acc", "truth") if k in follows} if self.truth else {}
-        self.joined = Joined(self.fusion, self.columns, summed)
-        self.drawn_joined = Joined(self.fusion, self.columns, follows, every=_step(src.count(self.fusion)))
+        # every sample for the summary's sums (the attitude errors need the force and the truth,
+        # whose drawn samples are taken from there); the figure's samples alone for the rest
+        self.summed = {k: follows[k] for k in ("acc", "truth") if k in follows} if self.truth else {}
+        self.step = _step(src.count(self.fusion))
+        self.joined = Joined(self.fusion, self.columns, self.summed)
+        self.drawn_joined = Joined(self.fusion, self.columns, {k: f for k, f in follows.items() if k not in self.summed},
+                                   every=self.step)
         self.drawn = _Drawn()
         self.sums = {k: Squares() for k in ("eps_raw", "eps_comp", "obs_raw", "obs_comp")}
         self.comp_finite = self.eps_comp_finite = self.force_seen = False
@@ -230,11 +232,6 @@ class SegmentStream:
 
     def joins(self):
         return [(self.joined, self.push), (self.drawn_joined, self.draw)]
-
-    @staticmethod
-    def _force(b: JoinedBlock):
-        """The specific force as fused: the fusion topic's, else the IMU's (calibrated)."""
-        return b.clock["specific_force"] if "specific_force" in b.clock else b.values.get("acc")
 
     def push(self, b: JoinedBlock) -> None:
         if self.t0 is None:
@@ -245,7 +242,8 @@ class SegmentStream:
         if eps_comp is not None:
             self.sums["eps_comp"].add(_finite(eps_comp))
             self.eps_comp_finite |= bool(np.isfinite(eps_comp).any())
-        force = self._force(b)
+        # the specific force as fused: the fusion topic's, else the IMU's (calibrated)
+        force = c["specific_force"] if "specific_force" in c else v.get("acc")
         self.force_seen |= force is not None
         comp = c.get("specific_force_compensated")
         if comp is not None:
@@ -254,20 +252,24 @@ class SegmentStream:
             self.sums["obs_raw"].add(_finite(observation_tilt_error(force, v["truth"])))
             if comp is not None:
                 self.sums["obs_comp"].add(_finite(observation_tilt_error(comp, v["truth"])))
+        if self.summed:
+            drawn = b.index % self.step == 0  # the places the drawn join gives, in the same order
+            self.drawn.add(**{k: v[k][drawn] for k in self.summed})
 
     def draw(self, b: JoinedBlock) -> None:
         c, v = b.clock, b.values
-        self.drawn.add(t=b.t, eps_raw=c["epsilon_raw"], eps_comp=c.get("epsilon_compensated"), force=self._force(b),
-                       comp=c.get("specific_force_compensated"),
-                       **{k: v.get(k) for k in (*self.QUATERNIONS, "mag", "ref uncompensated", "ref device")})
+        self.drawn.add(t=b.t, eps_raw=c["epsilon_raw"], eps_comp=c.get("epsilon_compensated"),
+                       force=c.get("specific_force"), comp=c.get("specific_force_compensated"),
+                       **{k: v.get(k) for k in ("acc", *self.QUATERNIONS, "mag", "ref uncompensated", "ref device")})
 
     def series(self, t0: int) -> SegmentSeries:
         g = self.drawn.get
         comp = g("comp") if self.comp_finite else None
         t = g("t")
+        force = g("force") if g("force") is not None else g("acc")
         return SegmentSeries(
             self.seg, (t - t0) / 1e9 if t is not None else np.zeros(0), g("eps_raw"),
-            g("eps_comp") if self.eps_comp_finite else None, g("force"), comp, g("mag"),
+            g("eps_comp") if self.eps_comp_finite else None, force, comp, g("mag"),
             g("fused"), g("uncompensated"), g("truth"), "compensated" if comp is not None else "without compensation",
             g("device"), {key: g(f"ref {key}") for key in ("uncompensated", "device") if g(f"ref {key}") is not None})
 
