@@ -104,16 +104,30 @@ def _pid(_seed: int) -> bytes:
     return str(os.getpid()).encode()
 
 
-def test_figures_drawn_in_a_fork_are_those_drawn_here(monkeypatch):
-    jobs = [FigureJob(f"f{i}", _png, (i,), cost=c) for i, c in enumerate((1, 4, 1, 2, 1))]
-    if not drawing._may_fork():
-        pytest.skip("no fork here (one processor, or threads running)")
-    forked = draw_figures(jobs)
-    pids = draw_figures([FigureJob(f"p{i}", _pid, (i,)) for i in range(4)])
-    monkeypatch.setattr(drawing, "_may_fork", lambda: False)
-    here = draw_figures(jobs)
-    assert list(forked) == [j.name for j in jobs] and forked == here
-    assert {p.decode() for p in pids.values()} - {str(os.getpid())}, "no figure was drawn in the fork"
+# run in a fresh interpreter: a test process has other tests' threads, where no fork is taken
+FORKED = """
+import os, sys
+sys.path.insert(0, sys.argv[1])
+from test_joined_every import FigureJob, _pid, _png, drawing, draw_figures
+assert drawing._may_fork(), "no fork here"
+jobs = [FigureJob(f"f{i}", _png, (i,), cost=c) for i, c in enumerate((1, 4, 1, 2, 1))]
+forked = draw_figures(jobs)
+pids = draw_figures([FigureJob(f"p{i}", _pid, (i,)) for i in range(4)])
+drawing._may_fork = lambda: False
+here = draw_figures(jobs)
+print(list(forked) == [j.name for j in jobs], forked == here, len({p.decode() for p in pids.values()} - {str(os.getpid())}))
+"""
+
+
+def test_figures_drawn_in_a_fork_are_those_drawn_here():
+    import subprocess
+    import sys
+
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("one processor: no fork is taken")
+    r = subprocess.run([sys.executable, "-c", FORKED, os.path.dirname(__file__)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["True", "True", "1"]  # in order, the same bytes, one other process drew
 
 
 def test_the_work_is_shared_by_cost():

@@ -246,11 +246,11 @@ class SegmentStream:
         force = c["specific_force"] if "specific_force" in c else v.get("acc")
         self.force_seen |= force is not None
         comp = c.get("specific_force_compensated")
-        if comp is not None:
-            self.comp_finite |= bool(np.isfinite(comp).any())
+        comp_here = comp is not None and bool(np.isfinite(comp).any())  # NaN where fuse did not compensate
+        self.comp_finite |= comp_here
         if self.truth and force is not None:
             self.sums["obs_raw"].add(_finite(observation_tilt_error(force, v["truth"])))
-            if comp is not None:
+            if comp_here:  # else every error is NaN: none counts
                 self.sums["obs_comp"].add(_finite(observation_tilt_error(comp, v["truth"])))
         if self.summed:
             drawn = b.index % self.step == 0  # the places the drawn join gives, in the same order
