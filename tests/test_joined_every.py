@@ -125,7 +125,10 @@ def test_figures_drawn_in_a_fork_are_those_drawn_here():
 
     if len(os.sched_getaffinity(0)) < 2:
         pytest.skip("one processor: no fork is taken")
-    r = subprocess.run([sys.executable, "-c", FORKED, os.path.dirname(__file__)], capture_output=True, text=True)
+    # from the tests' folder: in the project's root, "-c" would import the source tree's armtrack
+    # (its formats and pipeline live beside it) rather than the installed package
+    here = os.path.dirname(os.path.abspath(__file__))
+    r = subprocess.run([sys.executable, "-c", FORKED, here], capture_output=True, text=True, cwd=here)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["True", "True", "1"]  # in order, the same bytes, one other process drew
 
