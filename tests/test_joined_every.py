@@ -11,7 +11,7 @@ import pytest
 from armtrack.formats.mcap.topic_data import TopicData
 from armtrack.pipeline.engine.joined import Follow, Joined, _unwrap
 from armtrack.pipeline.report import drawing
-from armtrack.pipeline.report.drawing import FigureJob, draw_figures
+from armtrack.pipeline.report.drawing import FigureJob, draw_figures  # noqa: F401 (the forked script imports it from here)
 
 rng = np.random.default_rng(24)
 
