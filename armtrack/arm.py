@@ -71,13 +71,18 @@ class ArmGeometry:
             raise ArmtrackError("arm.json: give both flexion_axis and forearm_axis, or neither")
         for name in ("flexion_axis", "forearm_axis"):
             v = getattr(self, name)
-            if v is not None and (len(v) != 3 or abs(np.linalg.norm(v) - 1) > 1e-6):
+            if v is not None and (len(v) != 3 or not abs(np.linalg.norm(v) - 1) <= 1e-6):  # NaN fails too
                 raise ArmtrackError(f"arm.json: {name} must be a unit vector (x, y, z) in its sensor's frame")
         if not (0 < self.upper_arm_length < 1 and 0 < self.forearm_length < 1):
             raise ArmtrackError("segment lengths must be between 0 and 1 m")
         for name in ("upper_mount", "forearm_mount"):
-            if abs(np.linalg.norm(getattr(self, name)) - 1) > 1e-6:
+            if not abs(np.linalg.norm(getattr(self, name)) - 1) <= 1e-6:  # NaN fails too
                 raise ArmtrackError(f"{name} must be a unit quaternion (w, x, y, z)")
+        for name in ("upper_sensor", "forearm_sensor"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise ArmtrackError(f"{name} must be a finite position (x, y, z) in m")
+        if not np.isfinite(self.heading):
+            raise ArmtrackError(f"the subject's heading must be a finite angle, got {self.heading:g}")
 
     @classmethod
     def with_lengths(cls, upper_arm_length: float, forearm_length: float, **kw) -> "ArmGeometry":

@@ -30,7 +30,7 @@ def _load_arm(path: str) -> ArmGeometry:
 @click.option("--mag-rate", type=float, help="Magnetometer rate, Hz (default: the profile's).")
 @click.option("--profile", type=click.Choice(sorted(PROFILES)), default="paper", show_default=True,
               help="Device profile: paper (ADXL330, LPR530AL/LY530ALH, HMC5843) or modern.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seeds motion, errors and noise.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seeds motion, errors and noise.")
 @click.option("--ideal", is_flag=True, help="Ideal sensors: no bias, scale, noise or drift.")
 @click.option("--dropouts", type=float, default=0.0, help="Lost-sample bursts per second.")
 @click.option("--jitter", type=float, default=0.0, help="Header stamp jitter, s (standard deviation).")
@@ -135,7 +135,7 @@ def _mounts(values) -> dict[str, tuple[float, float, float, float]]:
             angles = [math.radians(float(x)) for x in rest.split(",")]
         except ValueError:
             angles = []
-        if len(angles) != 3:
+        if len(angles) != 3 or not all(math.isfinite(a) for a in angles):
             raise ArmtrackError(f"--mount {v}: give SEGMENT=RX,RY,RZ in deg, e.g. forearm=0,90,0")
         if seg not in SEGMENTS:
             raise ArmtrackError(f"--mount {v}: no segment {seg!r} (the segments are {', '.join(SEGMENTS)})")

@@ -451,3 +451,16 @@ def test_the_axis_fits_jacobians_are_the_derivatives_of_their_residuals():
     p = np.r_[p, 0.05, 0.4, -1.2, 2.5]
     np.testing.assert_allclose(_elbow_jacobian(p, r1, r2, win).toarray(),
                                approx_derivative(_elbow_residual, p, method="3-point", args=(r1, r2, win)), atol=1e-6)
+
+
+@pytest.mark.parametrize("field, value, expect", [
+    ("heading", float("nan"), "the subject's heading must be a finite angle, got nan"),
+    ("upper_sensor", [0.0, float("inf"), 0.0], "upper_sensor must be a finite position (x, y, z) in m"),
+    ("forearm_mount", [float("nan"), 0.0, 0.0, 0.0], "forearm_mount must be a unit quaternion (w, x, y, z)"),
+    ("flexion_axis", [float("nan"), 0.0, 1.0], "arm.json: flexion_axis must be a unit vector"),
+])
+def test_an_arm_json_with_nan_or_inf_is_refused(field, value, expect):
+    d = json.loads(ArmGeometry(flexion_axis=(0.0, 0.0, 1.0), forearm_axis=(0.0, 1.0, 0.0)).to_json())
+    d[field] = value
+    with pytest.raises(ArmtrackError, match=expect.replace("(", r"\(").replace(")", r"\)")):
+        ArmGeometry.from_json(json.dumps(d))

@@ -137,7 +137,7 @@ def test_a_negative_rate_is_refused(tmp_path):
     out = tmp_path / "x.mcap"
     r = subprocess.run(["armtrack", "simulate", "--duration", "6", "--impacts", "-1", "-o", str(out)],
                        capture_output=True, text=True)
-    assert r.returncode != 0 and r.stderr.startswith("Error: the impact rate must be >= 0") and not out.exists()
+    assert r.returncode != 0 and r.stderr.startswith("Error: the impact rate must be >= 0 and finite") and not out.exists()
 
 
 @functools.cache

@@ -355,8 +355,8 @@ def named_motion(names: str, duration: float, rng: np.random.Generator) -> Motio
     unknown = [p for p in parts if p not in MOTIONS]
     if not parts or unknown:
         raise ArmtrackError(f"unknown motion {', '.join(unknown) or names!r}; motions: {', '.join(MOTIONS)}")
-    if duration <= 0:
-        raise ArmtrackError("duration must be positive (seconds)")
+    if not 0 < duration < np.inf:  # NaN too
+        raise ArmtrackError(f"duration must be positive and finite (seconds), got {duration:g}")
     m = MOTIONS[parts[0]](duration, rng)
     for p in parts[1:]:
         m = m + MOTIONS[p](duration, rng)

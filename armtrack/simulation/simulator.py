@@ -90,8 +90,8 @@ class ArmTruth:
 
 def sample_times(duration_s: float, rate_hz: float) -> np.ndarray:
     """int64 ns sample times 0, 1/rate, ... below duration (exact integer arithmetic)."""
-    if rate_hz <= 0:
-        raise ArmtrackError("rate must be positive (Hz)")
+    if not 0 < rate_hz < np.inf:  # NaN too
+        raise ArmtrackError(f"rate must be positive and finite (Hz), got {rate_hz:g}")
     n = int(np.floor(duration_s * rate_hz + 1e-9))
     return np.rint(np.arange(n) * (1e9 / rate_hz)).astype(np.int64)
 
@@ -313,6 +313,26 @@ def _rates(settings: SimulationSettings, device) -> tuple[float, float]:
     return rate, settings.mag_rate_hz
 
 
+def _check_events(settings: SimulationSettings) -> None:
+    """The events' rates and sizes: finite, and not below 0 (a negative rate would mean none, silently)."""
+    for what, value, unit in (
+            ("dropout rate", settings.dropout_rate_per_s, "events per second"),
+            ("disturbance rate", settings.disturbance_rate_per_s, "events per second"),
+            ("local disturbance rate", settings.local_disturbance_rate_per_s, "events per second"),
+            ("impact rate", settings.impact_rate_per_s, "events per second"),
+            ("vibration rate", settings.vibration_rate_per_s, "events per second"),
+            ("magnet rate", settings.magnet_rate_per_s, "events per second"),
+            ("attached magnet rate", settings.attached_magnet_rate_per_s, "events per second"),
+            ("stamp jitter", settings.jitter_s, "s"),
+            ("disturbance field", settings.disturbance_field, "T")):
+        if not 0 <= value < np.inf:  # NaN too
+            raise ArmtrackError(f"the {what} must be >= 0 and finite ({unit}), got {value:g}")
+    for what, value in (("dropouts' mean length", settings.dropout_mean_s),
+                        ("disturbances' mean length", settings.disturbance_s)):
+        if not 0 < value < np.inf:
+            raise ArmtrackError(f"the {what} must be positive and finite (s), got {value:g}")
+
+
 def simulate(settings: SimulationSettings) -> Simulation:
     """Simulate the arm and both sensor modules; reproducible for a given seed."""
     from armtrack.device import profiles as devices
@@ -320,11 +340,7 @@ def simulate(settings: SimulationSettings) -> Simulation:
 
     device = devices.profile(settings.profile)
     rate, mag_rate = _rates(settings, device)
-    for what, events in (("local disturbance", settings.local_disturbance_rate_per_s),
-                       ("impact", settings.impact_rate_per_s), ("vibration", settings.vibration_rate_per_s),
-                       ("magnet", settings.magnet_rate_per_s), ("attached magnet", settings.attached_magnet_rate_per_s)):
-        if not events >= 0:
-            raise ArmtrackError(f"the {what} rate must be >= 0 (events per second), got {events:g}")
+    _check_events(settings)
     # the streams of the settings before mounts, wobble, local disturbances, impacts, vibration and
     # magnets come first, so that adding these leaves every other draw of a seed as it was
     seeds = np.random.SeedSequence(settings.seed).spawn(1 + 2 * len(SEGMENTS) + 7)
