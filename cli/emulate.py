@@ -2,6 +2,7 @@
 
 import click
 
+from armtrack.cli.options import FiniteFloat
 from armtrack.device.profiles import PROFILES
 from armtrack.device.wire_profile import WireProfile
 from armtrack.formats.wire.protocols import PROTOCOLS
@@ -19,11 +20,12 @@ from armtrack.pipeline.capture.emulate_devices import emulate_protocol
 @click.option("--segment", help="witmotion, ximu3: the segment whose sensor to emulate (default: the first).")
 @click.option("--ascii", "ascii_", is_flag=True, help="ximu3: ASCII messages instead of binary.")
 @click.option("--profile", type=click.Choice(sorted(PROFILES)), default="paper", show_default=True)
-@click.option("--speed", type=float, help="1 real time, 10 ten times faster (default: as fast as possible).")
-@click.option("--junk", type=float, default=0.0, help="Junk bursts per frame (fraction).")
-@click.option("--bit-flips", type=float, default=0.0, help="Fraction of frames with one bit flipped.")
-@click.option("--drop", type=float, default=0.0, help="Fraction of frames not sent.")
-@click.option("--disconnect", type=float, metavar="S", help="Stop sending after S seconds of the recording.")
+@click.option("--speed", type=FiniteFloat(0, min_open=True),
+              help="1 real time, 10 ten times faster (default: as fast as possible).")
+@click.option("--junk", type=FiniteFloat(0, 1), default=0.0, help="Junk bursts per frame (fraction).")
+@click.option("--bit-flips", type=FiniteFloat(0, 1), default=0.0, help="Fraction of frames with one bit flipped.")
+@click.option("--drop", type=FiniteFloat(0, 1), default=0.0, help="Fraction of frames not sent.")
+@click.option("--disconnect", type=FiniteFloat(0), metavar="S", help="Stop sending after S seconds of the recording.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seeds the faults.")
 def command(file, output, port, protocol, segment, ascii_, profile, speed, junk, bit_flips, drop, disconnect,
             seed) -> None:

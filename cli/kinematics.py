@@ -3,7 +3,7 @@
 import click
 
 from armtrack.cli.batch import batch_options, run_files
-from armtrack.cli.options import RECORDING, segment_option
+from armtrack.cli.options import FINITE, RECORDING, FiniteFloat, segment_option
 from armtrack.pipeline.kinematics import ALIGN, JOINT_FITS
 
 
@@ -13,17 +13,18 @@ from armtrack.pipeline.kinematics import ALIGN, JOINT_FITS
               help="Output MCAP file (- for stdout); a folder for several inputs.")
 @batch_options("Files")
 @click.option("--arm", "arm_file", type=click.Path(dir_okay=False), help="arm.json (default: the file's attachment).")
-@click.option("--upper-arm-length", type=float, help="Shoulder to elbow, m (overrides arm.json).")
-@click.option("--forearm-length", type=float, help="Elbow to wrist, m (overrides arm.json).")
+@click.option("--upper-arm-length", type=FINITE, help="Shoulder to elbow, m (overrides arm.json).")
+@click.option("--forearm-length", type=FINITE, help="Elbow to wrist, m (overrides arm.json).")
 @click.option("--align", "align_pose", type=click.Choice(ALIGN), default="auto", show_default=True,
               help="Align the sensors to their segments: from the joint's motion alone (motion: no pose, any "
                    "mounts), from a still pose (npose, tpose) and the elbow's motion, or not (none: arm.json's "
                    "mounts). auto: none where there is an arm.json, else motion.")
 @click.option("--joint", type=click.Choice(JOINT_FITS), default="auto", show_default=True,
               help="With --align motion: the joint to fit (auto: a hinge or a two-axis elbow, as the motion shows).")
-@click.option("--pose-at", type=float, metavar="S", help="When the pose starts, s (default: the first still stretch).")
+@click.option("--pose-at", type=FiniteFloat(0), metavar="S",
+              help="When the pose starts, s (default: the first still stretch).")
 @click.option("--no-axes", is_flag=True, help="Align from the pose alone, without fitting the elbow's axes.")
-@click.option("--heading", type=float, metavar="DEG", help="The subject's heading, deg (0: facing magnetic north).")
+@click.option("--heading", type=FINITE, metavar="DEG", help="The subject's heading, deg (0: facing magnetic north).")
 @click.option("--elbow-constraint", is_flag=True,
               help="The forearm through the joint (the joint filter: no magnetometer needed between the segments).")
 @click.option("--arm-out", type=click.Path(dir_okay=False), help="Also write the arm.json used (with the alignment).")

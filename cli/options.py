@@ -1,5 +1,7 @@
 """Options that several stages share, defined once so that they read the same everywhere."""
 
+import math
+
 import click
 
 #: one recording: an MCAP file, - for stdin, or a ROS 2 bag (a folder, or a .db3 file)
@@ -16,3 +18,23 @@ truth_option = click.option(
     help="A motion-capture reference for a segment: PoseStamped, TransformStamped, QuaternionStamped or "
          "Odometry, e.g. imu=/mocap/imu_pose, or from /tf by child frame, imu=/tf:imu_body (repeatable). "
          "Its time offset and frame rotations are estimated from the data.")
+
+
+class FiniteFloat(click.FloatRange):
+    """A float option that must be a finite number (click's float takes "nan" and "inf", which no
+    option here means), within click.FloatRange's bounds where given."""
+
+    name = "float"
+
+    def convert(self, value, param, ctx):
+        x = super().convert(value, param, ctx)
+        if not math.isfinite(x):
+            self.fail(f"{value!r} is not a finite number", param, ctx)
+        return x
+
+    def _describe_range(self) -> str:
+        return super()._describe_range() if (self.min is not None or self.max is not None) else ""
+
+
+#: a finite float, anything else refused
+FINITE = FiniteFloat()

@@ -2,6 +2,7 @@
 
 import click
 
+from armtrack.cli.options import FiniteFloat
 from armtrack.cli.live import check_live, live_options
 from armtrack.errors import ArmtrackError
 
@@ -9,7 +10,8 @@ from armtrack.errors import ArmtrackError
 @click.command("replay")
 @click.argument("file", type=click.Path(dir_okay=True, allow_dash=True))
 @live_options
-@click.option("--speed", type=float, default=1.0, show_default=True, help="1 the recorded pace, 10 ten times faster.")
+@click.option("--speed", type=FiniteFloat(0, min_open=True), default=1.0, show_default=True,
+              help="1 the recorded pace, 10 ten times faster.")
 @click.option("--loop", is_flag=True, help="Start again at the end (until Ctrl-C).")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but the address and errors.")
 def command(file, live, live_host, live_port, speed, loop, quiet) -> None:

@@ -6,6 +6,7 @@ import math
 import click
 
 from armtrack.arm import JOINT_KINDS, ArmGeometry
+from armtrack.cli.options import FINITE
 from armtrack.cli.progress import Progress
 from armtrack.device.profiles import PROFILES
 from armtrack.pipeline.recordings.simulate import TAP_MARGIN_S, add_taps, write_simulation, write_split_simulation
@@ -25,28 +26,28 @@ def _load_arm(path: str) -> ArmGeometry:
 @click.command("simulate")
 @click.option("--motion", default="session", show_default=True,
               help=f"One of {', '.join(MOTIONS)}, or several joined with + (calibration+fast).")
-@click.option("--duration", type=float, default=60.0, show_default=True, help="Seconds per motion part.")
-@click.option("--rate", type=float, help="IMU rate, Hz (default: the profile's).")
-@click.option("--mag-rate", type=float, help="Magnetometer rate, Hz (default: the profile's).")
+@click.option("--duration", type=FINITE, default=60.0, show_default=True, help="Seconds per motion part.")
+@click.option("--rate", type=FINITE, help="IMU rate, Hz (default: the profile's).")
+@click.option("--mag-rate", type=FINITE, help="Magnetometer rate, Hz (default: the profile's).")
 @click.option("--profile", type=click.Choice(sorted(PROFILES)), default="paper", show_default=True,
               help="Device profile: paper (ADXL330, LPR530AL/LY530ALH, HMC5843) or modern.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seeds motion, errors and noise.")
 @click.option("--ideal", is_flag=True, help="Ideal sensors: no bias, scale, noise or drift.")
-@click.option("--dropouts", type=float, default=0.0, help="Lost-sample bursts per second.")
-@click.option("--jitter", type=float, default=0.0, help="Header stamp jitter, s (standard deviation).")
-@click.option("--disturbances", type=float, default=0.0,
+@click.option("--dropouts", type=FINITE, default=0.0, help="Lost-sample bursts per second.")
+@click.option("--jitter", type=FINITE, default=0.0, help="Header stamp jitter, s (standard deviation).")
+@click.option("--disturbances", type=FINITE, default=0.0,
               help="Magnetic disturbances per second (20 uT bumps of about 3 s).")
-@click.option("--local-disturbances", type=float, default=0.0,
+@click.option("--local-disturbances", type=FINITE, default=0.0,
               help="Magnetic disturbances per second seen by one sensor only (a magnet or steel near one module).")
-@click.option("--magnets", type=float, default=0.0,
+@click.option("--magnets", type=FINITE, default=0.0,
               help="Magnets fixed in the room, per second of recording, each 3-10 cm from where a sensor passes: "
                    "a dipole whose strongest field at a sensor is 50-500 uT.")
-@click.option("--attached-magnets", type=float, default=0.0,
+@click.option("--attached-magnets", type=FINITE, default=0.0,
               help="Stretches per second with a magnet stuck to one module (20-100 uT fixed in its frame, about 12 s).")
-@click.option("--impacts", type=float, default=0.0,
+@click.option("--impacts", type=FINITE, default=0.0,
               help="Taps per second, each on one module: a 20-150 m/s^2 spike of 2-10 ms with its ringing "
                    "(60-150 Hz, 30-200 deg/s).")
-@click.option("--vibration", type=float, default=0.0,
+@click.option("--vibration", type=FINITE, default=0.0,
               help="Stretches of vibration per second, each of one module (about 6 s at 10-45 Hz: 1-5 m/s^2, 0.5-5 deg/s).")
 @click.option("--joint", type=click.Choice(JOINT_KINDS),
               help="elbow: flexion and pronation; hinge: flexion only, pronation held at 0 [default: arm.json's, "
@@ -56,16 +57,16 @@ def _load_arm(path: str) -> ArmGeometry:
                    "from the seed [default: arm.json's, else aligned].")
 @click.option("--mount", "mount_values", multiple=True, metavar="SEG=RX,RY,RZ",
               help="One sensor's mount, deg, intrinsic x-y-z angles: R_seg<-S = Rx Ry Rz (over --mounts and arm.json).")
-@click.option("--wobble", type=float, default=0.0, show_default=True,
+@click.option("--wobble", type=FINITE, default=0.0, show_default=True,
               help="Soft tissue: each mount wobbles about its mean by up to this angle, deg (0.3-3 Hz).")
 @click.option("--six-axis", is_flag=True, help="Six-axis modules: no magnetometer topics.")
 @click.option("--geometry", type=click.Choice(["known", "unknown"]), default="known", show_default=True,
               help="unknown: the true geometry is attached as truth_arm.json, not arm.json (nobody measured it).")
-@click.option("--heading", type=float, default=0.0, show_default=True, help="Subject heading, deg (0: north).")
+@click.option("--heading", type=FINITE, default=0.0, show_default=True, help="Subject heading, deg (0: north).")
 @click.option("--arm", "arm_file", type=click.Path(dir_okay=False, exists=True),
               help="arm.json with the geometry (lengths, sensor positions, mounting rotations).")
-@click.option("--upper-arm-length", type=float, default=ArmGeometry.upper_arm_length, show_default=True, help="m")
-@click.option("--forearm-length", type=float, default=ArmGeometry.forearm_length, show_default=True, help="m")
+@click.option("--upper-arm-length", type=FINITE, default=ArmGeometry.upper_arm_length, show_default=True, help="m")
+@click.option("--forearm-length", type=FINITE, default=ArmGeometry.forearm_length, show_default=True, help="m")
 @click.option("--split-clocks", is_flag=True,
               help="One file per sensor module, each on its own clock (-o is then a folder: upper_arm.mcap, "
                    "forearm.mcap), as two wireless IMUs log; armtrack merge puts them together.")

@@ -234,3 +234,22 @@ def test_chunk_crc_mismatch_is_caught(tmp_path, runner, cli):
     bad = tmp_path / "bitflip.mcap"
     bad.write_bytes(bytes(data))
     run_fails(runner, cli, ["info", str(bad)], tmp_path, "fails its CRC check")
+
+
+@pytest.mark.parametrize("command, args", [
+    ("simulate", ["--duration", "inf"]), ("simulate", ["--rate", "nan"]), ("simulate", ["--impacts", "inf"]),
+    ("simulate", ["--heading", "nan"]), ("emulate", ["IN", "--junk", "nan"]), ("emulate", ["IN", "--drop", "1.5"]),
+    ("emulate", ["IN", "--speed", "0"]), ("kinematics", ["IN", "--pose-at", "inf"]), ("replay", ["IN", "--speed", "-1"]),
+    ("capture", ["--from-file", "IN", "--flush-interval", "nan"]),
+])
+def test_a_number_that_is_not_finite_or_out_of_range_is_refused(tmp_path, runner, cli, command, args):
+    out = tmp_path / "x.out"
+    inp = tmp_path / "in.mcap"
+    inp.write_bytes(b"")
+    result = runner.invoke(cli, [command, *[str(inp) if a == "IN" else a for a in args],
+                                 *(["-o", str(out)] if command != "replay" else [])])
+    assert result.exit_code == 2, result.output
+    last = result.output.strip().splitlines()[-1]
+    assert last.startswith(f"Error: Invalid value for '{args[-2]}': ") and ("is not a finite number" in last
+                                                                              or "is not in the range" in last), last
+    assert not out.exists()

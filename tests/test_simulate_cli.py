@@ -120,15 +120,9 @@ def test_jittered_stamps_never_precede_the_clocks_zero(tmp_path, runner, cli):
     (["--motion", "jog"], "unknown motion 'jog'; motions: static, slow, fast, swing, calibration, alignment, session, joint"),
     (["--duration", "-1"], "duration must be positive"),
     (["--rate", "0"], "rate must be positive"),
-    (["--duration", "inf"], "duration must be positive and finite (seconds), got inf"),
-    (["--duration", "nan"], "duration must be positive and finite (seconds), got nan"),
-    (["--rate", "inf"], "rate must be positive and finite (Hz), got inf"),
-    (["--impacts", "inf"], "the impact rate must be >= 0 and finite (events per second), got inf"),
     (["--dropouts", "-1"], "the dropout rate must be >= 0 and finite (events per second), got -1"),
     (["--disturbances", "-0.5"], "the disturbance rate must be >= 0 and finite (events per second), got -0.5"),
-    (["--local-disturbances", "inf"], "the local disturbance rate must be >= 0 and finite"),
     (["--jitter", "-0.001"], "the stamp jitter must be >= 0 and finite (s), got -0.001"),
-    (["--heading", "nan"], "the subject's heading must be a finite angle, got nan"),
     (["--mount", "forearm=0,inf,0"], "--mount forearm=0,inf,0: give SEGMENT=RX,RY,RZ in deg"),
     (["--upper-arm-length", "3"], "segment lengths must be between 0 and 1 m"),
 ])
@@ -138,6 +132,17 @@ def test_bad_options(tmp_path, runner, cli, args, expect):
     assert result.exit_code == 1
     assert result.stderr.startswith(f"Error: {expect}")
     assert not out.exists()
+
+
+def test_the_simulators_numbers_are_checked_in_the_library_too():
+    from armtrack.errors import ArmtrackError
+
+    for kw, expect in ((dict(duration_s=float("inf")), "duration must be positive and finite"),
+                       (dict(rate_hz=float("nan")), "rate must be positive and finite"),
+                       (dict(impact_rate_per_s=float("inf")), "the impact rate must be >= 0 and finite"),
+                       (dict(local_disturbance_rate_per_s=-1.0), "the local disturbance rate must be >= 0")):
+        with pytest.raises(ArmtrackError, match=expect):
+            simulate(SimulationSettings(motion="static", **kw))
 
 
 def test_a_negative_seed_is_refused(tmp_path, runner, cli):
