@@ -3,7 +3,7 @@
 import click
 
 from armtrack.calibration.fit import CalibrationSettings
-from armtrack.cli.options import FINITE, RECORDING, segment_option
+from armtrack.cli.options import RECORDING, FiniteFloat, segment_option
 from armtrack.pipeline.calibrate.allan import allan_file
 from armtrack.cli.batch import batch_options, run_files
 from armtrack.pipeline.calibrate.run import fit_file
@@ -32,12 +32,13 @@ def command() -> None:
 @click.option("--mag", is_flag=True, help="Fit the magnetometer (hard and soft iron).")
 @click.option("--mag-model", type=click.Choice(MODELS), default="auto", show_default=True,
               help="Soft-iron model; auto picks by the Bayesian information criterion.")
-@click.option("--field-strength", type=FINITE, metavar="UT",
+@click.option("--field-strength", type=FiniteFloat(0, min_open=True), metavar="UT",
               help="Local geomagnetic field, microtesla, to scale the calibrated field to (e.g. from WMM).")
-@click.option("--gravity", type=FINITE, default=STANDARD_GRAVITY, show_default=True, help="Local gravity, m/s^2.")
+@click.option("--gravity", type=FiniteFloat(0, min_open=True), default=STANDARD_GRAVITY, show_default=True,
+              help="Local gravity, m/s^2.")
 @click.option("--no-gyro-matrix", is_flag=True, help="Fit only the gyro bias, not its scale and misalignment.")
-@click.option("--start", "start_s", type=FINITE, metavar="S", help="Fit from this many seconds into the recording.")
-@click.option("--end", "end_s", type=FINITE, metavar="S", help="Fit up to this many seconds into the recording.")
+@click.option("--start", "start_s", type=FiniteFloat(0), metavar="S", help="Fit from this many seconds into the recording.")
+@click.option("--end", "end_s", type=FiniteFloat(0), metavar="S", help="Fit up to this many seconds into the recording.")
 @click.option("--skip-nan", is_flag=True, help="Leave samples with NaN out instead of stopping.")
 @segment_option
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")

@@ -2,7 +2,7 @@
 
 import click
 
-from armtrack.cli.options import FINITE
+from armtrack.cli.options import FINITE, FiniteFloat
 from armtrack.cli.live import live_capture, live_options
 from armtrack.cli.progress import Progress
 from armtrack.device.profiles import PROFILES
@@ -30,14 +30,14 @@ from armtrack.pipeline.capture.run import CaptureEndedError, capture_file, captu
               help="The device's output rate: what --configure sets, and what a WitMotion's stamps follow "
                    "(default 10 Hz, its factory rate).")
 @click.option("--configure", is_flag=True, help="First set the device's rate (--rate) and outputs, and say what was set.")
-@click.option("--duration", type=FINITE, help="Stop after this many seconds (port).")
+@click.option("--duration", type=FiniteFloat(0, min_open=True), help="Stop after this many seconds (port).")
 @click.option("--max-frames", type=click.IntRange(1), help="Stop after this many frames (port).")
 @click.option("--flush-interval", type=FINITE, default=2.0, show_default=True,
               help="Seconds between writes to disk (port): a crash loses at most this much.")
 @click.option("--reconnect", is_flag=True, help="When a device goes away, wait for it and go on in the same file.")
 @click.option("--split-size", type=FINITE, metavar="MB", help="Start a new numbered file after this many megabytes.")
 @click.option("--split-duration", type=FINITE, metavar="S", help="Start a new numbered file after this many seconds.")
-@click.option("--start-time", type=FINITE, help="Replay: the first frame's time, Unix seconds (default 0).")
+@click.option("--start-time", type=FiniteFloat(0), help="Replay: the first frame's time, Unix seconds (default 0).")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
               help="Output MCAP file (- for stdout).")
 @live_options

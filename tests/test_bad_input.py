@@ -241,6 +241,7 @@ def test_chunk_crc_mismatch_is_caught(tmp_path, runner, cli):
     ("simulate", ["--heading", "nan"]), ("emulate", ["IN", "--junk", "nan"]), ("emulate", ["IN", "--drop", "1.5"]),
     ("emulate", ["IN", "--speed", "0"]), ("kinematics", ["IN", "--pose-at", "inf"]), ("replay", ["IN", "--speed", "-1"]),
     ("capture", ["--from-file", "IN", "--flush-interval", "nan"]),
+    ("capture", ["--from-file", "IN", "--start-time", "-5"]), ("calibrate", ["fit", "IN", "--gravity", "-1"]),
 ])
 def test_a_number_that_is_not_finite_or_out_of_range_is_refused(tmp_path, runner, cli, command, args):
     out = tmp_path / "x.out"
