@@ -40,12 +40,24 @@ class SegmentOutput:
     compensated: np.ndarray  # (n, 3) m/s^2, after compensation (the input when there was none)
 
 
+def sample_places(t_new: np.ndarray, t: np.ndarray) -> slice | np.ndarray | None:
+    """Where the stamps t_new (rising) are all stamps of t (rising): a slice where they are a run
+    of them (two topics of one device), else their indices; None where some are not (sampled
+    alike, an interpolation at them gives those samples)."""
+    first = int(np.searchsorted(t, t_new[0])) if len(t_new) else 0
+    if first + len(t_new) <= len(t) and np.array_equal(t[first:first + len(t_new)], t_new):
+        return slice(first, first + len(t_new))
+    places = np.searchsorted(t, t_new)
+    if places[-1] < len(t) and np.array_equal(t[places], t_new):
+        return places
+    return None
+
+
 def interpolate_rows(t_new, t, values):
     """Each column of ``values`` (n, k), sampled at ``t``, linearly interpolated at ``t_new``."""
-    # sampled alike (t_new a run of t's stamps, as two topics of one device give): those rows
-    j = int(np.searchsorted(t, t_new[0])) if len(t_new) else 0
-    if j + len(t_new) <= len(t) and np.array_equal(t[j:j + len(t_new)], t_new):
-        return np.array(values[j:j + len(t_new)], float)
+    at = sample_places(t_new, t)
+    if at is not None:
+        return np.array(values[at], float)
     return np.stack([np.interp(t_new, t, values[:, i]) for i in range(values.shape[1])], axis=1)
 
 

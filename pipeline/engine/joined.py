@@ -30,7 +30,7 @@ import numpy as np
 
 from armtrack.errors import ArmtrackError
 from armtrack.formats.mcap.chunk_stream import ALL
-from armtrack.fusion.arm import interpolate_rows
+from armtrack.fusion.arm import interpolate_rows, sample_places
 from armtrack.metrics import align_to, unit_quaternions
 from armtrack.pipeline.engine.read_ahead import read_ahead
 from armtrack.pipeline.engine.tracks import SignContinuity, TopicTrack
@@ -194,18 +194,12 @@ class _Follower:
         if not len(tr.t):
             return np.full((len(t), 4 if kind != "rows" else 1), np.nan)
         v = tr.cols["v"]
-        first = int(np.searchsorted(tr.t, t[0]))
-        hit = None
-        if first + len(t) <= len(tr.t) and np.array_equal(tr.t[first:first + len(t)], t):
-            hit = v[first:first + len(t)]  # the stamps rise: consecutive samples, no search
-            hit = hit.copy() if kind == "rows" else hit  # the others' normalizing copies
-        else:
-            places = np.searchsorted(tr.t, t)
-            if places[-1] < len(tr.t) and np.array_equal(tr.t[places], t):
-                hit = v[places]
-        if hit is not None:
+        at = sample_places(t, tr.t)
+        if at is not None:
             # sampled alike (a simulation's topics): what the interpolation gives at its samples, to the bit
-            return unit_quaternions(hit) if kind == "slerp" else quaternion_normalize(hit) if kind == "quaternion" else hit
+            hit = v[at]
+            return unit_quaternions(hit) if kind == "slerp" else quaternion_normalize(hit) if kind == "quaternion" \
+                else np.array(hit, float)
         if kind == "slerp":
             return align_to(tr.t, v, t, np.zeros((len(t), 4)))[0]
         flat = v.ndim == 1
