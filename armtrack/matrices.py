@@ -22,6 +22,7 @@ def matrix_times_batch(a: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 def batch_times_vector(r: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """R_k v (n, 3) for every R_k of r (n, 3, 3); v (3,)."""
+    """R_k v (n, 3) for every R_k of r (n, 3, 3); v (3,), or m vectors at once: v (3, m) gives (n, 3, m)."""
     r = np.ascontiguousarray(r, float)
-    return (r.reshape(-1, 3) @ np.asarray(v, float)).reshape(r.shape[:-1])
+    v = np.asarray(v, float)
+    return (r.reshape(-1, 3) @ v).reshape(r.shape[:-1] + v.shape[1:])

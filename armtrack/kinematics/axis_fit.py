@@ -119,13 +119,6 @@ def _runs(ids: np.ndarray):
     return list(zip(ids[starts].tolist(), starts.tolist(), stops.tolist()))
 
 
-def rotated(r: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Each matrix of r (n, 3, 3) times v: (3,) gives (n, 3), (3, m) gives (n, 3, m). (One matrix
-    product over the stack: numpy's stacked product with a vector is ten times slower.)"""
-    n = len(r)
-    return (np.ascontiguousarray(r).reshape(3 * n, 3) @ v).reshape((n, 3) + v.shape[1:])
-
-
 def window_sums(win: np.ndarray, x: np.ndarray, k: int) -> np.ndarray:
     """Sums of x (n, ...) over each window's samples (win (n,), window indices below k): (k, ...)."""
     starts = np.flatnonzero(np.r_[True, win[1:] != win[:-1]])

@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from armtrack.kinematics.axis_fit import (CORRELATION_S, WINDOW_S, angles, angular_range, axis_uncertainty, rotated,
+from armtrack.kinematics.axis_fit import (CORRELATION_S, WINDOW_S, angles, angular_range, axis_uncertainty,
                                           spherical, spherical_derivatives, turn_about, turned, unit, window_sums,
                                           windows)
+from armtrack.matrices import batch_times_vector
+
 
 def _fibonacci_hemisphere(n: int) -> np.ndarray:
     """About n unit vectors spread evenly over the upper hemisphere (an axis and its negative are one)."""
@@ -33,7 +35,7 @@ def _elbow_cost_grid(u: np.ndarray, v: np.ndarray, win: np.ndarray, cos_alpha: f
 
 
 def _elbow_residual(p: np.ndarray, r1: np.ndarray, r2: np.ndarray, win: np.ndarray) -> np.ndarray:
-    u, v = rotated(r1, spherical(p[:2])), rotated(r2, spherical(p[2:4]))
+    u, v = batch_times_vector(r1, spherical(p[:2])), batch_times_vector(r2, spherical(p[2:4]))
     return u[:, 2] * v[:, 2] + np.einsum("ni,ni->n", u[:, :2], turned(v, p[5:][win])[:, :2]) - p[4]
 
 
@@ -42,7 +44,7 @@ def _elbow_jacobian(p: np.ndarray, r1: np.ndarray, r2: np.ndarray, win: np.ndarr
     v = R2 j2; d/dj1 = R1^T Rz v, d/dj2 = R2^T Rz^T u, d/dc = -1, d/ddelta = u . Rz' v."""
     from scipy.sparse import csr_matrix
     n = len(win)
-    u, v = rotated(r1, spherical(p[:2])), rotated(r2, spherical(p[2:4]))
+    u, v = batch_times_vector(r1, spherical(p[:2])), batch_times_vector(r2, spherical(p[2:4]))
     delta = p[5:][win]
     turned_v = turned(v, delta)
     turned_u = turned(u, -delta)
@@ -70,14 +72,14 @@ def fit_elbow(t_s: np.ndarray, r1: np.ndarray, r2: np.ndarray, j1_hint: np.ndarr
     hints = [j1_hint] + [unit(j1_hint + 0.15 * e) for e in np.vstack([np.eye(3), -np.eye(3)])]
     candidates = []
     r1_coarse, win_coarse, j2s = r1[coarse], win[coarse], _fibonacci_hemisphere(120)
-    v = rotated(r2[coarse], j2s.T)
+    v = batch_times_vector(r2[coarse], j2s.T)
     for j1 in hints:
-        cost = _elbow_cost_grid(rotated(r1_coarse, j1), v, win_coarse, 0.0, coarse_grid).min(axis=-1).sum(axis=0)
+        cost = _elbow_cost_grid(batch_times_vector(r1_coarse, j1), v, win_coarse, 0.0, coarse_grid).min(axis=-1).sum(axis=0)
         candidates.extend(zip(cost.tolist(), [j1] * len(j2s), j2s))
     candidates.sort(key=lambda c: c[0])
     fits = []
     for _, j1, j2 in candidates[:3]:
-        deltas = grid[_elbow_cost_grid(rotated(r1, j1), rotated(r2, j2), win, 0.0, grid).argmin(axis=1)]
+        deltas = grid[_elbow_cost_grid(batch_times_vector(r1, j1), batch_times_vector(r2, j2), win, 0.0, grid).argmin(axis=1)]
         p0 = np.r_[angles(j1), angles(j2), 0.0, deltas]
         fits.append(least_squares(_elbow_residual, p0, jac=_elbow_jacobian, args=(r1, r2, win), loss="soft_l1",
                                   f_scale=0.05, tr_solver="lsmr"))
@@ -88,8 +90,8 @@ def fit_elbow(t_s: np.ndarray, r1: np.ndarray, r2: np.ndarray, j1_hint: np.ndarr
     # the pronation: the flexion axis seen from S2, R_rel^T j1 (with each window's heading),
     # turns about j2 as the forearm turns; the flexion: the pronation axis seen from S1 about j1
     delta = best.x[5:][win]
-    pronation = turn_about(np.einsum("nji,nj->ni", r2, turned(rotated(r1, j1), -delta)), j2)
-    flexion = turn_about(np.einsum("nji,nj->ni", r1, turned(rotated(r2, j2), delta)), j1)
+    pronation = turn_about(np.einsum("nji,nj->ni", r2, turned(batch_times_vector(r1, j1), -delta)), j2)
+    flexion = turn_about(np.einsum("nji,nj->ni", r1, turned(batch_times_vector(r2, j2), delta)), j1)
     return (j1, j2, float(best.x[4]), misfit, angular_range(pronation), angular_range(flexion),
             *axis_uncertainty(best.jac, best.cost, t_s, n_shared=5))
 

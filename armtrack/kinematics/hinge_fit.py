@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from armtrack.kinematics.axis_fit import (angles, axis_uncertainty, rotated, spherical, spherical_derivatives,
+from armtrack.kinematics.axis_fit import (angles, axis_uncertainty, spherical, spherical_derivatives,
                                           turn_about, turned, unit, windows)
+from armtrack.matrices import batch_times_vector
 from armtrack.units import DEG
 
 #: the gyro step's weakest direction must carry this much (rad/s of residual per rad of axis, rms)
@@ -16,41 +17,48 @@ MIN_GYRO_EVIDENCE = 0.05
 MAX_GYRO_SHIFT = 10.0 * DEG
 
 
+def _xy_sums(u: np.ndarray, v: np.ndarray, win: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per window, A = sum of u_xy . v_xy and B = sum of (u_xy x v_xy)_z: the turn about the
+    vertical that best maps v onto u is atan2(B, A)."""
+    k = int(win.max()) + 1
+    return (np.bincount(win, u[:, 0] * v[:, 0] + u[:, 1] * v[:, 1], k),
+            np.bincount(win, u[:, 1] * v[:, 0] - u[:, 0] * v[:, 1], k))
+
+
 def _hinge_heading(u: np.ndarray, v: np.ndarray, win: np.ndarray) -> np.ndarray:
     """Per window, the turn delta about the vertical that best maps v onto u (closed form)."""
-    k = int(win.max()) + 1
-    a = np.bincount(win, u[:, 0] * v[:, 0] + u[:, 1] * v[:, 1], k)
-    b = np.bincount(win, u[:, 1] * v[:, 0] - u[:, 0] * v[:, 1], k)
+    a, b = _xy_sums(u, v, win)
     return np.arctan2(b, a)
 
 
 def _hinge_residual(p: np.ndarray, r1: np.ndarray, r2: np.ndarray, win: np.ndarray) -> np.ndarray:
-    u, v = rotated(r1, spherical(p[:2])), rotated(r2, spherical(p[2:]))
+    u, v = batch_times_vector(r1, spherical(p[:2])), batch_times_vector(r2, spherical(p[2:]))
     return (u - turned(v, _hinge_heading(u, v, win)[win])).ravel()
 
 
 def _hinge_jacobian(p: np.ndarray, r1: np.ndarray, r2: np.ndarray, win: np.ndarray) -> np.ndarray:
     """The residual's Jacobian (3n, 4): u - Rz(delta) v with u = R1 j1, v = R2 j2 and each
-    window's delta = atan2(B, A) of the sums A = u_xy . v_xy, B = u_xy x v_xy, so
-    d delta = (A dB - B dA) / (A^2 + B^2). (Finite differences took five residuals a step.)"""
-    u, v = rotated(r1, spherical(p[:2])), rotated(r2, spherical(p[2:]))
-    k = int(win.max()) + 1
-    a = np.bincount(win, u[:, 0] * v[:, 0] + u[:, 1] * v[:, 1], k)
-    b = np.bincount(win, u[:, 1] * v[:, 0] - u[:, 0] * v[:, 1], k)
+    window's delta = atan2(B, A) of :func:`_xy_sums`, so d delta = (A dB - B dA) / (A^2 + B^2),
+    the sums being bilinear in u and v. (Finite differences took five residuals a step.)"""
+    u, v = batch_times_vector(r1, spherical(p[:2])), batch_times_vector(r2, spherical(p[2:]))
+    a, b = _xy_sums(u, v, win)
     delta = np.arctan2(b, a)[win]
     c, s = np.cos(delta), np.sin(delta)
     # Rz'(delta) v, the residual's change per radian of delta (with its minus sign)
     dturn = np.stack([s * v[:, 0] + c * v[:, 1], s * v[:, 1] - c * v[:, 0], np.zeros(len(v))], axis=1)
-    norm2 = a * a + b * b
+    norm2 = np.maximum(a * a + b * b, 1e-300)
     out = np.empty((3 * len(u), 4))
     for col in range(4):
-        upper = col < 2
-        d = rotated(r1 if upper else r2, spherical_derivatives(p[:2] if upper else p[2:])[col % 2])
-        du, dv = (d, 0.0 * d) if upper else (0.0 * d, d)
-        da = np.bincount(win, du[:, 0] * v[:, 0] + u[:, 0] * dv[:, 0] + du[:, 1] * v[:, 1] + u[:, 1] * dv[:, 1], k)
-        db = np.bincount(win, du[:, 1] * v[:, 0] + u[:, 1] * dv[:, 0] - du[:, 0] * v[:, 1] - u[:, 0] * dv[:, 1], k)
-        ddelta = ((a * db - b * da) / np.maximum(norm2, 1e-300))[win]
-        out[:, col] = (du - turned(dv, delta) + dturn * ddelta[:, None]).ravel()
+        if col < 2:  # j1's angles move u
+            d = batch_times_vector(r1, spherical_derivatives(p[:2])[col])
+            da, db = _xy_sums(d, v, win)
+            direct = d
+        else:  # j2's move v
+            d = batch_times_vector(r2, spherical_derivatives(p[2:])[col - 2])
+            da, db = _xy_sums(u, d, win)
+            direct = -turned(d, delta)
+        ddelta = ((a * db - b * da) / norm2)[win]
+        out[:, col] = (direct + dturn * ddelta[:, None]).ravel()
     return out
 
 
@@ -117,7 +125,7 @@ def fit_hinge(t_s: np.ndarray, r1: np.ndarray, r2: np.ndarray, w1: np.ndarray, w
 def hinge_flexion(r1: np.ndarray, r2: np.ndarray, win: np.ndarray, j1: np.ndarray, j2: np.ndarray) -> np.ndarray:
     """A hinge's flexion (n,) rad, up to a constant, at the fit samples: a direction fixed in the
     forearm normal to its axis, seen from S1 through each window's relative heading, turning about j1."""
-    u, v = rotated(r1, j1), rotated(r2, j2)
+    u, v = batch_times_vector(r1, j1), batch_times_vector(r2, j2)
     delta = _hinge_heading(u, v, win)[win]
     e = unit(np.cross(j2, [1.0, 0.0, 0.0]) if abs(j2[0]) < 0.9 else np.cross(j2, [0.0, 1.0, 0.0]))
-    return turn_about(np.einsum("nji,nj->ni", r1, turned(rotated(r2, e), delta)), j1)
+    return turn_about(np.einsum("nji,nj->ni", r1, turned(batch_times_vector(r2, e), delta)), j1)
