@@ -44,23 +44,15 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "tests"))
 
 from live_client import Client, address_of  # noqa: E402
+from pty_wait import wait_until_open  # noqa: E402
 
 ORIENTATIONS = ("/upper_arm/orientation", "/forearm/orientation")
 
 
-def _opened(proc, tty: str, timeout: float = 60.0) -> None:
+def _opened(proc, tty: str) -> None:
     """Wait until the capture holds the pty open (bytes written before are flushed by the open)."""
-    end = time.monotonic() + timeout
-    fds = f"/proc/{proc.pid}/fd"
-    while time.monotonic() < end and proc.poll() is None:
-        try:
-            if any(os.path.realpath(os.path.join(fds, fd)) == tty for fd in os.listdir(fds)):
-                time.sleep(0.5)
-                return
-        except OSError:
-            pass
-        time.sleep(0.05)
-    raise RuntimeError("the capture did not open the pty")
+    if not wait_until_open(proc, tty, timeout=60.0, settle_s=0.5):
+        raise RuntimeError("the capture did not open the pty")
 
 
 def _cpu_s(pid: int) -> float:

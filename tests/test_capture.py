@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
+from pty_wait import wait_until_open
 
 from armtrack.device.wire_profile import WireProfile
 from armtrack.pipeline.capture.emulate import Faults, emulate, frame_stream
@@ -148,20 +149,9 @@ def _capture_on_pty(tmp_path, *args):
 
 
 def _opened(proc, tty: str, timeout: float = 30.0) -> None:
-    """Wait until the capture holds the port open (and a little longer, for its settings): bytes
-    written before it opens the port are flushed by the open, never seen, and a loaded machine
-    starts a process late (a fixed 1.5 s once lost the first 12 % of the frames so)."""
-    end = time.monotonic() + timeout
-    fds = f"/proc/{proc.pid}/fd"
-    while time.monotonic() < end and proc.poll() is None:
-        try:
-            if any(os.path.realpath(os.path.join(fds, fd)) == tty for fd in os.listdir(fds)):
-                time.sleep(0.3)
-                return
-        except OSError:
-            pass
-        time.sleep(0.05)
-    time.sleep(1.5)  # no /proc: as before
+    """Wait until the capture holds the port open (:func:`pty_wait.wait_until_open`)."""
+    if not wait_until_open(proc, tty, timeout):
+        time.sleep(1.5)  # no /proc: as before
 
 
 def _write_paced(master, data, frames_per_write=40, pause=0.01):
