@@ -120,9 +120,9 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
     """Run the filter over samples k0..n-1 at times t (n,) s, from ``state`` (STATE_SIZE,), which
     it leaves as it is after the last sample.
 
-    A first block starts at k0 = 0 from :func:`initial_state`; a later one repeats the two
-    samples before it (k0 = 2), whose times, rates and saturation the first step's rotation
-    increment needs; outputs are written from row k0.
+    A first block starts at k0 = 0 from :func:`initial_state`; a later one repeats k0 >= 2
+    samples before it, whose times, rates and saturation the first step's rotation increment
+    needs (the last two of them); outputs are written from row k0.
 
     gyro (n, 3) rad/s; acc (n, 3) m/s^2 specific force (already lever-arm compensated in the
     sensor frame where that is possible); acc_world_offset (n, 3) or (0, 3) m/s^2, a world-frame

@@ -22,7 +22,8 @@ class FusionResult:
 
     def rows(self, a: int, b: int) -> "FusionResult":
         """Samples a..b-1."""
-        return FusionResult(*(getattr(self, f.name)[a:b] for f in fields(FusionResult)))
+        return FusionResult(self.q[a:b], self.bias[a:b], self.epsilon[a:b], self.innovation[a:b], self.nis[a:b],
+                            self.flags[a:b], self.attitude_var[a:b])
 
     @classmethod
     def empty(cls, n: int) -> "FusionResult":
@@ -37,4 +38,8 @@ def concatenate_results(parts: list[FusionResult]) -> FusionResult:
         return parts[0]
     if not parts:
         return FusionResult.empty(0)
-    return FusionResult(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(FusionResult)))
+    return FusionResult(*(np.concatenate([getattr(p, name) for p in parts]) for name in _NAMES))
+
+
+#: the fields' names, looked up once (dataclasses.fields is dear at a live view's every push)
+_NAMES = tuple(f.name for f in fields(FusionResult))

@@ -59,15 +59,26 @@ class Samples:
     def __len__(self) -> int:
         return len(self.t)
 
+    # Written out rather than looped over NAMES: a live view takes and joins a few samples
+    # at every push, where the loop's getattr calls cost more than the arrays' work.
     def take(self, a: int, b: int) -> "Samples":
-        return Samples(*(None if getattr(self, k) is None else getattr(self, k)[a:b] for k in self.NAMES))
+        mag, offset = self.mag, self.offset
+        return Samples(self.t[a:b], self.gyro[a:b], self.acc[a:b], None if mag is None else mag[a:b],
+                       None if offset is None else offset[a:b], self.acc_ok[a:b], self.mag_ok[a:b], self.sat[a:b])
 
     def join(self, other: "Samples") -> "Samples":
-        return Samples(*(None if getattr(self, k) is None else np.concatenate([getattr(self, k), getattr(other, k)])
-                         for k in self.NAMES))
+        cat = np.concatenate
+        mag, offset = self.mag, self.offset
+        return Samples(cat((self.t, other.t)), cat((self.gyro, other.gyro)), cat((self.acc, other.acc)),
+                       None if mag is None else cat((mag, other.mag)),
+                       None if offset is None else cat((offset, other.offset)), cat((self.acc_ok, other.acc_ok)),
+                       cat((self.mag_ok, other.mag_ok)), cat((self.sat, other.sat)))
 
     def copy(self) -> "Samples":
-        return Samples(*(None if getattr(self, k) is None else getattr(self, k).copy() for k in self.NAMES))
+        mag, offset = self.mag, self.offset
+        return Samples(self.t.copy(), self.gyro.copy(), self.acc.copy(), None if mag is None else mag.copy(),
+                       None if offset is None else offset.copy(), self.acc_ok.copy(), self.mag_ok.copy(),
+                       self.sat.copy())
 
     def columns(self) -> dict[str, np.ndarray]:
         """The arrays by name, without those not given (None)."""
@@ -102,7 +113,7 @@ def checked_block(t_s, gyro, acc, mag, offset, acc_ok, mag_ok, sat, *, has_mag: 
         raise ArmtrackError("give field samples with every block, or with none")
     if (offset is not None) != has_offset:
         raise ArmtrackError("give acc_world_offset with every block, or with none")
-    if n and not (np.diff(np.r_[last_t if last_t is not None else -np.inf, t]) > 0).all():
+    if n and not (t[0] > (-np.inf if last_t is None else last_t) and (t[1:] > t[:-1]).all()):
         raise ArmtrackError("sample times must increase strictly (sort and de-duplicate them first)")
     return Samples(
         t, gyro, acc,
@@ -120,9 +131,10 @@ def piece_cut(before: float | None, t: np.ndarray, done: int, gap_s: float, fina
     of the sample before them in the running piece (None at its start), which holds ``done``
     samples. A piece is at least two samples long, and so is the one after it (which the samples
     to come decide, unless the recording has ended: ``final``)."""
-    lead = np.zeros(0) if before is None else np.array([before])
-    steps = np.flatnonzero(np.diff(np.r_[lead, t]) > gap_s) + 1 - len(lead)
-    for c in steps.tolist():
+    steps = (np.flatnonzero(t[1:] - t[:-1] > gap_s) + 1).tolist()
+    if before is not None and t[0] - before > gap_s:
+        steps.insert(0, 0)
+    for c in steps:
         if done + c < 2:
             continue
         if len(t) - c >= 2:
@@ -167,7 +179,7 @@ class ForwardFilter:
         """Add samples (as :func:`armtrack.fusion.filter.estimate_orientation` takes them);
         returns the FusionResult of the samples filtered now, the oldest of those not yet given back."""
         block = self._block(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, gyro_saturated)
-        self.pending = block if self.pending is None else self.pending.join(block)
+        self.pending = block if self.pending is None or not len(self.pending) else self.pending.join(block)
         return self._run(final=False)
 
     def finish(self):
@@ -254,9 +266,10 @@ class ForwardFilter:
         p = self.pending
         new = p.take(0, ready)
         tail = piece.tail
-        prefix = tail.take(len(tail) - 2, len(tail)) if tail is not None else None
-        block = new if prefix is None else prefix.join(new)
-        k0 = 0 if prefix is None else 2
+        # the kept samples lead the block: the kernel's first step looks back two samples, and
+        # the block's last TAIL are the next tail, with no second join of tail and block
+        block = new if tail is None else tail.join(new)
+        k0 = 0 if tail is None else len(tail)
         n = len(block)
         s0, s1 = piece.index, piece.index + ready
         if block.mag is not None:
@@ -268,7 +281,7 @@ class ForwardFilter:
                 offset = s0 - (0 if tail is None else len(tail))
                 end = s1 if piece_end else s1 + magnetic.DELAY_AFTER
                 d = piece.delays.delays(w, m, offset, s0, s1, end)
-                delay = d if k0 == 0 else np.r_[np.zeros(k0), d]
+                delay = d if k0 == 0 else np.concatenate((np.zeros(k0), d))
             else:
                 delay = np.full(n, piece.fixed_delay)
             mag, mag_ok = block.mag, block.mag_ok
@@ -285,9 +298,8 @@ class ForwardFilter:
             result.flags[0] |= FLAG_RESET
         piece.index = s1
         # the last TAIL samples filtered: copies, not views that would hold the whole block
-        last = new if tail is None or len(new) >= TAIL else tail.join(new)
-        piece.tail = last.take(max(0, len(last) - TAIL), len(last)).copy()
-        self.pending = p.take(ready, len(p))
+        piece.tail = block.take(max(0, n - TAIL), n).copy()
+        self.pending = p.take(ready, len(p)) if ready < len(p) else None
         if piece_end:
             self.piece = None
         return result

@@ -126,8 +126,12 @@ class WrappingCounter:
             return v
         if self.raw is None:
             self.raw, self.value = int(v[0]), int(v[0])
-        steps = np.diff(np.r_[self.raw, v]) % self.modulus
-        out = self.value + np.cumsum(steps)
+        steps = np.empty(len(v), np.int64)  # np.diff(np.r_[raw, v]) without np.r_'s cost (a live view's every push)
+        steps[0] = v[0] - self.raw
+        np.subtract(v[1:], v[:-1], out=steps[1:])
+        steps %= self.modulus
+        out = np.cumsum(steps)
+        out += self.value
         self.raw, self.value = int(v[-1]), int(out[-1])
         return out
 

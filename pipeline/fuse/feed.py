@@ -130,8 +130,8 @@ class SegmentFeed:
         t = piece.t
         if self.indexed and not np.array_equal(t, piece.log_time):
             raise NeedsWholeRecording("header stamps differ from log times")
-        steps = np.diff(t if self.last_t is None else np.r_[self.last_t, t])
-        if (steps <= 0).any():
+        if (self.last_t is not None and t[0] <= self.last_t) or (t[1:] <= t[:-1]).any():
+            steps = np.diff(t if self.last_t is None else np.concatenate(([self.last_t], t)))
             if self.indexed:
                 raise NeedsWholeRecording("stamps out of order")
             raise ArmtrackError(
@@ -190,7 +190,8 @@ class SegmentFeed:
         self.imu_parts = [(t_all[k:], gyro_all[k:], acc_all[k:])] if k < len(t_all) else []
         self.pending -= k
         acc_ok = np.isfinite(acc).all(axis=1)
-        acc = np.where(acc_ok[:, None], acc, 0.0)
+        if not acc_ok.all():
+            acc = np.where(acc_ok[:, None], acc, 0.0)
         if len(self.saturated):
             acc_ok &= ~np.isin(t, self.saturated)
             self.saturated = self.saturated[self.saturated > t[-1]]

@@ -34,6 +34,8 @@ class SampleSteps:
         self.clock = {mid: WrappingCounter(1 << 32) for mid in wire.modules}
         self.host = None if start_ns is not None else {mid: HostClock() for mid in wire.modules}
         self.last = {mid: -1 for mid in wire.modules}
+        # the topics' names, made once: a step comes at every push of the view
+        self._topics = {mid: self.topics(seg) for mid, seg in self.modules}
 
     def topics(self, seg: str) -> tuple[str, str]:
         return f"/{seg}/imu", f"/{seg}/mag"
@@ -43,33 +45,38 @@ class SampleSteps:
         each module's topics are known. A batch holds a few samples: each column is indexed
         once per module, only where it is read."""
         pieces = {}
+        present = set(samples.module.tolist())
         for mid, seg in self.modules:
-            at = np.flatnonzero(samples.module == mid)
-            if not len(at):
+            if mid not in present:
                 continue
-            t_us = self.clock[mid].unwrap(samples.t_us[at])
+            at = np.flatnonzero(samples.module == mid) if len(present) > 1 else None
+            t_us = self.clock[mid].unwrap(samples.t_us if at is None else samples.t_us[at])
             if self.host is not None:
                 self.host[mid].observe(t_us[-1] / 1e6, arrived_ns)
                 t_ns = self.host[mid].map(t_us / 1e6)
             else:
                 t_ns = self.start_ns + t_us * 1000
-            if t_ns[0] <= self.last[mid] or (len(t_ns) > 1 and not (np.diff(t_ns) > 0).all()):
-                keep = t_ns > np.maximum.accumulate(np.r_[self.last[mid], t_ns[:-1]])
+            if t_ns[0] <= self.last[mid] or not (t_ns[1:] > t_ns[:-1]).all():
+                keep = t_ns > np.maximum.accumulate(np.concatenate(([self.last[mid]], t_ns[:-1])))
                 if not keep.any():
                     continue
-                at, t_ns = at[keep], t_ns[keep]
+                at, t_ns = (np.flatnonzero(keep) if at is None else at[keep]), t_ns[keep]
             self.last[mid] = int(t_ns[-1])
-            imu, field = self.topics(seg)
-            is_imu = samples.imu[at]
-            rows, t = (at, t_ns) if is_imu.all() else (at[is_imu], t_ns[is_imu])
-            if len(rows):
-                pieces[imu] = TopicData(imu, "sensor_msgs/msg/Imu", t, {"t": t, "angular_velocity": samples.gyro[rows],
-                                                                        "linear_acceleration": samples.acc[rows]},
+            imu, field = self._topics[mid]
+            gyro, acc, is_imu, fresh = samples.gyro, samples.acc, samples.imu, samples.mag_fresh
+            if at is not None:
+                gyro, acc, is_imu, fresh = gyro[at], acc[at], is_imu[at], fresh[at]
+            t = t_ns
+            if not is_imu.all():
+                t, gyro, acc = t_ns[is_imu], gyro[is_imu], acc[is_imu]
+            if len(t):
+                pieces[imu] = TopicData(imu, "sensor_msgs/msg/Imu", t, {"t": t, "angular_velocity": gyro,
+                                                                        "linear_acceleration": acc},
                                         {"frame_id": seg})
-            fresh = samples.mag_fresh[at]
             if fresh.any():
-                rows, t = at[fresh], t_ns[fresh]
+                rows = np.flatnonzero(fresh) if at is None else at[fresh]
+                t = t_ns[fresh]
                 pieces[field] = TopicData(field, "sensor_msgs/msg/MagneticField", t,
                                           {"t": t, "magnetic_field": samples.mag[rows]}, {"frame_id": seg})
-        known = {topic: self.last[mid] for mid, seg in self.modules for topic in self.topics(seg)}
+        known = {topic: self.last[mid] for mid, _ in self.modules for topic in self._topics[mid]}
         return Step(pieces, known)
