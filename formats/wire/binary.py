@@ -43,6 +43,8 @@ def _crc_table() -> np.ndarray:
 
 
 CRC_TABLE = _crc_table()
+#: the table as the parsing kernel takes it (made once: a live capture parses a few frames per read)
+_CRC_TABLE_I8 = CRC_TABLE.astype(np.int64)
 
 
 def crc16_ccitt(data: bytes) -> int:
@@ -159,7 +161,7 @@ class FrameParser:
         out = Frames(np.empty(cap, np.uint8), np.empty(cap, np.uint16), np.empty(cap, np.uint32),
                      np.empty(cap, np.uint8), np.empty((cap, 9), np.int16))
         stats = np.zeros(3, np.int64)
-        k, used = _parse(buf, CRC_TABLE.astype(np.int64), out.module, out.sequence, out.t_us, out.flags, out.counts, stats)
+        k, used = _parse(buf, _CRC_TABLE_I8, out.module, out.sequence, out.t_us, out.flags, out.counts, stats)
         self._tail = buf[used:].tobytes()
         self.crc_errors += int(stats[0])
         self.skipped_bytes += int(stats[1])

@@ -140,8 +140,9 @@ class PortReader:
             self.head += chunk[:SNIFF_BYTES - len(self.head)]
         samples = self.parser.feed(chunk)
         self.samples += len(samples)
-        if samples.imu_count:
-            self.imu_samples += samples.imu_count
+        imu = samples.imu_count
+        if imu:
+            self.imu_samples += imu
             self.first_sample_at = self.first_sample_at or now
             self.last_sample_at = now
         return samples

@@ -45,8 +45,12 @@ READ_SIZE = 1 << 16
 #: s a live port's bytes gather between two reads, without a live view: each read costs its
 #: parse and host-clock step whatever it holds (a read per 5 ms burst took 24 % of a core for two
 #: sensors at 200 Hz, against 5 % in 50 ms reads), and the kernel's 4 KB line buffer holds 44 ms
-#: of a 921600-baud line, so 20 ms (1.8 KB) loses nothing; with a live view, bytes are read as they come
+#: of a 921600-baud line, so 20 ms (1.8 KB) loses nothing; with a live view, see LIVE_READ_PERIOD_S
 READ_PERIOD_S = 0.02
+#: s between two reads with a live view at the least: the bytes are read as they come, but a USB
+#: serial adapter hands them over every millisecond, and each read costs about 0.3 ms of parsing and
+#: clock steps whatever it holds; the view pushes every 10 ms, so 4 ms of gathering costs it little
+LIVE_READ_PERIOD_S = 0.004
 #: gaps logged one by one; beyond, one summary line
 MAX_GAP_LOGS = 1000
 
@@ -560,10 +564,11 @@ class _LiveRecording:
     def arrived(self, samples: Samples) -> None:
         """Samples just read from a port (a live view would take them from here)."""
         arrived = time.time_ns()
-        for mid in np.unique(samples.module).tolist():
+        present = set(samples.module.tolist())  # a read holds a few samples: no np.unique, no mask for one module
+        for mid in present:
             if mid in self.host_clocks:
-                sel = samples.module == mid
-                self.host_clocks[mid].observe(self.device_clock[mid].unwrap(samples.t_us[sel])[-1] / 1e6, arrived)
+                t_us = samples.t_us if len(present) == 1 else samples.t_us[samples.module == mid]
+                self.host_clocks[mid].observe(self.device_clock[mid].unwrap(t_us)[-1] / 1e6, arrived)
         if self.cw is None:
             self.cw = CaptureWriter(self.output, self.wire, self.report, arrived, *self.split,
                                     host_clocks=self.host_clocks)
@@ -663,8 +668,8 @@ def capture_port(port, output, wire: WireProfile | None = None, *, baud: int = 9
                 (say or report.configured.append)(f"configured {r.spec.name}: " + "; ".join(sent[1]))
         last_read = 0.0
         while stop["why"] is None and failure is None:
-            if live is None:  # the bytes of a short wait come in one read (READ_PERIOD_S)
-                time.sleep(max(0.0, last_read + READ_PERIOD_S - time.monotonic()))
+            # the bytes of a short wait come in one read
+            time.sleep(max(0.0, last_read + (READ_PERIOD_S if live is None else LIVE_READ_PERIOD_S) - time.monotonic()))
             last_read = time.monotonic()
             _reopen(readers, rec, time.monotonic(), t_start)
             opened = [r for r in readers if r.dev is not None]

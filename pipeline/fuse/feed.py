@@ -169,14 +169,14 @@ class SegmentFeed:
         n = self.pending
         if not n or (n < at_least and not self.imu_done):
             return None
-        limit = np.iinfo(np.int64).max
+        limit = ALL
         mag_done = self.known["mag"] == ALL
         if self.topics["mag"] and not mag_done:
             limit = self.last_tm if self.last_tm is not None else -1  # a field sample after each
         if self.known["saturated"] != ALL:
             limit = min(limit, self.known["saturated"])
         t = _joined(self.imu_parts)[0]
-        k = int(np.searchsorted(t, limit, side="right"))
+        k = len(t) if limit >= t[-1] else int(np.searchsorted(t, limit, side="right"))
         last = self.imu_done and k == n
         if last and self.topics["mag"] and not mag_done:  # later field samples land on the last one
             k, last = k - 1, False
