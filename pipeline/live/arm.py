@@ -32,7 +32,8 @@ from armtrack.arm import ArmGeometry
 from armtrack.formats.mcap.schemas import no_orientation_covariance
 from armtrack.formats.mcap.topic_blocks import concatenate
 from armtrack.formats.mcap.topic_data import TopicData
-from armtrack.fusion.arm_stream import SegmentStream, samples
+from armtrack.fusion.arm_stream import SegmentStream, StreamOutput, samples
+from armtrack.fusion.result import concatenate_results
 from armtrack.kinematics.positions import arm_kinematics
 from armtrack.pipeline.engine.joined import Follow, Joined
 from armtrack.pipeline.fuse.bank import ARM_SEGMENTS, FuseJob, kinds
@@ -73,6 +74,7 @@ class LiveArm:
         self.joined = None
         self.known: dict[str, int] = {}
         self.held: dict[str, list[TopicData]] = {}  # topic -> the pieces held for the next flush
+        self.held_fusion: dict[str, list[tuple]] = {}  # segment -> (t_ns, StreamOutput) for its /fusion
         self.held_arm: dict[str, list[TopicData]] = {}  # orientation topic -> the pieces the arm has not had
         self.flushed_at = -np.inf  # when the held topics last went out (time.monotonic), s
         self.arm_topics: set[str] = set()  # the topics ArmWriter writes
@@ -140,9 +142,8 @@ class LiveArm:
                 topic = orientation_topic(seg)
                 self.held_arm[topic].append(TopicData(topic, QUATERNION, t_ns, {"t": t_ns, "quaternion": out.result.q},
                                                       {}))
-            if self._watched(f"/{seg}/fusion"):
-                self._hold(TopicData(f"/{seg}/fusion", "armtrack_msgs/msg/Fusion", t_ns,
-                                     fusion_columns(t_ns, out, None), {"frame_id": seg}))
+            if self._watched(f"/{seg}/fusion"):  # its columns made once per flush, not per push
+                self.held_fusion.setdefault(seg, []).append((t_ns, out))
         if self.forward:
             for topic in sorted(self.raw & set(pieces)):
                 if self._watched(topic):
@@ -160,6 +161,14 @@ class LiveArm:
         """The topics held, and the arm of the orientations held, written now (each topic's
         pieces as one block)."""
         self.flushed_at = time.monotonic()
+        for seg, parts in self.held_fusion.items():
+            if parts:
+                t_ns = np.concatenate([t for t, _ in parts])
+                out = StreamOutput(None, concatenate_results([o.result for _, o in parts]),
+                                   np.concatenate([o.epsilon_raw for _, o in parts]), None)
+                self._forward(TopicData(f"/{seg}/fusion", "armtrack_msgs/msg/Fusion", t_ns,
+                                        fusion_columns(t_ns, out, None), {"frame_id": seg}))
+                parts.clear()
         for parts in self.held.values():
             if parts:
                 self._forward(concatenate(parts))
