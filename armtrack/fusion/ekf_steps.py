@@ -33,6 +33,8 @@ class Coefficients(NamedTuple):
     tilt_var: float  # rad^2
     tilt_var_per_eps: float  # rad^2 / (m/s^2)^2
     tilt_var_per_rate: float  # rad^2 / (rad/s)^2: the low-pass's error grows with the sensor's speed, ~ |w| r
+    start_tilt_var_per_eps: float  # rad^2 / (m/s^2)^2: more, times the share of the bias's initial variance left ...
+    inv_init_bias_var: float  # 1 / (rad/s)^2: ... which is trace(P_bias) times this, at most 1 (0: never)
     acc_lp_tau: float  # s; 0: no world-frame low-pass
     acc_lp_strapdown: bool  # the low-pass turns with the attitude's corrections (else it keeps the world's)
     impact_jerk: float  # m/s^3: a specific force that changes faster is an impact (inf: none) ...

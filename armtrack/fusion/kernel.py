@@ -10,7 +10,8 @@ dtheta the attitude error in the sensor frame (q_true = q (x) exp(dtheta)). Per 
   sample's rate, or the mean rate since the sensor became still);
 - update, accelerometer (tilt): the measured gravity direction a/|a| against the predicted one
   g = R^T e_z, residual a/|a| - g = [g x] dtheta, R = sigma_tilt^2 (eq. 8), plus terms that grow
-  with |epsilon| and with the rate (the low-pass's error: :mod:`.coefficients`);
+  with |epsilon| (more while the bias is unknown: trace(P_bias) against its initial value) and
+  with the rate (the low-pass's error: :mod:`.coefficients`);
 - update, magnetometer (heading only): the heading psi of the horizontal field R m, residual psi
   = g . dtheta, so a disturbed field can never tilt the inclination. Whether a field sample is
   used: the caller's mask, the gates on its norm and dip against the reference field, and (online)
@@ -253,7 +254,11 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
         if keep_field:
             field_out[k, 0] = field_out[k, 1] = np.nan
         if acc_use and an > 0.1 * c.gravity:
-            var = c.tilt_var + c.tilt_var_per_eps * eps * eps + c.tilt_var_per_rate * (
+            # while the bias is still unknown (the share of its initial variance left), the part
+            # of the motion the low-pass has not averaged out counts as noise (start_tilt_var_per_eps)
+            unlearned = min(1.0, (P[3, 3] + P[4, 4] + P[5, 5]) * c.inv_init_bias_var)
+            per_eps = c.tilt_var_per_eps + unlearned * c.start_tilt_var_per_eps
+            var = c.tilt_var + per_eps * eps * eps + c.tilt_var_per_rate * (
                 (gyro[k, 0] - bx) ** 2 + (gyro[k, 1] - by) ** 2 + (gyro[k, 2] - bz) ** 2)
             # residual r = a/|a| - g = [g x] dtheta lies in the plane normal to g: its two
             # components along t1, t2 (orthonormal, normal to g) carry all of it, with rows

@@ -19,6 +19,9 @@ LOWPASS_FRAMES = ("world", "strapdown")
 #: m/s^3, a change of the specific force that no body motion makes and an impact does
 #: (FusionSettings.impact_jerk of free_imu): 2000 g/s, almost three times BROAD's fastest motions
 IMPACT_JERK = 2000.0 * STANDARD_GRAVITY
+#: rad per m/s^2: the tilt of a low-pass per m/s^2 of motion acceleration it has not averaged
+#: out (FusionSettings.start_tilt_sigma_per_eps of free_imu): 1/g, the small angle of e normal to g
+LOWPASS_TILT_PER_EPS = 1.0 / STANDARD_GRAVITY
 
 
 @dataclass(frozen=True)
@@ -40,6 +43,16 @@ class FusionSettings:
         so that the filter draws the same information per second from the tilt at any rate.
     tilt_sigma_per_eps: rad per m/s^2 of |epsilon|: the observation noise grows with the motion
         acceleration left in the measurement (0: the paper's fixed R).
+    start_tilt_sigma_per_eps: rad per m/s^2 of |epsilon|, more of it while the gyro's bias is
+        still unknown, times the share of the bias's initial variance left, trace(P_bias) / (3
+        init_bias_sigma^2) (at most 1; 0: none). The part of the motion's acceleration a low-pass
+        has not averaged out tilts it by about its size over g, rad; |epsilon| shows its part along
+        gravity, and the part normal to it is of the same size. Left out of the noise, it is taken
+        for attitude and, through their correlation, for bias: a motion that starts before the
+        bias is learned turned the low-pass's tilt residuals of the first movements into bias
+        (1-3 deg/s, for 10-30 s). Once the bias is known, the tilt errs only while the motion
+        lasts, and the fixed noise does (a rest learns the bias within its window: BROAD's
+        trials, which start at rest, are not changed).
     acc_lowpass_tau_s: s; > 0 observes the direction of the specific force low-passed in the
         world frame instead of each sample's (robust to translational acceleration); 0: the
         paper's per-sample observation.
@@ -131,6 +144,7 @@ class FusionSettings:
     tilt_sigma: float = 0.5 * DEG
     tilt_tau_s: float = 0.0
     tilt_sigma_per_eps: float = 4.0 * DEG
+    start_tilt_sigma_per_eps: float = 0.0
     acc_lowpass_tau_s: float = 0.0
     motion_lever_m: float = 0.0
     acc_lowpass_frame: str = "world"
@@ -210,11 +224,14 @@ class FusionSettings:
         (0.19 deg against 0.69 deg RMSE, upper arm). The smoother takes the gyro's noise as the
         recording shows it at rest (BROAD's twelve dev trials: smoother 1.75 -> 1.68 deg, issue 26).
         An impact, a specific force stepping faster than IMPACT_JERK, gives no tilt
-        (``impact_jerk``; on BROAD only the tapping trial has one).
+        (``impact_jerk``; on BROAD only the tapping trial has one). Until the gyro's bias is
+        learned, the low-pass's |epsilon| adds LOWPASS_TILT_PER_EPS to the tilt noise
+        (``start_tilt_sigma_per_eps``; issue 26: simulated single sensors whose motion starts
+        before the bias is known, forward median 2.05 -> 1.62 deg, BROAD's trials unchanged).
         """
         return cls(tilt_sigma=3.0 * DEG, heading_sigma=10.0 * DEG, tilt_sigma_per_eps=0.0,
-                   acc_lowpass_tau_s=2.0, heading_gate=0.0, smoother_measured_gyro_noise=True,
-                   impact_jerk=IMPACT_JERK)
+                   start_tilt_sigma_per_eps=LOWPASS_TILT_PER_EPS, acc_lowpass_tau_s=2.0, heading_gate=0.0,
+                   smoother_measured_gyro_noise=True, impact_jerk=IMPACT_JERK)
 
     @classmethod
     def free_arm(cls) -> "FusionSettings":
@@ -243,6 +260,11 @@ class FusionSettings:
           rest of the movement, up to 2 rad/s beyond it;
         - the bias's drift 0.01 deg/s/sqrt(s) (the paper's analog gyros; a BMI270 drifts a
           fifth of that);
+        - no extra tilt noise while the bias is unknown (``start_tilt_sigma_per_eps`` 0): the
+          noise already grows with the sensor's speed (``motion_lever_m``), the same unaveraged
+          motion, and on the raw paper-profile gyros (1 deg/s bias) the tilt must hold the
+          attitude while the bias is learned: with free_imu's term, ``fast`` at 100 Hz, seed 1,
+          upper arm 4.58 -> 5.76 deg inclination RMSE (issue 26);
         - rest: the bias read from the mean rate since the sensor became still (``rest_mean``),
           and a raw gyro's bias up to 3.5 deg/s allowed (a bias of 1 deg/s 1-sigma on each axis
           exceeds it 0.7 % of the time, and 2 deg/s a quarter of the time: such a gyro never
@@ -256,4 +278,4 @@ class FusionSettings:
         return replace(cls.free_imu(), acc_lowpass_frame="strapdown", tilt_sigma=1.5 * DEG, tilt_tau_s=0.2,
                        motion_lever_m=0.7, gyro_scale_sigma=0.01, gyro_scale_tau_s=0.3, bias_random_walk=0.01 * DEG,
                        saturated_rate_sigma=2.0, saturated_rate_tau_s=0.3, rest_rate=3.5 * DEG, rest_mean=True,
-                       heading_steers_bias=False, smoother_measured_gyro_noise=False)
+                       heading_steers_bias=False, smoother_measured_gyro_noise=False, start_tilt_sigma_per_eps=0.0)
