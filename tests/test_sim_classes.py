@@ -3,10 +3,11 @@ have exact truth, and armtrack's forward filter and smoother keep a floor on eac
 
 Floors: bench/bench_sim_classes.py's cases (the forearm of ``simulate --motion joint --profile
 modern --rate 285.714``, 60 s, seeds 1-4; gyro raw, accelerometer and magnetometer truly
-calibrated), median total RMSE, deg, over the samples after the first 5 s. Measured when written
-(docs/benchmarks.md): forward / smoother undisturbed 1.67 / 0.70, tapping/vibration 2.07 / 0.78,
-magnet 4.99 / 1.38; VQF 0.99, 1.09, 3.47 and offlineVQF 0.54, 0.56, 2.05 in the same run.
-The floors leave about 20 % above those.
+calibrated), median total RMSE, deg, over the samples after the first 5 s. Measured
+(docs/benchmarks.md, after the start's tilt noise of issue 26): forward / smoother undisturbed
+1.58 / 0.69, tapping/vibration 1.91 / 0.77, magnet 4.15 / 1.33; VQF 0.99, 1.09, 3.47 and
+offlineVQF 0.54, 0.56, 2.05 in the same run (before it: forward 1.67, 2.07, 4.99, smoother
+0.70, 0.78, 1.38). The floors leave about 20 % above those.
 """
 
 from __future__ import annotations
@@ -29,9 +30,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from bench_sim_classes import CLASSES, simulated_case  # noqa: E402
 
 #: class -> (forward, smoother) median total RMSE floors, deg; and the ratio floors against
-#: VQF / offlineVQF of the same cases (measured 1.69 / 1.29, 1.90 / 1.39, 1.44 / 0.67)
-FLOORS = {"undisturbed": (2.0, 0.85), "tapping/vibration": (2.45, 0.95), "magnet": (6.0, 1.7)}
-RATIO_FLOORS = {"undisturbed": (2.0, 1.55), "tapping/vibration": (2.25, 1.65), "magnet": (1.75, 0.8)}
+#: VQF / offlineVQF of the same cases (measured 1.59 / 1.27, 1.75 / 1.37, 1.19 / 0.65)
+FLOORS = {"undisturbed": (1.9, 0.85), "tapping/vibration": (2.3, 0.92), "magnet": (5.0, 1.6)}
+RATIO_FLOORS = {"undisturbed": (1.9, 1.55), "tapping/vibration": (2.1, 1.65), "magnet": (1.45, 0.8)}
 SEEDS = (1, 2, 3, 4)
 
 
@@ -181,3 +182,82 @@ def test_floor_against_vqf_per_simulated_class(kind):
     for k, bound in zip(("forward", "smoother"), RATIO_FLOORS[kind]):
         ratio = np.median(ours[k]) / np.median(theirs[k])
         assert ratio <= bound, (kind, k, ratio)
+
+
+#: deg/s per axis added to the modern profile's raw gyro (0.2 deg/s 1-sigma): a consumer gyro's
+#: bias at its worst, 3.5 deg/s in norm
+LARGE_BIAS_DEG_S = (-2.0, 2.0, -2.0)
+
+
+def _with_bias(tr: dict, bias_deg_s) -> tuple[dict, np.ndarray]:
+    """The case with a constant bias added to its raw gyro, and that bias (rad/s)."""
+    extra = np.radians(np.asarray(bias_deg_s, float))
+    return dict(tr, gyr=tr["gyr"] + extra), extra
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_large_gyro_bias_is_learned_in_motion(seed):
+    """The motion starts after 1.5 s of rest, too short for the rest detector: the bias must be
+    learned from the tilt and heading in motion. Measured (undisturbed and tapping/vibration,
+    seeds 1-8, 16 cases): |b_est - b_true| stays below 0.5 deg/s from 21.4 s on at the latest,
+    as before the start's tilt noise (issue 26); here from 25 s on."""
+    from armtrack.fusion import FusionSettings, estimate_orientation
+
+    tr = simulated_case("undisturbed", seed, 60.0)
+    biased, extra = _with_bias(tr, LARGE_BIAS_DEG_S)
+    r = estimate_orientation(biased["t_s"], biased["gyr"], biased["acc"], biased["mag"] * MICROTESLA,
+                             settings=FusionSettings.free_imu())
+    sim_bias = _true_bias(seed)
+    err = np.degrees(np.linalg.norm(r.bias - (sim_bias + extra), axis=1))
+    t = tr["t_s"] - tr["t_s"][0]
+    assert err[0] > 3.0  # it starts 3.5 deg/s off
+    assert err[t >= 25.0].max() < 0.5, err[t >= 25.0].max()
+
+
+def _true_bias(seed: int) -> np.ndarray:
+    """The raw gyro's turn-on bias of bench_sim_classes' undisturbed case (rad/s)."""
+    from bench_sim_classes import RATE_HZ, SEGMENT
+
+    sim = simulate(SimulationSettings(motion="joint", duration_s=60.0, rate_hz=RATE_HZ, mag_rate_hz=RATE_HZ,
+                                      profile="modern", seed=seed))
+    return np.asarray(sim.calibration_truth["segments"][SEGMENT]["gyroscope"]["bias"], float)
+
+
+def test_a_start_in_motion_keeps_the_lowpass_tilt_out_of_the_bias():
+    """Undisturbed seeds 1-4, forward filter: the largest bias error (deg/s, any time), median over
+    the seeds, measured 1.40 with the start's tilt noise (start_tilt_sigma_per_eps) and 1.68
+    without it (seed 3: 1.51 against 2.76, the axis whose bias is 0.00)."""
+    from dataclasses import replace
+
+    from armtrack.fusion import FusionSettings, estimate_orientation
+
+    peaks = {True: [], False: []}
+    for seed in SEEDS:
+        tr = simulated_case("undisturbed", seed, 60.0)
+        b_true = _true_bias(seed)
+        for on in peaks:
+            s = FusionSettings.free_imu()
+            s = s if on else replace(s, start_tilt_sigma_per_eps=0.0)
+            r = estimate_orientation(tr["t_s"], tr["gyr"], tr["acc"], tr["mag"] * MICROTESLA, settings=s)
+            peaks[on].append(np.degrees(np.abs(r.bias - b_true).max()))
+    with_term, without = float(np.median(peaks[True])), float(np.median(peaks[False]))
+    assert with_term < 1.55 and with_term < without - 0.15, (peaks, with_term, without)
+
+
+def test_the_start_in_blocks_gives_the_one_pass_result():
+    """The start's tilt noise follows the covariance, which the stream carries: cut anywhere,
+    the forward filter gives the one-pass result to the bit (free_imu, where it acts)."""
+    from armtrack.fusion import FusionSettings, estimate_orientation
+    from armtrack.fusion.stream import ForwardFilter, concatenate_results
+
+    tr = simulated_case("undisturbed", 3, 20.0)
+    args = (tr["t_s"], tr["gyr"], tr["acc"], tr["mag"] * MICROTESLA)
+    s = FusionSettings.free_imu()
+    whole = estimate_orientation(*args, settings=s)
+    n = len(tr["t_s"])
+    cuts = np.r_[0, np.sort(np.random.default_rng(26).choice(np.arange(1, n), 40, replace=False)), n]
+    f = ForwardFilter(s, has_mag=True)
+    parts = [f.push(*(x[a:b] for x in args)) for a, b in zip(cuts[:-1], cuts[1:])]
+    streamed = concatenate_results(parts + [f.finish()])
+    for name in ("q", "bias", "innovation", "nis", "flags", "attitude_var"):
+        assert np.array_equal(getattr(whole, name), getattr(streamed, name), equal_nan=True), name
