@@ -4,10 +4,10 @@ have exact truth, and armtrack's forward filter and smoother keep a floor on eac
 Floors: bench/bench_sim_classes.py's cases (the forearm of ``simulate --motion joint --profile
 modern --rate 285.714``, 60 s, seeds 1-4; gyro raw, accelerometer and magnetometer truly
 calibrated), median total RMSE, deg, over the samples after the first 5 s. Measured
-(docs/benchmarks.md, after the start's tilt noise of issue 26): forward / smoother undisturbed
-1.58 / 0.69, tapping/vibration 1.91 / 0.77, magnet 4.15 / 1.33; VQF 0.99, 1.09, 3.47 and
-offlineVQF 0.54, 0.56, 2.05 in the same run (before it: forward 1.67, 2.07, 4.99, smoother
-0.70, 0.78, 1.38). The floors leave about 20 % above those.
+(docs/benchmarks.md, after issue 26's start: the start's tilt noise and turning low-pass):
+forward / smoother undisturbed 1.40 / 0.67, tapping/vibration 1.74 / 0.73, magnet 4.21 / 1.39;
+VQF 0.99, 1.09, 3.47 and offlineVQF 0.54, 0.56, 2.05 in the same run (before it: forward 1.67,
+2.07, 4.99, smoother 0.70, 0.78, 1.38). The floors leave about 20 % above those.
 """
 
 from __future__ import annotations
@@ -30,9 +30,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from bench_sim_classes import CLASSES, simulated_case  # noqa: E402
 
 #: class -> (forward, smoother) median total RMSE floors, deg; and the ratio floors against
-#: VQF / offlineVQF of the same cases (measured 1.59 / 1.27, 1.75 / 1.37, 1.19 / 0.65)
-FLOORS = {"undisturbed": (1.9, 0.85), "tapping/vibration": (2.3, 0.92), "magnet": (5.0, 1.6)}
-RATIO_FLOORS = {"undisturbed": (1.9, 1.55), "tapping/vibration": (2.1, 1.65), "magnet": (1.45, 0.8)}
+#: VQF / offlineVQF of the same cases (measured 1.41 / 1.23, 1.59 / 1.31, 1.21 / 0.68)
+FLOORS = {"undisturbed": (1.7, 0.8), "tapping/vibration": (2.1, 0.88), "magnet": (5.0, 1.65)}
+RATIO_FLOORS = {"undisturbed": (1.7, 1.5), "tapping/vibration": (1.9, 1.6), "magnet": (1.45, 0.82)}
 SEEDS = (1, 2, 3, 4)
 
 
@@ -199,8 +199,8 @@ def _with_bias(tr: dict, bias_deg_s) -> tuple[dict, np.ndarray]:
 def test_a_large_gyro_bias_is_learned_in_motion(seed):
     """The motion starts after 1.5 s of rest, too short for the rest detector: the bias must be
     learned from the tilt and heading in motion. Measured (undisturbed and tapping/vibration,
-    seeds 1-8, 16 cases): |b_est - b_true| stays below 0.5 deg/s from 21.4 s on at the latest,
-    as before the start's tilt noise (issue 26); here from 25 s on."""
+    seeds 1-8, 16 cases): |b_est - b_true| stays below 0.5 deg/s from 22.4 s on at the latest
+    (main before issue 26's start: 21.4 s); here from 25 s on."""
     from armtrack.fusion import FusionSettings, estimate_orientation
 
     tr = simulated_case("undisturbed", seed, 60.0)
@@ -225,8 +225,9 @@ def _true_bias(seed: int) -> np.ndarray:
 
 def test_a_start_in_motion_keeps_the_lowpass_tilt_out_of_the_bias():
     """Undisturbed seeds 1-4, forward filter: the largest bias error (deg/s, any time), median over
-    the seeds, measured 1.40 with the start's tilt noise (start_tilt_sigma_per_eps) and 1.68
-    without it (seed 3: 1.51 against 2.76, the axis whose bias is 0.00)."""
+    the seeds, measured 1.19 with the start's tilt noise and turning low-pass
+    (start_tilt_sigma_per_eps, acc_lowpass_turns_at_start) and 1.68 without them (seed 3: 1.31
+    against 2.76, the axis whose bias is 0.00)."""
     from dataclasses import replace
 
     from armtrack.fusion import FusionSettings, estimate_orientation
@@ -237,16 +238,17 @@ def test_a_start_in_motion_keeps_the_lowpass_tilt_out_of_the_bias():
         b_true = _true_bias(seed)
         for on in peaks:
             s = FusionSettings.free_imu()
-            s = s if on else replace(s, start_tilt_sigma_per_eps=0.0)
+            s = s if on else replace(s, start_tilt_sigma_per_eps=0.0, acc_lowpass_turns_at_start=False)
             r = estimate_orientation(tr["t_s"], tr["gyr"], tr["acc"], tr["mag"] * MICROTESLA, settings=s)
             peaks[on].append(np.degrees(np.abs(r.bias - b_true).max()))
     with_term, without = float(np.median(peaks[True])), float(np.median(peaks[False]))
-    assert with_term < 1.55 and with_term < without - 0.15, (peaks, with_term, without)
+    assert with_term < 1.45 and with_term < without - 0.3, (peaks, with_term, without)
 
 
 def test_the_start_in_blocks_gives_the_one_pass_result():
-    """The start's tilt noise follows the covariance, which the stream carries: cut anywhere,
-    the forward filter gives the one-pass result to the bit (free_imu, where it acts)."""
+    """The start's tilt noise and turning low-pass follow the covariance, which the stream
+    carries: cut anywhere, the forward filter gives the one-pass result to the bit (free_imu,
+    where they act)."""
     from armtrack.fusion import FusionSettings, estimate_orientation
     from armtrack.fusion.stream import ForwardFilter, concatenate_results
 
@@ -261,3 +263,34 @@ def test_the_start_in_blocks_gives_the_one_pass_result():
     streamed = concatenate_results(parts + [f.finish()])
     for name in ("q", "bias", "innovation", "nis", "flags", "attitude_var"):
         assert np.array_equal(getattr(whole, name), getattr(streamed, name), equal_nan=True), name
+
+
+def _started_in_motion(tr: dict, cut_s: float) -> dict:
+    """The case from ``cut_s`` s on: the motion is under way at the first sample (the cases start
+    with 1.5 s of rest), scored from 5 s after the new start."""
+    t = tr["t_s"] - tr["t_s"][0]
+    keep = t >= cut_s
+    out = {k: (np.ascontiguousarray(v[keep]) if isinstance(v, np.ndarray) and len(v) == len(t) else v)
+           for k, v in tr.items()}
+    out["movement"] = out["t_s"] - out["t_s"][0] >= 5.0
+    return out
+
+
+#: cut (s) -> floor on the forward filter's median total RMSE over SEEDS, deg, undisturbed.
+#: Measured: 1.6 s (the first sample 0.1 s into the first movement) 12.0 (main before issue 26's
+#: start: 118.5), 3.0 s 1.40 (14.9); VQF 1.2-1.3 on both
+IN_MOTION_FLOORS = {1.6: 14.5, 3.0: 1.7}
+
+
+@pytest.mark.parametrize("cut_s", list(IN_MOTION_FLOORS))
+def test_a_recording_that_starts_in_motion(cut_s):
+    from armtrack.fusion import FusionSettings, estimate_orientation
+    from bench_broad import score
+
+    totals = []
+    for seed in SEEDS:
+        tr = _started_in_motion(simulated_case("undisturbed", seed, 60.0), cut_s)
+        q = estimate_orientation(tr["t_s"], tr["gyr"], tr["acc"], tr["mag"] * MICROTESLA,
+                                 settings=FusionSettings.free_imu()).q
+        totals.append(score(q, tr)["total"])
+    assert np.median(totals) <= IN_MOTION_FLOORS[cut_s], totals

@@ -253,10 +253,11 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
         innov_out[k, 0] = innov_out[k, 1] = innov_out[k, 2] = np.nan
         if keep_field:
             field_out[k, 0] = field_out[k, 1] = np.nan
+        # the share of the bias's initial variance left: while the bias is still unknown, the part of
+        # the motion the low-pass has not averaged out counts as noise (start_tilt_var_per_eps), and
+        # the corrections, the start's errors, turn the world-frame low-pass (lp_turns_at_start)
+        unlearned = min(1.0, (P[3, 3] + P[4, 4] + P[5, 5]) * c.inv_init_bias_var)
         if acc_use and an > 0.1 * c.gravity:
-            # while the bias is still unknown (the share of its initial variance left), the part
-            # of the motion the low-pass has not averaged out counts as noise (start_tilt_var_per_eps)
-            unlearned = min(1.0, (P[3, 3] + P[4, 4] + P[5, 5]) * c.inv_init_bias_var)
             per_eps = c.tilt_var_per_eps + unlearned * c.start_tilt_var_per_eps
             var = c.tilt_var + per_eps * eps * eps + c.tilt_var_per_rate * (
                 (gyro[k, 0] - bx) ** 2 + (gyro[k, 1] - by) ** 2 + (gyro[k, 2] - bz) ** 2)
@@ -323,14 +324,18 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
                 flags |= FLAG_MAG_USED
             else:
                 flags |= FLAG_MAG_GATED
-        if c.acc_lp_strapdown and c.acc_lp_tau > 0 and lp_ready:
+        turn = 1.0 if c.acc_lp_strapdown else (unlearned if c.lp_turns_at_start else 0.0)
+        if turn > 0.0 and c.acc_lp_tau > 0 and lp_ready:
             # the low-pass in the frame the gyro integrates (as VQF keeps it): the correction
             # turns the world as the filter sees it, R <- R exp([dtheta x]), so it turns the
             # low-pass with it, L <- exp([R dtheta x]) L (to first order, as the feedback below);
-            # else the samples rotated with the attitude before the correction pull it back
-            ux = r00 * dx[0] + r01 * dx[1] + r02 * dx[2]
-            uy = r10 * dx[0] + r11 * dx[1] + r12 * dx[2]
-            uz = r20 * dx[0] + r21 * dx[1] + r22 * dx[2]
+            # else the samples rotated with the attitude before the correction pull it back.
+            # In the world frame, the share ``turn`` of it while the bias is unknown: the samples
+            # already in the low-pass were rotated with an attitude off by the start's errors,
+            # which the correction removes
+            ux = (r00 * dx[0] + r01 * dx[1] + r02 * dx[2]) * turn
+            uy = (r10 * dx[0] + r11 * dx[1] + r12 * dx[2]) * turn
+            uz = (r20 * dx[0] + r21 * dx[1] + r22 * dx[2]) * turn
             lx, ly, lz = lx + (uy * lz - uz * ly), ly + (uz * lx - ux * lz), lz + (ux * ly - uy * lx)
         # closed loop: feed back and reset
         qw, qx, qy, qz = small_right(qw, qx, qy, qz, dx[0], dx[1], dx[2])

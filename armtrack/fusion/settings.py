@@ -66,6 +66,13 @@ class FusionSettings:
         samples after it, which holds the tilt back for about the low-pass's time);
         ``strapdown``: in the frame the gyro integrates, as VQF keeps it (a correction turns
         the low-pass with the attitude).
+    acc_lowpass_turns_at_start: in the ``world`` frame, the low-pass turns with each correction
+        by the share of the bias's initial variance left (as for start_tilt_sigma_per_eps; the
+        ``strapdown`` frame turns it fully). Until the bias is learned the corrections are mostly
+        the start's errors (an attitude taken in motion, the bias's drift), with which the samples
+        already in the low-pass were rotated into the world; held back by them, a filter started
+        in motion diverged (20-33 deg inclination RMSE on simulated forearms without a rest).
+        Once the bias is known, the world frame, which smooths the tilt more (BROAD).
     impact_jerk: m/s^3; a specific force that changes faster than this from one sample to the
         next is an impact (a tap, a knock), not a motion of the body: that sample and those of the
         next impact_s (s), its ringing, give no tilt and do not enter the low-pass (inf: none). A
@@ -148,6 +155,7 @@ class FusionSettings:
     acc_lowpass_tau_s: float = 0.0
     motion_lever_m: float = 0.0
     acc_lowpass_frame: str = "world"
+    acc_lowpass_turns_at_start: bool = False
     impact_jerk: float = float("inf")
     impact_s: float = 0.02
     heading_sigma: float = 3.0 * DEG
@@ -226,12 +234,14 @@ class FusionSettings:
         An impact, a specific force stepping faster than IMPACT_JERK, gives no tilt
         (``impact_jerk``; on BROAD only the tapping trial has one). Until the gyro's bias is
         learned, the low-pass's |epsilon| adds LOWPASS_TILT_PER_EPS to the tilt noise
-        (``start_tilt_sigma_per_eps``; issue 26: simulated single sensors whose motion starts
-        before the bias is known, forward median 2.05 -> 1.62 deg, BROAD's trials unchanged).
+        (``start_tilt_sigma_per_eps``) and the corrections turn the low-pass
+        (``acc_lowpass_turns_at_start``; issue 26: on simulated single sensors whose motion starts
+        before the bias is known, docs/fusion.md has the figures).
         """
         return cls(tilt_sigma=3.0 * DEG, heading_sigma=10.0 * DEG, tilt_sigma_per_eps=0.0,
-                   start_tilt_sigma_per_eps=LOWPASS_TILT_PER_EPS, acc_lowpass_tau_s=2.0, heading_gate=0.0,
-                   smoother_measured_gyro_noise=True, impact_jerk=IMPACT_JERK)
+                   start_tilt_sigma_per_eps=LOWPASS_TILT_PER_EPS, acc_lowpass_tau_s=2.0,
+                   acc_lowpass_turns_at_start=True, heading_gate=0.0, smoother_measured_gyro_noise=True,
+                   impact_jerk=IMPACT_JERK)
 
     @classmethod
     def free_arm(cls) -> "FusionSettings":
