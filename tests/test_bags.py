@@ -140,7 +140,9 @@ def test_evaluate_prints_the_alignment_then_the_metric(tmp_path, runner, cli):
     assert lines[0] == "imu: reference /mocap/imu_pose (PoseStamped, 4000 samples)"
     assert lines[1].startswith("  time offset +33.") and lines[1].endswith(")")
     assert lines[2].startswith("  sensor from marker body: 25.")
-    assert lines[3].startswith("  /imu/orientation: mocap world from estimate's world 35.")
+    head = "  /imu/orientation: mocap world from estimate's world "
+    assert lines[3].startswith(head)
+    assert abs(float(lines[3][len(head):].split()[0]) - 35.0) < 0.5  # WORLD turns by 35 deg
     assert lines[4].startswith("topic ")
     total = float(lines[5].split()[1])
     assert lines[5].startswith("/imu/orientation ") and total < 2.0

@@ -278,7 +278,7 @@ def _started_in_motion(tr: dict, cut_s: float) -> dict:
 
 #: cut (s) -> floor on the forward filter's median total RMSE over SEEDS, deg, undisturbed.
 #: Measured: 1.6 s (the first sample 0.1 s into the first movement) 12.0 (main before issue 26's
-#: start: 118.5), 3.0 s 1.40 (14.9); VQF 1.2-1.3 on both
+#: start: 118.6), 3.0 s 1.40 (14.9); VQF 1.2-1.3 on both
 IN_MOTION_FLOORS = {1.6: 14.5, 3.0: 1.7}
 
 

@@ -71,8 +71,9 @@ class FusionSettings:
         ``strapdown`` frame turns it fully). Until the bias is learned the corrections are mostly
         the start's errors (an attitude taken in motion, the bias's drift), with which the samples
         already in the low-pass were rotated into the world; held back by them, a filter started
-        in motion diverged (20-33 deg inclination RMSE on simulated forearms without a rest).
-        Once the bias is known, the world frame, which smooths the tilt more (BROAD).
+        in motion diverged (simulated forearms started 0.1 s into the motion: inclination RMSE
+        4-33 deg, 1.4-6.6 with it). Once the bias is known, the world frame, which smooths the
+        tilt more (BROAD).
     impact_jerk: m/s^3; a specific force that changes faster than this from one sample to the
         next is an impact (a tap, a knock), not a motion of the body: that sample and those of the
         next impact_s (s), its ringing, give no tilt and do not enter the low-pass (inf: none). A
