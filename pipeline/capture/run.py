@@ -47,10 +47,13 @@ READ_SIZE = 1 << 16
 #: sensors at 200 Hz, against 5 % in 50 ms reads), and the kernel's 4 KB line buffer holds 44 ms
 #: of a 921600-baud line, so 20 ms (1.8 KB) loses nothing; with a live view, see LIVE_READ_PERIOD_S
 READ_PERIOD_S = 0.02
-#: s between two reads with a live view at the least: the bytes are read as they come, but a USB
-#: serial adapter hands them over every millisecond, and each read costs about 0.3 ms of parsing and
-#: clock steps whatever it holds; the view pushes every 10 ms, so 4 ms of gathering costs it little
-LIVE_READ_PERIOD_S = 0.004
+#: s between two reads with a live view: each read wakes the loop and costs its parse and clock
+#: steps whatever it holds (0.3-0.4 ms of CPU, cold caches), and a USB serial adapter hands bytes
+#: over every millisecond; the view pushes each read's samples as they come
+#: (:data:`armtrack.pipeline.live.capture.PUSH_INTERVAL_S` is shorter), so 10 ms here is the
+#: view's wait for a frame, at most (bench_live, two sensors at 200 Hz: the capture's loop 8 -> 5 %
+#: of a core against reads every 4 ms, p99 latency 10-11 -> 11-12 ms)
+LIVE_READ_PERIOD_S = 0.01
 #: gaps logged one by one; beyond, one summary line
 MAX_GAP_LOGS = 1000
 

@@ -24,9 +24,11 @@ from armtrack.pipeline.live.frames import SampleSteps
 from armtrack.pipeline.live.server import DEFAULT_HOST, DEFAULT_PORT, LiveServer
 from armtrack.pipeline.live.view import LiveView
 
-#: s between the live arm's pushes at the least: a push's cost is mostly per push (about 1 ms
-#: for two sensors: the filters' and the encoding's calls), not per sample
-PUSH_INTERVAL_S = 0.01
+#: s between the live arm's pushes at the least: a push's cost is mostly per push (about 1.5 ms
+#: for two sensors: the filters' and the encoding's calls), not per sample. Shorter than the
+#: capture's reads (:data:`armtrack.pipeline.capture.run.LIVE_READ_PERIOD_S`, 10 ms), so that each
+#: read's samples are pushed as they come, not at the next push's turn
+PUSH_INTERVAL_S = 0.008
 #: the share of one core the live side's thread takes at most (pushes are spaced to keep it);
 #: the environment's ARMTRACK_LIVE_CPU_SHARE sets another (docs/live.md)
 CPU_SHARE = 0.15
