@@ -18,6 +18,10 @@ The estimators are bench_broad.py's (the same calls and settings: ``FusionSettin
 and so is the score: total / heading / inclination RMSE, deg, of e = q_est (x) q_gt^-1, over the
 samples after the first SETTLE_S seconds (BROAD's ``movement`` samples leave out the start's rest).
 A class's figure is the median over its cases; the ratios are of the class medians.
+
+``--set translation``: instead, translation_cases.py's hand-held translation (BROAD's "fast
+translation" class): in a homogeneous field, and in a field that changes with the position (the
+motion lifted into a gradient), scored over the motion.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_broad import estimators, fmt, score  # noqa: E402
+from translation_cases import MOVE_S, REST_S  # noqa: E402
 
 from armtrack.units import MICROTESLA  # noqa: E402
 
@@ -64,16 +69,21 @@ def simulated_case(kind: str, seed: int, duration_s: float) -> dict:
             "q_gt": truth.orientation, "movement": t_s >= SETTLE_S}
 
 
-def run(seeds: int, duration_s: float) -> dict:
+def run(seeds: int, duration_s: float, case_set: str = "classes") -> dict:
     """class -> estimator -> [score per seed]."""
     from armtrack.fusion import FusionSettings
+    from translation_cases import FIELDS, translation_case
 
     est = estimators(FusionSettings.free_imu())
+    kinds = CLASSES if case_set == "classes" else [f"translation, {f} field" for f in FIELDS]
     out = {}
-    for kind in CLASSES:
+    for kind in kinds:
         out[kind] = {name: [] for name in est}
         for seed in range(1, seeds + 1):
-            tr = simulated_case(kind, seed, duration_s)
+            if case_set == "classes":
+                tr = simulated_case(kind, seed, duration_s)
+            else:
+                tr = translation_case(kind.split(", ")[1].split()[0], seed)
             for name, fn in est.items():
                 out[kind][name].append(score(np.asarray(fn(tr), float), tr))
             print(f"  {kind} seed {seed}: " + "; ".join(f"{e} {fmt(out[kind][e][-1])}" for e in est), flush=True)
@@ -87,15 +97,18 @@ def medians(rows: list[dict]) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=4, help="cases per class (seeds 1..N)")
-    p.add_argument("--duration", type=float, default=60.0, help="seconds per case")
+    p.add_argument("--duration", type=float, default=60.0, help="seconds per case (classes; translation's are fixed)")
+    p.add_argument("--set", dest="case_set", choices=("classes", "translation"), default="classes",
+                   help="BROAD's three classes on the simulated arm, or hand-held translation (translation_cases.py)")
     p.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the results as JSON")
     args = p.parse_args(argv)
     from importlib.metadata import version
 
     print(f"command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")
-    print(f"simulated classes, {args.seeds} seeds x {args.duration:g} s, {SEGMENT}, {RATE_HZ} Hz; vqf {version('vqf')}, "
+    length = args.duration if args.case_set == "classes" else 2 * REST_S + MOVE_S
+    print(f"simulated {args.case_set}, {args.seeds} seeds x {length:g} s, {SEGMENT if args.case_set == 'classes' else 'hand-held'}, {RATE_HZ} Hz; vqf {version('vqf')}, "
           f"armtrack {version('armtrack')}, numpy {np.__version__}, Python {platform.python_version()}")
-    res = run(args.seeds, args.duration)
+    res = run(args.seeds, args.duration, args.case_set)
     names = list(next(iter(res.values())))
     print("\n## Total / heading / inclination RMSE (deg), median over seeds\n")
     print("| class | " + " | ".join(names) + " | fwd / VQF | smo / offlineVQF | smo - fwd worst case |")
