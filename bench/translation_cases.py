@@ -56,7 +56,7 @@ def translation_truth(field: str, seed: int, rng: np.random.Generator | None = N
     rng = np.random.default_rng([seed, FIELDS.index(field)]) if rng is None else rng
     t = np.arange(int((2 * REST_S + MOVE_S) * RATE_HZ)) / RATE_HZ
     env = Environment()
-    h = 1e-4  # s: central differences of the analytic paths
+    h = 0.1e-3  # s: central differences of the analytic paths
     pos_rng, rot_rng = rng.spawn(2)
     pos_state, rot_state = pos_rng.bit_generator.state, rot_rng.bit_generator.state
 

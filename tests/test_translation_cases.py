@@ -24,6 +24,7 @@ import pytest
 
 from armtrack.quaternion import (quaternion_conjugate, quaternion_from_rotation_vector, quaternion_multiply,
                                  quaternion_rotate, rotation_angle)
+from armtrack.units import STANDARD_GRAVITY
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from bench_broad import score  # noqa: E402
@@ -46,11 +47,11 @@ def test_the_truth_is_consistent(field):
     assert np.degrees(rotation_angle(quaternion_multiply(quaternion_conjugate(q[1:]), q_next))).max() < 1e-3
     # the specific force is the acceleration less gravity; still at first, and large in motion
     f_w = quaternion_rotate(q, tru["f"])
-    assert np.allclose(f_w - tru["acc_world"], [0.0, 0.0, 9.80665], atol=1e-9)
+    assert np.allclose(f_w - tru["acc_world"], [0.0, 0.0, STANDARD_GRAVITY], atol=1e-9)
     rest = t < REST_S - 1
     assert np.abs(tru["acc_world"][rest]).max() < 1e-6 and np.abs(w[rest]).max() < 1e-9
     moving = (t > REST_S + 5) & (t < REST_S + 45)
-    assert np.sqrt(np.mean((np.linalg.norm(tru["f"][moving], axis=1) - 9.80665) ** 2)) > 4.0
+    assert np.sqrt(np.mean((np.linalg.norm(tru["f"][moving], axis=1) - STANDARD_GRAVITY) ** 2)) > 4.0
     # the field: the environment's at rest; in the gradient, off by microtesla in motion
     m_w = quaternion_rotate(q, tru["m"])
     dev = np.linalg.norm(m_w[moving] - m_w[0], axis=1)
