@@ -24,7 +24,7 @@ import pytest
 
 from armtrack.quaternion import (quaternion_conjugate, quaternion_from_rotation_vector, quaternion_multiply,
                                  quaternion_rotate, rotation_angle)
-from armtrack.units import STANDARD_GRAVITY
+from armtrack.units import MICROTESLA, STANDARD_GRAVITY
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from bench_broad import score  # noqa: E402
@@ -67,7 +67,7 @@ def test_floor_on_hand_held_translation(field):
     fwd, smo = [], []
     for seed in SEEDS:
         c = translation_case(field, seed)
-        args = (c["t_s"], c["gyr"], c["acc"], c["mag"] * 1e-6)
+        args = (c["t_s"], c["gyr"], c["acc"], c["mag"] * MICROTESLA)  # the cases give uT
         fwd.append(score(estimate_orientation(*args, settings=FusionSettings.free_imu()).q, c))
         smo.append(score(estimate_orientation(*args, settings=FusionSettings.free_imu(), smoother=True).q, c))
     total, incl, smooth = FLOORS[field]

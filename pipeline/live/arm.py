@@ -47,7 +47,7 @@ QUATERNION = "geometry_msgs/msg/QuaternionStamped"
 #: s between the blocks of the topics other than the orientations, at the least: the arm's dozen
 #: topics, /fusion and the raw ones cost 3 ms a block (2 sensors, the layout's topics watched),
 #: whatever its length, which 20 times a second would take the live side over its share of a
-#: core (15 %: the orientations' pushes take 11 %); the orientations go out at every push
+#: core (20 %: the orientations' pushes take 11-14 %); the orientations go out at every push
 OTHERS_INTERVAL_S = 0.1
 
 
