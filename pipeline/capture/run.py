@@ -50,10 +50,11 @@ READ_PERIOD_S = 0.02
 #: s between two reads with a live view: each read wakes the loop and costs its parse and clock
 #: steps whatever it holds (0.3-0.4 ms of CPU, cold caches), and a USB serial adapter hands bytes
 #: over every millisecond; the view pushes each read's samples as they come
-#: (:data:`armtrack.pipeline.live.capture.PUSH_INTERVAL_S` is shorter), so 10 ms here is the
-#: view's wait for a frame, at most (bench_live, two sensors at 200 Hz: the capture's loop 8 -> 5 %
-#: of a core against reads every 4 ms, p99 latency 10-11 -> 11-12 ms)
-LIVE_READ_PERIOD_S = 0.01
+#: (:data:`armtrack.pipeline.live.capture.PUSH_INTERVAL_S` is shorter), so this is the view's wait
+#: for a frame, at most (bench_live, two sensors at 200 Hz, quiet machine: reads every 4 ms, the
+#: capture's loop 8 % of a core; every 10 ms 5-7 %, 26-31 % for the whole capture, p99 latency
+#: 7-8 ms; every 12 ms 23-26 % and 9-11 ms)
+LIVE_READ_PERIOD_S = 0.012
 #: gaps logged one by one; beyond, one summary line
 MAX_GAP_LOGS = 1000
 

@@ -26,9 +26,9 @@ from armtrack.pipeline.live.view import LiveView
 
 #: s between the live arm's pushes at the least: a push's cost is mostly per push (about 1.5 ms
 #: for two sensors: the filters' and the encoding's calls), not per sample. Shorter than the
-#: capture's reads (:data:`armtrack.pipeline.capture.run.LIVE_READ_PERIOD_S`, 10 ms), so that each
+#: capture's reads (:data:`armtrack.pipeline.capture.run.LIVE_READ_PERIOD_S`, 12 ms), so that each
 #: read's samples are pushed as they come, not at the next push's turn
-PUSH_INTERVAL_S = 0.008
+PUSH_INTERVAL_S = 0.01
 #: the share of one core the live side's thread takes at most (pushes are spaced to keep it);
 #: the environment's ARMTRACK_LIVE_CPU_SHARE sets another (docs/live.md). A push per read (every
 #: 10 ms) takes about 14 % for two sensors at 200 Hz: at 15 % the share spaced the pushes at
