@@ -127,8 +127,6 @@ class SegmentStream:
         n = len(result)
         if self.inside is None:
             done = Rows(t=np.zeros(0), gyro=np.zeros((0, 3)), acc=np.zeros((0, 3)), raw_acc=np.zeros((0, 3)))
-        elif n == len(self.inside):  # all out (a 6-axis live view's every push): nothing to cut
-            done, self.inside = self.inside, None
         else:
             done, self.inside = self.inside.take(0, n), self.inside.take(n)
         acc = done["acc"]

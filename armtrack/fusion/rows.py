@@ -36,7 +36,9 @@ class Rows:
         return self.columns[name]
 
     def take(self, a: int, b: int | None = None) -> "Rows":
-        """Rows a..b-1 (views)."""
+        """Rows a..b-1 (views; these rows themselves when that is all of them)."""
+        if a == 0 and (b is None or b >= self._n):
+            return self
         return Rows._of({k: None if v is None else v[a:b] for k, v in self.columns.items()}, len(range(self._n)[a:b]))
 
     def join(self, other: "Rows | None") -> "Rows":

@@ -30,10 +30,10 @@ from armtrack.pipeline.live.view import LiveView
 #: read's samples are pushed as they come, not at the next push's turn
 PUSH_INTERVAL_S = 0.01
 #: the share of one core the live side's thread takes at most (pushes are spaced to keep it);
-#: the environment's ARMTRACK_LIVE_CPU_SHARE sets another (docs/live.md). A push per read (every
-#: 10 ms) takes about 14 % for two sensors at 200 Hz: at 15 % the share spaced the pushes at
-#: every dearer one, and the latency's tail followed (bench_live on a quiet machine, p99 from the
-#: host stamp 20.5-21.5 ms at 15 %, 8.1-9.9 ms at 20 %; the capture 25.8-26.1 and 26.5-28.5 % of a core)
+#: the environment's ARMTRACK_LIVE_CPU_SHARE sets another (docs/live.md). Pushed at every read,
+#: two sensors at 200 Hz took about 14 % with reads every 10 ms, 13 % every 12 ms: at 15 % the
+#: share spaced the pushes at every dearer one, and the latency's tail followed (bench_live on a
+#: quiet machine, reads every 10 ms: p99 from the host stamp 20.5-21.5 ms at 15 %, 8.1-9.9 ms at 20 %)
 CPU_SHARE = 0.2
 
 
