@@ -52,8 +52,7 @@ def estimate_orientation(t_s, gyro, acc, mag=None, *, settings: FusionSettings |
     kw = dict(acc_world_offset=acc_world_offset, acc_ok=acc_ok, mag_ok=mag_ok, gyro_saturated=gyro_saturated)
     if not smoother:  # the forward filter is the stream's, fed everything at once
         f = ForwardFilter(s, has_mag=mag is not None, acc_world_offset=acc_world_offset is not None, q0=q0)
-        head = f.push(t_s, gyro, acc, mag, **kw)
-        return concatenate_results([head, f.finish()])
+        return f.push(t_s, gyro, acc, mag, last=True, **kw)
     with MemoryStore() as store:
         smoothing = BlockSmoother(s, has_mag=mag is not None, store=store,
                                   acc_world_offset=acc_world_offset is not None, q0=q0)

@@ -175,12 +175,14 @@ class ForwardFilter:
     # --- feeding ---------------------------------------------------------------------------
 
     def push(self, t_s, gyro, acc, mag=None, *, acc_world_offset=None, acc_ok=None, mag_ok=None,
-             gyro_saturated=None):
+             gyro_saturated=None, last: bool = False):
         """Add samples (as :func:`armtrack.fusion.filter.estimate_orientation` takes them);
-        returns the FusionResult of the samples filtered now, the oldest of those not yet given back."""
+        returns the FusionResult of the samples filtered now, the oldest of those not yet given back.
+        ``last``: no samples follow these, so every one is filtered now (a push, then
+        :meth:`finish`, in one run of the kernel)."""
         block = self._block(t_s, gyro, acc, mag, acc_world_offset, acc_ok, mag_ok, gyro_saturated)
         self.pending = block if self.pending is None or not len(self.pending) else self.pending.join(block)
-        return self._run(final=False)
+        return self._run(final=last)
 
     def finish(self):
         """The FusionResult of every sample still waiting."""
@@ -252,7 +254,8 @@ class ForwardFilter:
                 d_near = np.full(int(near.sum()), fixed)
             else:
                 delays = magnetic.DelayTracker(dt)
-                d_near = magnetic.DelayTracker(dt).delays(first.gyro, mag, 0, 0, len(first), len(first))[near]
+                # causal: the window's delays are those of a tracker that stops at its end
+                d_near = magnetic.DelayTracker(dt).delays(first.gyro, mag, 0, 0, int(near.sum()), len(first))
             ref = magnetic.field_reference(*magnetic.field_of(
                 magnetic.undelay(first.gyro[near], mag[near], d_near), first.acc[near]))
         c = coefficients(s, ref, True, dt)
