@@ -158,8 +158,8 @@ class DelayTracker:
         out = np.full(s1 - s0, self.current)
         if self.points >= DELAY_POINTS or s1 <= s0:
             return out
-        rows = np.arange(max(s0, DELAY_BEFORE), min(s1, end - DELAY_AFTER))
-        rows = rows[np.linalg.norm(w[rows - offset], axis=1) > DELAY_MIN_RATE] if len(rows) else rows
+        r0, r1 = max(s0, DELAY_BEFORE), min(s1, end - DELAY_AFTER)
+        rows = r0 + np.flatnonzero(np.linalg.norm(w[r0 - offset:max(r0, r1) - offset], axis=1) > DELAY_MIN_RATE)
         taken = (self.turning + np.arange(len(rows))) % DELAY_STRIDE == 0
         self.turning += len(rows)
         rows = rows[taken][: DELAY_POINTS - self.points]
@@ -190,8 +190,8 @@ class DelayTracker:
         self.current = float(est[-1])
         estimates = est[-len(rows):]
         # each sample takes the estimate after the last point at or before it
-        at = np.searchsorted(rows, np.arange(s0, s1), side="right") - 1
-        return np.where(at >= 0, estimates[np.maximum(at, 0)], out)
+        out[rows[0] - s0:] = np.repeat(estimates, np.diff(np.append(rows - s0, s1 - s0)))
+        return out
 
 
 def _refine(cost: np.ndarray, lags: np.ndarray) -> np.ndarray:

@@ -51,6 +51,8 @@ def rts_backward(t, gyro, gyro_sat, q_f, b_f, p_store, c: Coefficients, q_s, b_s
     block); else they are the forward pass's last. Rows below ``k0`` are not written: they are
     the samples before a block, whose times and rates the rotation increment of its first step
     reads (two of them, so that its test of the index holds as over the whole recording).
+    q_f, b_f and p_store hold the forward pass's rows from sample k0 on (sample k in row k - k0),
+    as many as it has: the block's, without the seeded sample after it.
 
     For k = n-2 .. k0: predict again from the filtered state at k (q_p, b_p, P_p), take the
     smoothed state's error against that prediction, dx = [Log(q_p^-1 (x) q_s(k+1)),
@@ -66,20 +68,21 @@ def rts_backward(t, gyro, gyro_sat, q_f, b_f, p_store, c: Coefficients, q_s, b_s
     v = np.empty(6)
     if not seeded:
         for i in range(4):
-            q_s[n - 1, i] = q_f[n - 1, i]
+            q_s[n - 1, i] = q_f[n - 1 - k0, i]
         for i in range(3):
-            b_s[n - 1, i] = b_f[n - 1, i]
+            b_s[n - 1, i] = b_f[n - 1 - k0, i]
     for k in range(n - 2, k0 - 1, -1):
+        f = k - k0  # the forward pass's row of sample k
         m_ = 0
         for i in range(6):
             for j in range(i, 6):
-                P[i, j] = P[j, i] = Pp[i, j] = Pp[j, i] = p_store[k, m_]
+                P[i, j] = P[j, i] = Pp[i, j] = Pp[j, i] = p_store[f, m_]
                 m_ += 1
         step = t[k + 1] - t[k]
-        bx, by, bz = b_f[k, 0], b_f[k, 1], b_f[k, 2]
+        bx, by, bz = b_f[f, 0], b_f[f, 1], b_f[f, 2]
         # predict from k to k + 1, as the forward pass did
         ix, iy, iz = increment(t, gyro, k + 1, c.average_samples)
-        pw, px, py, pz = exp_right(q_f[k, 0], q_f[k, 1], q_f[k, 2], q_f[k, 3], ix - bx * step, iy - by * step,
+        pw, px, py, pz = exp_right(q_f[f, 0], q_f[f, 1], q_f[f, 2], q_f[f, 3], ix - bx * step, iy - by * step,
                                    iz - bz * step)
         propagate(Pp, gyro[k + 1, 0] - bx, gyro[k + 1, 1] - by, gyro[k + 1, 2] - bz, step,
                   gyro_sat[k, 0] or gyro_sat[k + 1, 0], gyro_sat[k, 1] or gyro_sat[k + 1, 1],
@@ -101,6 +104,6 @@ def rts_backward(t, gyro, gyro_sat, q_f, b_f, p_store, c: Coefficients, q_s, b_s
         z5 = -step * y[2] + d * y[5]
         for i in range(6):
             v[i] = P[i, 0] * z0 + P[i, 1] * z1 + P[i, 2] * z2 + P[i, 3] * z3 + P[i, 4] * z4 + P[i, 5] * z5
-        q_s[k, 0], q_s[k, 1], q_s[k, 2], q_s[k, 3] = exp_right(q_f[k, 0], q_f[k, 1], q_f[k, 2], q_f[k, 3],
+        q_s[k, 0], q_s[k, 1], q_s[k, 2], q_s[k, 3] = exp_right(q_f[f, 0], q_f[f, 1], q_f[f, 2], q_f[f, 3],
                                                                v[0], v[1], v[2])
         b_s[k, 0], b_s[k, 1], b_s[k, 2] = bx + v[3], by + v[4], bz + v[5]

@@ -4,7 +4,7 @@ A median over a whole recording needs every value, but not all at once: each flo
 to a uint64 key that sorts as the float does. A first pass counts the keys and finds the bits
 they all share (those of their least and greatest); each further pass counts the keys of the
 range still in question by their next 16 bits (65,536 counters), until the range holds few
-enough values to collect (:data:`COLLECT`), or one value. A pass reads the values once and holds
+enough values to collect (:data:`COLLECT`) and select from, or one value. A pass reads the values once and holds
 a block and the counters; the values of a recording's statistic (a sample interval, a field's
 norm) lie close together, so that a median takes three passes as a rule, and at most six. The
 result is :func:`numpy.median`'s, to the bit.
@@ -65,8 +65,8 @@ def _select(values, ranks: list[int], known: int, prefix: np.uint64, below: int,
         for r in ranks:
             out[r] = _value(prefix)
         return
-    if inside <= COLLECT:
-        keys = np.sort(np.concatenate([chosen(_keys(v)) for v in values()]))
+    if inside <= COLLECT:  # the ranks' keys put in place, as a sort would (the rest left unsorted)
+        keys = np.partition(np.concatenate([chosen(_keys(v)) for v in values()]), [r - below for r in ranks])
         for r in ranks:
             out[r] = _value(keys[r - below])
         return

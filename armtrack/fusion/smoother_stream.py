@@ -367,15 +367,11 @@ class BlockSmoother:
             t = np.concatenate([h["t"][-2:] for h in head] + [b["t"]] + ([after[0]] if after else []))
             gyro = np.concatenate([h["gyro"][-2:] for h in head] + [b["gyro"]] + ([after[1]] if after else []))
             sat = np.concatenate([h["sat"][-2:] for h in head] + [b["sat"]] + ([after[2]] if after else []))
-            pad = (k0, 1 if after else 0)
-            q_f = np.pad(f["q"], (pad, (0, 0)))
-            b_f = np.pad(f["bias"], (pad, (0, 0)))
-            p_f = np.pad(p["P"], (pad, (0, 0)))
             n = len(t)
             q_s, b_s = np.empty((n, 4)), np.empty((n, 3))
             if after:
                 q_s[-1], b_s[-1] = after[3], after[4]
-            rts_backward(t, gyro, sat, q_f, b_f, p_f, c, q_s, b_s, k0, after is not None)
+            rts_backward(t, gyro, sat, f["q"], f["bias"], p["P"], c, q_s, b_s, k0, after is not None)
             self.store.append(piece.stream("smoothed"), {"q": q_s[k0:k0 + m], "bias": b_s[k0:k0 + m]})
             after = (t[k0:k0 + 1], gyro[k0:k0 + 1], sat[k0:k0 + 1], q_s[k0], b_s[k0])
             current = before
