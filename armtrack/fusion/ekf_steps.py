@@ -13,6 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+from armtrack.kernel_cache import refresh
 
 
 class Coefficients(NamedTuple):
@@ -256,3 +257,6 @@ def propagate(P, w0, w1, w2, step, sat_x, sat_y, sat_z, c: Coefficients, T):
     for i in range(1, 6):
         for j in range(i):
             P[i, j] = P[j, i]
+
+
+refresh(globals())  # numba keys its cache on this file alone (armtrack.kernel_cache)

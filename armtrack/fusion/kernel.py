@@ -31,6 +31,7 @@ from numba import njit
 
 from armtrack.fusion.ekf_steps import (Coefficients, attitude_update, heading_update, exp_right, increment, propagate,
                                        rotation_matrix, small_right, state_update)
+from armtrack.kernel_cache import refresh
 
 # flags per sample (armtrack_msgs/Fusion.flags)
 FLAG_ACC_USED = 1
@@ -372,3 +373,6 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
     state[STATE_FIELD], state[STATE_FIELD + 1], state[STATE_FIELD + 2] = ref_norm, ref_dip, inside_s
     state[STATE_FIELD + 3], state[STATE_FIELD + 4], state[STATE_FIELD + 5] = cand_norm, cand_dip, cand_s
     state[STATE_FIELD + 6], state[STATE_FIELD + 7] = cand_turn, disturbed_s
+
+
+refresh(globals())  # numba keys its cache on this file alone (armtrack.kernel_cache)

@@ -17,6 +17,7 @@ import numpy as np
 from numba import njit
 
 from armtrack.fusion.ekf_steps import Coefficients, exp_right, increment, log_between, propagate
+from armtrack.kernel_cache import refresh
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -107,3 +108,6 @@ def rts_backward(t, gyro, gyro_sat, q_f, b_f, p_store, c: Coefficients, q_s, b_s
         q_s[k, 0], q_s[k, 1], q_s[k, 2], q_s[k, 3] = exp_right(q_f[f, 0], q_f[f, 1], q_f[f, 2], q_f[f, 3],
                                                                v[0], v[1], v[2])
         b_s[k, 0], b_s[k, 1], b_s[k, 2] = bx + v[3], by + v[4], bz + v[5]
+
+
+refresh(globals())  # numba keys its cache on this file alone (armtrack.kernel_cache)

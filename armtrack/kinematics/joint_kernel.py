@@ -37,6 +37,7 @@ import numpy as np
 from numba import njit
 
 from armtrack.fusion.ekf_steps import exp_right, increment, log_between, rotation_matrix
+from armtrack.kernel_cache import refresh
 
 #: joint kinds of :class:`JointCoefficients`.kind
 HINGE, ELBOW = 1, 2
@@ -264,3 +265,6 @@ def smooth_range(q_f, p_f, q_p, p_p, d2, first, last, q_s):
         s1 = p_f[k, 1] * z0 + p_f[k, 3] * z1 + p_f[k, 4] * z2
         s2 = p_f[k, 2] * z0 + p_f[k, 4] * z1 + p_f[k, 5] * z2
         q_s[k, 0], q_s[k, 1], q_s[k, 2], q_s[k, 3] = exp_right(q_f[k, 0], q_f[k, 1], q_f[k, 2], q_f[k, 3], s0, s1, s2)
+
+
+refresh(globals())  # numba keys its cache on this file alone (armtrack.kernel_cache)

@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 from armtrack.formats.mcap.memcpy import copy_bytes
+from armtrack.kernel_cache import refresh
 
 
 @njit(cache=True, nogil=True)
@@ -67,3 +68,6 @@ def decode_checked(buf, starts, rows_a, rows_b, const_index, const_bytes,
             r = rb if seg_to_b[j] else ra
             copy_bytes(o, r * o.strides[0] + seg_dst[j], buf, s + seg_src[j], seg_len[j])
     return ok
+
+
+refresh(globals())  # numba keys its cache on this file alone (armtrack.kernel_cache)

@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit
 
 from armtrack.formats.mcap.memcpy import copy_bytes, copy_from_address
+from armtrack.kernel_cache import refresh
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -272,3 +273,6 @@ def pack_records(
             copy_from_address(out, p, raw_addr[raw_index[i]] + row[k], size)
         p += size
     return rec_offs
+
+
+refresh(globals())  # numba keys its cache on this file alone (armtrack.kernel_cache)

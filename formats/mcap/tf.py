@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit
 
 from armtrack.formats.errors import CorruptFileError
+from armtrack.kernel_cache import refresh
 
 #: what the kernel reports per message
 _OK, _SHORT, _BIG_ENDIAN = 0, 1, 2
@@ -189,3 +190,6 @@ def _child_names(data, offsets, lengths):
     names = np.empty((cap, 2), np.int64)
     n, status = _names_kernel(data, offsets, lengths, names, np.empty(0, np.uint8))
     return names[:n, 0], names[:n, 1], status
+
+
+refresh(globals())  # numba keys its cache on this file alone (armtrack.kernel_cache)

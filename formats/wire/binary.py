@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+from armtrack.kernel_cache import refresh
 
 SYNC = (0xA5, 0x5A)
 PAYLOAD = 26
@@ -172,3 +173,6 @@ class FrameParser:
     def pending(self) -> int:
         """Bytes kept for the next feed (a frame not yet complete)."""
         return len(self._tail)
+
+
+refresh(globals())  # numba keys its cache on this file alone (armtrack.kernel_cache)

@@ -17,6 +17,7 @@ import numpy as np
 from numba import njit
 
 from armtrack.formats.wire.binary import FLAG_MAG_FRESH, Frames
+from armtrack.kernel_cache import refresh
 
 FIELDS = 12
 _LIMITS = np.array([255, 65535, 2**32 - 1] + [32767] * 9, np.int64)
@@ -130,3 +131,6 @@ class LineParser:
     @property
     def pending(self) -> int:
         return len(self._tail)
+
+
+refresh(globals())  # numba keys its cache on this file alone (armtrack.kernel_cache)

@@ -25,6 +25,7 @@ from numba import njit
 from armtrack.device import witmotion as wit
 from armtrack.formats.wire.samples import Samples, counts_to_samples
 from armtrack.device.wire_profile import WireProfile
+from armtrack.kernel_cache import refresh
 
 _KNOWN = np.zeros(256, np.bool_)
 _KNOWN[list(wit.KNOWN_TYPES)] = True
@@ -163,3 +164,6 @@ class WitMotionParser:
     @property
     def pending(self) -> int:
         return len(self._tail)
+
+
+refresh(globals())  # numba keys its cache on this file alone (armtrack.kernel_cache)

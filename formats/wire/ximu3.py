@@ -24,6 +24,7 @@ from numba import njit
 
 from armtrack.device import ximu3 as xi
 from armtrack.formats.wire.samples import Samples
+from armtrack.kernel_cache import refresh
 
 #: per first byte (ASCII letter and binary id): float arguments, -1 a string message, -2 no message
 _ARGUMENTS = np.full(256, -2, np.int64)
@@ -302,3 +303,6 @@ class XIMU3Parser:
     @property
     def pending(self) -> int:
         return len(self._tail)
+
+
+refresh(globals())  # numba keys its cache on this file alone (armtrack.kernel_cache)
