@@ -128,8 +128,8 @@ def small_right(qw, qx, qy, qz, vx, vy, vz):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _normalized(w, x, y, z):
-    norm = np.sqrt(w * w + x * x + y * y + z * z)
-    return w / norm, x / norm, y / norm, z / norm
+    inv = 1.0 / np.sqrt(w * w + x * x + y * y + z * z)
+    return w * inv, x * inv, y * inv, z * inv
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -191,12 +191,23 @@ def state_update(P, dx, j, z, r, ph, k):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def gain_and_covariance(P, dx, s, innov, ph, k):
-    """With ph = P h and s = h ph + r: dx += k innov, and Joseph's form expanded without a 6x6
-    temporary, P <- (I - k h) P (I - k h)^T + r k k^T = P - k ph^T - ph k^T + s k k^T."""
+    """With ph = P h and s = h ph + r, the optimal gain k = ph / s: dx += k innov, and
+    P <- P - k ph^T, its upper triangle mirrored. For this gain that is Joseph's form,
+    P - k ph^T - ph k^T + s k k^T, exactly (its last two terms cancel), in a third of the
+    operations; written as one symmetric triangle, P stays symmetric to the bit. Against Joseph's
+    form: within 1.2e-12 deg on BROAD's twelve trials, and 8e-13 deg over 37 min of its trial 21
+    repeated, forward and smoothed."""
+    inv_s = 1.0 / s  # one division, not six
     for i in range(6):
-        k[i] = ph[i] / s
+        k[i] = ph[i] * inv_s
         dx[i] += k[i] * innov
-    return _joseph(P, s, ph, k, innov)
+    for i in range(6):
+        ki = k[i]
+        for j in range(i, 6):
+            value = P[i, j] - ki * ph[j]
+            P[i, j] = value
+            P[j, i] = value
+    return innov * innov / s
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -19,9 +19,11 @@ dtheta the attitude error in the sensor frame (q_true = q (x) exp(dtheta)). Per 
   homogeneous field (:func:`_field_check`);
 - feed the error back into q and b, then reset it (closed loop).
 
-Each measurement row is a scalar update in Joseph form. Everything per sample lives here (the
-smoother's pass backwards in :mod:`.rts`); the coefficients are derived from the settings by
-:mod:`.filter` and passed in as one :class:`~armtrack.fusion.ekf_steps.Coefficients` tuple.
+Each measurement row is a scalar update (:func:`~armtrack.fusion.ekf_steps.gain_and_covariance`;
+Joseph's form where the gain is not the optimal one, the heading's Schmidt update). Everything
+per sample lives here (the smoother's pass backwards in :mod:`.rts`); the coefficients are
+derived from the settings by :mod:`.filter` and passed in as one
+:class:`~armtrack.fusion.ekf_steps.Coefficients` tuple.
 """
 
 from __future__ import annotations
@@ -265,13 +267,14 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
             # residual r = a/|a| - g = [g x] dtheta lies in the plane normal to g: its two
             # components along t1, t2 (orthonormal, normal to g) carry all of it, with rows
             # h = t x g (the same information as the three rows of [g x], in two updates)
-            rx, ry, rz = ax / an - gx, ay / an - gy, az / an - gz
+            inv_an = 1.0 / an
+            rx, ry, rz = ax * inv_an - gx, ay * inv_an - gy, az * inv_an - gz
             if abs(gx) < 0.8:  # t1 = g x e_x, normalised
                 t1x, t1y, t1z = 0.0, gz, -gy
             else:  # t1 = g x e_y
                 t1x, t1y, t1z = -gz, 0.0, gx
             tn = np.sqrt(t1x * t1x + t1y * t1y + t1z * t1z)
-            t1x, t1y, t1z = t1x / tn, t1y / tn, t1z / tn
+            t1x, t1y, t1z = t1x * (1.0 / tn), t1y * (1.0 / tn), t1z * (1.0 / tn)
             t2x, t2y, t2z = gy * t1z - gz * t1y, gz * t1x - gx * t1z, gx * t1y - gy * t1x
             z1 = t1x * rx + t1y * ry + t1z * rz
             z2 = t2x * rx + t2y * ry + t2z * rz

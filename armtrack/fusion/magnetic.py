@@ -82,7 +82,7 @@ def delay_of_blocks(blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray]]
     for w, _ in blocks():
         a, b = max(lo, start), min(hi, start + len(w))
         if b > a:
-            turning += int(np.count_nonzero(np.linalg.norm(w[a - start:b - start], axis=1) > DELAY_MIN_RATE))
+            turning += int(np.count_nonzero(_turning(w[a - start:b - start])))
         start += len(w)
     if turning < DELAY_MIN_POINTS:
         return 0.0
@@ -96,7 +96,7 @@ def delay_of_blocks(blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray]]
         w_held, m_held = np.concatenate([w_held, w]), np.concatenate([m_held, m])
         end = min(hi, offset + len(w_held) - DELAY_AFTER)  # the samples whose neighbours have come
         if end > nxt:
-            rows = nxt + np.flatnonzero(np.linalg.norm(w_held[nxt - offset:end - offset], axis=1) > DELAY_MIN_RATE)
+            rows = nxt + np.flatnonzero(_turning(w_held[nxt - offset:end - offset]))
             i0, i1 = np.searchsorted(picks, [rank, rank + len(rows)])
             if i1 > i0:
                 parts.append(_residuals(w_held, m_held, rows[picks[i0:i1] - rank] - offset, dt).T)
@@ -109,6 +109,12 @@ def delay_of_blocks(blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray]]
     r = residual / np.median(residual)
     cost = np.minimum(r * r, 9.0)
     return float(_refine(cost.sum(axis=1)[:, None], LAGS)[0]) * dt
+
+
+def _turning(w: np.ndarray) -> np.ndarray:
+    """Which rates (k, 3) rad/s turn faster than :data:`DELAY_MIN_RATE` (their squares summed in
+    one pass: ``np.linalg.norm`` along rows costs several times more)."""
+    return np.einsum("ij,ij->i", w, w) > DELAY_MIN_RATE**2
 
 
 def _residuals(w: np.ndarray, m: np.ndarray, rows: np.ndarray, dt: float) -> np.ndarray:
@@ -159,7 +165,7 @@ class DelayTracker:
         if self.points >= DELAY_POINTS or s1 <= s0:
             return out
         r0, r1 = max(s0, DELAY_BEFORE), min(s1, end - DELAY_AFTER)
-        rows = r0 + np.flatnonzero(np.linalg.norm(w[r0 - offset:max(r0, r1) - offset], axis=1) > DELAY_MIN_RATE)
+        rows = r0 + np.flatnonzero(_turning(w[r0 - offset:max(r0, r1) - offset]))
         taken = (self.turning + np.arange(len(rows))) % DELAY_STRIDE == 0
         self.turning += len(rows)
         rows = rows[taken][: DELAY_POINTS - self.points]
