@@ -21,8 +21,9 @@ from armtrack.kernel_cache import refresh
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _cholesky_solve(A, y, L):
-    """y <- A^-1 y for a symmetric positive definite 6x6 A (L: work array)."""
+def _cholesky_solve(A, y, L, inv_d):
+    """y <- A^-1 y for a symmetric positive definite 6x6 A (L, inv_d: work arrays, inv_d the
+    reciprocals of L's diagonal: six divisions, not twenty-seven)."""
     for i in range(6):
         for j in range(i + 1):
             s = A[i, j]
@@ -30,18 +31,19 @@ def _cholesky_solve(A, y, L):
                 s -= L[i, k] * L[j, k]
             if i == j:
                 L[i, i] = np.sqrt(s) if s > 0 else 1e-30
+                inv_d[i] = 1.0 / L[i, i]
             else:
-                L[i, j] = s / L[j, j]
+                L[i, j] = s * inv_d[j]
     for i in range(6):  # L z = y
         s = y[i]
         for k in range(i):
             s -= L[i, k] * y[k]
-        y[i] = s / L[i, i]
+        y[i] = s * inv_d[i]
     for i in range(5, -1, -1):  # L^T x = z
         s = y[i]
         for k in range(i + 1, 6):
             s -= L[k, i] * y[k]
-        y[i] = s / L[i, i]
+        y[i] = s * inv_d[i]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -65,6 +67,7 @@ def rts_backward(t, gyro, gyro_sat, q_f, b_f, p_store, c: Coefficients, q_s, b_s
     Pp = np.empty((6, 6))
     T = np.empty((6, 6))
     L = np.empty((6, 6))
+    inv_d = np.empty(6)
     y = np.empty(6)
     v = np.empty(6)
     if not seeded:
@@ -92,7 +95,7 @@ def rts_backward(t, gyro, gyro_sat, q_f, b_f, p_store, c: Coefficients, q_s, b_s
         pbx, pby, pbz = bx * decay, by * decay, bz * decay
         y[0], y[1], y[2] = log_between(pw, px, py, pz, q_s[k + 1, 0], q_s[k + 1, 1], q_s[k + 1, 2], q_s[k + 1, 3])
         y[3], y[4], y[5] = b_s[k + 1, 0] - pbx, b_s[k + 1, 1] - pby, b_s[k + 1, 2] - pbz
-        _cholesky_solve(Pp, y, L)
+        _cholesky_solve(Pp, y, L, inv_d)
         # dx_s(k) = P F^T y, F = [[E, -dt I], [0, d I]], E = I - [w x] dt, as the forward pass had it
         w0, w1, w2 = gyro[k + 1, 0] - bx, gyro[k + 1, 1] - by, gyro[k + 1, 2] - bz
         d = decay
