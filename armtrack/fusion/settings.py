@@ -105,6 +105,10 @@ class FusionSettings:
     field_norm_tol: fraction of the reference field norm beyond which the magnetometer is not
         used (disturbance gating); dip_tol_deg: the same for the dip angle, deg.
     init_attitude_sigma_deg, init_bias_sigma: 1-sigma of the initial errors (deg, rad/s).
+    bias_clip_sigma: the bias's estimate is held within this many init_bias_sigma on each axis
+        (0: not held). The prior puts a bias beyond 3 sigma at 0.3 % an axis; a filter started in
+        motion explained its first tilt errors by the gyro, and its bias estimate ran to 10-35
+        deg/s, which then turned the attitude away (VQF clips its bias at 2 deg/s).
     init_window_s: s of data averaged for the initial attitude.
     gravity: m/s^2.
     reinit_gap_s: a sampling gap longer than this reinitialises the attitude.
@@ -169,6 +173,7 @@ class FusionSettings:
     dip_tol_deg: float = 10.0
     init_attitude_sigma_deg: float = 10.0
     init_bias_sigma: float = 1.0 * DEG
+    bias_clip_sigma: float = 0.0
     init_window_s: float = 0.2
     gravity: float = STANDARD_GRAVITY
     reinit_gap_s: float = 1.0
@@ -194,6 +199,8 @@ class FusionSettings:
         if self.acc_lowpass_frame not in LOWPASS_FRAMES:
             raise ArmtrackError(f"acc_lowpass_frame must be one of {', '.join(LOWPASS_FRAMES)}, "
                                 f"not {self.acc_lowpass_frame!r}")
+        if not self.bias_clip_sigma >= 0:
+            raise ArmtrackError(f"bias_clip_sigma must be >= 0 (0: the bias is not held), not {self.bias_clip_sigma!r}")
 
     @classmethod
     def paper(cls) -> "FusionSettings":
@@ -237,12 +244,14 @@ class FusionSettings:
         learned, the low-pass's |epsilon| adds LOWPASS_TILT_PER_EPS to the tilt noise
         (``start_tilt_sigma_per_eps``) and the corrections turn the low-pass
         (``acc_lowpass_turns_at_start``; issue 26: on simulated single sensors whose motion starts
-        before the bias is known, docs/fusion.md has the figures).
+        before the bias is known, docs/fusion.md has the figures). The bias is held within 3 sigma of
+        its prior (``bias_clip_sigma``): started in motion, the filter took its first tilt errors
+        for bias.
         """
         return cls(tilt_sigma=3.0 * DEG, heading_sigma=10.0 * DEG, tilt_sigma_per_eps=0.0,
                    start_tilt_sigma_per_eps=LOWPASS_TILT_PER_EPS, acc_lowpass_tau_s=2.0,
-                   acc_lowpass_turns_at_start=True, heading_gate=0.0, smoother_measured_gyro_noise=True,
-                   impact_jerk=IMPACT_JERK)
+                   acc_lowpass_turns_at_start=True, bias_clip_sigma=3.0,
+                   heading_gate=0.0, smoother_measured_gyro_noise=True, impact_jerk=IMPACT_JERK)
 
     @classmethod
     def free_arm(cls) -> "FusionSettings":
