@@ -288,7 +288,10 @@ class FusionSettings:
         - rest: the bias read from the mean rate since the sensor became still (``rest_mean``),
           and a raw gyro's bias up to 3.5 deg/s allowed (a bias of 1 deg/s 1-sigma on each axis
           exceeds it 0.7 % of the time, and 2 deg/s a quarter of the time: such a gyro never
-          rests).
+          rests);
+        - the bias held within 3 sigma of its prior, as :meth:`free_imu` holds it: the paper's
+          gyros clipped in ``joint`` 0.03-1.3 deg inclination better, every other case within
+          0.02 deg (bench/bench_free_arm.py, 2026-12-21).
 
         Chosen on simulated arm recordings without lever arms (bench/bench_free_arm.py, with its
         cross-validation); docs/fusion.md has the figures. BROAD keeps :meth:`free_imu` (forward
