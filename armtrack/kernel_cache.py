@@ -26,9 +26,11 @@ CACHE_SUFFIXES = (".nbi", ".nbc")
 DIGEST_SUFFIX = "kernel-deps"
 
 
-def dependencies(namespace: dict) -> list[str]:
+def dependencies(namespace: dict) -> list[str] | None:
     """Names of the modules of the same top-level package that ``namespace`` (a module's globals)
-    refers to, by module or by anything defined there, and that those refer to in turn."""
+    refers to, by module or by anything defined there, and that those refer to in turn; None
+    when one of them is still being imported (an import cycle), whose names are not all there
+    yet: the set would then depend on the order of the imports."""
     own = namespace["__name__"]
     package = own.split(".")[0] + "."
     seen: set[str] = set()
@@ -40,9 +42,12 @@ def dependencies(namespace: dict) -> list[str]:
                     or name in seen):
                 continue
             module = sys.modules.get(name)
-            if module is not None and getattr(module, "__file__", None):
-                seen.add(name)
-                todo.append(vars(module))
+            if module is None or not getattr(module, "__file__", None):
+                continue
+            if getattr(module.__spec__, "_initializing", False):
+                return None
+            seen.add(name)
+            todo.append(vars(module))
     return sorted(seen)
 
 
@@ -67,9 +72,12 @@ def refresh(namespace: dict) -> None:
         cache = Path(kernels[0].stats.cache_path)
     except (AttributeError, TypeError):  # a cache numba did not set up: nothing to keep true
         return
+    names = dependencies(namespace)
+    if names is None:  # mid-cycle: numba's own key alone, rather than a digest that flips with the order
+        return
     stem = Path(namespace["__file__"]).stem
     marker = cache / f"{stem}.{DIGEST_SUFFIX}"
-    now = digest(dependencies(namespace))
+    now = digest(names)
     try:
         if marker.read_text() == now:
             return

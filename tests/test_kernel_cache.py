@@ -54,3 +54,21 @@ def test_dependencies_are_the_packages_modules_referred_to():
     from armtrack.kernel_cache import dependencies
 
     assert dependencies(vars(kernel)) == ["armtrack.fusion.ekf_steps"]
+
+
+def test_a_module_still_importing_leaves_the_cache_to_numba(monkeypatch, tmp_path):
+    """Mid-cycle, a dependency's names are not all there yet: no digest (it would flip with the
+    order of the imports, and drop the cache at every other start)."""
+    import importlib.machinery
+    import types
+
+    from armtrack.kernel_cache import dependencies
+
+    half = types.ModuleType("armtrack.half_imported")
+    half.__file__ = str(tmp_path / "half_imported.py")
+    half.__spec__ = importlib.machinery.ModuleSpec("armtrack.half_imported", None)
+    half.__spec__._initializing = True
+    monkeypatch.setitem(sys.modules, "armtrack.half_imported", half)
+    assert dependencies({"__name__": "armtrack.fusion.some_kernels", "half": half}) is None
+    half.__spec__._initializing = False
+    assert dependencies({"__name__": "armtrack.fusion.some_kernels", "half": half}) == ["armtrack.half_imported"]
