@@ -20,11 +20,8 @@ truth_option = click.option(
          "Its time offset and frame rotations are estimated from the data.")
 
 
-class FiniteFloat(click.FloatRange):
-    """A float option that must be a finite number (click's float takes "nan" and "inf", which no
-    option here means), within click.FloatRange's bounds where given."""
-
-    name = "float"
+class _Finite:
+    """Refuses what click's float takes but no option here means: "nan", "inf"."""
 
     def convert(self, value, param, ctx):
         x = super().convert(value, param, ctx)
@@ -32,9 +29,22 @@ class FiniteFloat(click.FloatRange):
             self.fail(f"{value!r} is not a finite number", param, ctx)
         return x
 
-    def _describe_range(self) -> str:
-        return super()._describe_range() if (self.min is not None or self.max is not None) else ""
+
+class FiniteFloat(_Finite, click.FloatRange):
+    """A finite float within click.FloatRange's bounds (at least one of them: :data:`FINITE` is
+    the option without any)."""
+
+    name = "float"
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        if self.min is None and self.max is None:
+            raise TypeError("FiniteFloat needs a bound; FINITE is the finite float without one")
+
+
+class _FiniteAny(_Finite, click.types.FloatParamType):
+    pass
 
 
 #: a finite float, anything else refused
-FINITE = FiniteFloat()
+FINITE = _FiniteAny()
