@@ -441,3 +441,25 @@ def test_rows_sampled_alike_are_the_rows_interpolation_gives():
         assert np.array_equal(interpolate_rows(q, t, values), reference(q))
     between = np.r_[t[0] - 5, t[10:20] + 1_000_000, t[-1] + 7]
     np.testing.assert_array_equal(interpolate_rows(between, t, values), reference(between))
+
+
+@pytest.mark.parametrize("bias_deg, total_floor, bias_floor", [((6.0, 5.0, -6.0), 2.0, 1.0), ((-10.0, 8.0, 9.0), 2.8, 1.6)])
+def test_a_raw_gyro_bias_of_several_deg_per_s_is_learned(bias_deg, total_floor, bias_floor):
+    """An uncalibrated consumer gyro's zero-rate offset (several deg/s: beyond VQF's 2 deg/s clip)
+    on the shipped BROAD excerpt: from 14 s on the orientation is as good as the gyro's own
+    (measured: forward 1.61 / 2.31 deg total RMSE against 1.52 with no offset; the bias within
+    0.6 / 1.3 deg/s at the end). A clip of the estimate at 3 deg/s, tried for starts in motion,
+    broke exactly this (docs/fusion.md)."""
+    from ros_bags import excerpt
+
+    from armtrack.fusion import FusionSettings, estimate_orientation
+    from armtrack.metrics import evaluate_orientation
+
+    x = excerpt()
+    late = (x["t"] - x["t"][0]) / 1e9 >= 14.0
+    for smoother in (False, True):
+        r = estimate_orientation(x["t"] / 1e9, x["gyro"] + np.radians(bias_deg), x["acc"], x["mag"],
+                                 settings=FusionSettings.free_imu(), smoother=smoother)
+        e = evaluate_orientation(x["t"][late], r.q[late], x["t"][late], x["truth"][late])
+        assert e.total_rmse_deg <= total_floor, (smoother, e.total_rmse_deg)
+        assert np.degrees(np.abs(r.bias[-1] - np.radians(bias_deg)).max()) <= bias_floor, smoother

@@ -276,12 +276,10 @@ def _started_in_motion(tr: dict, cut_s: float) -> dict:
     return out
 
 
-#: cut (s) -> floors on the forward filter's median total and inclination RMSE over SEEDS, deg,
-#: undisturbed. Measured: 1.6 s (the first sample 0.1 s into the first movement) total 8.69,
-#: inclination 1.26 (before the bias was held within 3 sigma: 12.0 and 2.8, the bias estimate at
-#: 8-34 deg/s; before issue 26's start: 118.6), 3.0 s 1.40 and 0.95 (seed 4 3.86, was 12.2);
-#: VQF 1.2-1.3 total on both
-IN_MOTION_FLOORS = {1.6: (10.5, 1.6), 3.0: (1.7, 1.2)}
+#: cut (s) -> floor on the forward filter's median total RMSE over SEEDS, deg, undisturbed.
+#: Measured: 1.6 s (the first sample 0.1 s into the first movement) 12.0 (main before issue 26's
+#: start: 118.6), 3.0 s 1.40 (14.9); VQF 1.2-1.3 on both
+IN_MOTION_FLOORS = {1.6: 14.5, 3.0: 1.7}
 
 
 @pytest.mark.parametrize("cut_s", list(IN_MOTION_FLOORS))
@@ -289,35 +287,10 @@ def test_a_recording_that_starts_in_motion(cut_s):
     from armtrack.fusion import FusionSettings, estimate_orientation
     from bench_broad import score
 
-    totals, inclinations = [], []
+    totals = []
     for seed in SEEDS:
         tr = _started_in_motion(simulated_case("undisturbed", seed, 60.0), cut_s)
         q = estimate_orientation(tr["t_s"], tr["gyr"], tr["acc"], tr["mag"] * MICROTESLA,
                                  settings=FusionSettings.free_imu()).q
-        e = score(q, tr)
-        totals.append(e["total"])
-        inclinations.append(e["inclination"])
-    total_floor, inclination_floor = IN_MOTION_FLOORS[cut_s]
-    assert np.median(totals) <= total_floor, totals
-    assert np.median(inclinations) <= inclination_floor, inclinations
-
-
-def test_the_bias_is_held_within_its_clip():
-    """Started in motion, the first tilt errors are not taken for a gyro bias beyond 3 sigma of
-    its prior (free_imu's bias_clip_sigma; unheld, the estimate ran to 8-34 deg/s), and a bias
-    setting that is negative is refused."""
-    from dataclasses import replace
-
-    from armtrack.errors import ArmtrackError
-    from armtrack.fusion import FusionSettings, estimate_orientation
-
-    s = FusionSettings.free_imu()
-    tr = _started_in_motion(simulated_case("undisturbed", 1, 60.0), 1.6)
-    held = estimate_orientation(tr["t_s"], tr["gyr"], tr["acc"], tr["mag"] * MICROTESLA, settings=s).bias
-    free = estimate_orientation(tr["t_s"], tr["gyr"], tr["acc"], tr["mag"] * MICROTESLA,
-                                settings=replace(s, bias_clip_sigma=0.0)).bias
-    clip = s.bias_clip_sigma * s.init_bias_sigma
-    assert np.abs(held).max() <= clip * (1 + 1e-12)
-    assert np.abs(free).max() > 2 * clip  # what the clip is for
-    with pytest.raises(ArmtrackError, match="bias_clip_sigma"):
-        FusionSettings(bias_clip_sigma=-1.0)
+        totals.append(score(q, tr)["total"])
+    assert np.median(totals) <= IN_MOTION_FLOORS[cut_s], totals

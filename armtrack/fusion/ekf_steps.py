@@ -39,7 +39,6 @@ class Coefficients(NamedTuple):
     acc_lp_tau: float  # s; 0: no world-frame low-pass
     acc_lp_strapdown: bool  # the low-pass turns with the attitude's corrections (else it keeps the world's)
     lp_turns_at_start: bool  # ... else, by the share of the bias's initial variance left (inv_init_bias_var)
-    bias_clip: float  # rad/s: the bias estimate is held within +-this on each axis (inf: not held)
     impact_jerk: float  # m/s^3: a specific force that changes faster is an impact (inf: none) ...
     impact_s: float  # s: ... whose ringing lasts this long after it
     gravity: float  # m/s^2

@@ -343,10 +343,9 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
             lx, ly, lz = lx + (uy * lz - uz * ly), ly + (uz * lx - ux * lz), lz + (ux * ly - uy * lx)
         # closed loop: feed back and reset
         qw, qx, qy, qz = small_right(qw, qx, qy, qz, dx[0], dx[1], dx[2])
-        # a bias beyond bias_clip is the start's errors taken for the gyro's, not the gyro's
-        bx = min(max(bx + dx[3], -c.bias_clip), c.bias_clip)
-        by = min(max(by + dx[4], -c.bias_clip), c.bias_clip)
-        bz = min(max(bz + dx[5], -c.bias_clip), c.bias_clip)
+        bx += dx[3]
+        by += dx[4]
+        bz += dx[5]
         q_out[k, 0], q_out[k, 1], q_out[k, 2], q_out[k, 3] = qw, qx, qy, qz
         b_out[k, 0], b_out[k, 1], b_out[k, 2] = bx, by, bz
         var_out[k, 0], var_out[k, 1], var_out[k, 2] = P[0, 0], P[1, 1], P[2, 2]

@@ -105,10 +105,6 @@ class FusionSettings:
     field_norm_tol: fraction of the reference field norm beyond which the magnetometer is not
         used (disturbance gating); dip_tol_deg: the same for the dip angle, deg.
     init_attitude_sigma_deg, init_bias_sigma: 1-sigma of the initial errors (deg, rad/s).
-    bias_clip_sigma: the bias's estimate is held within this many init_bias_sigma on each axis
-        (0: not held). The prior puts a bias beyond 3 sigma at 0.3 % an axis; a filter started in
-        motion explained its first tilt errors by the gyro, and its bias estimate ran to 10-35
-        deg/s, which then turned the attitude away (VQF clips its bias at 2 deg/s).
     init_window_s: s of data averaged for the initial attitude.
     gravity: m/s^2.
     reinit_gap_s: a sampling gap longer than this reinitialises the attitude.
@@ -173,7 +169,6 @@ class FusionSettings:
     dip_tol_deg: float = 10.0
     init_attitude_sigma_deg: float = 10.0
     init_bias_sigma: float = 1.0 * DEG
-    bias_clip_sigma: float = 0.0
     init_window_s: float = 0.2
     gravity: float = STANDARD_GRAVITY
     reinit_gap_s: float = 1.0
@@ -199,8 +194,6 @@ class FusionSettings:
         if self.acc_lowpass_frame not in LOWPASS_FRAMES:
             raise ArmtrackError(f"acc_lowpass_frame must be one of {', '.join(LOWPASS_FRAMES)}, "
                                 f"not {self.acc_lowpass_frame!r}")
-        if not self.bias_clip_sigma >= 0:
-            raise ArmtrackError(f"bias_clip_sigma must be >= 0 (0: the bias is not held), not {self.bias_clip_sigma!r}")
 
     @classmethod
     def paper(cls) -> "FusionSettings":
@@ -244,14 +237,12 @@ class FusionSettings:
         learned, the low-pass's |epsilon| adds LOWPASS_TILT_PER_EPS to the tilt noise
         (``start_tilt_sigma_per_eps``) and the corrections turn the low-pass
         (``acc_lowpass_turns_at_start``; issue 26: on simulated single sensors whose motion starts
-        before the bias is known, docs/fusion.md has the figures). The bias is held within 3 sigma of
-        its prior (``bias_clip_sigma``): started in motion, the filter took its first tilt errors
-        for bias.
+        before the bias is known, docs/fusion.md has the figures).
         """
         return cls(tilt_sigma=3.0 * DEG, heading_sigma=10.0 * DEG, tilt_sigma_per_eps=0.0,
                    start_tilt_sigma_per_eps=LOWPASS_TILT_PER_EPS, acc_lowpass_tau_s=2.0,
-                   acc_lowpass_turns_at_start=True, bias_clip_sigma=3.0,
-                   heading_gate=0.0, smoother_measured_gyro_noise=True, impact_jerk=IMPACT_JERK)
+                   acc_lowpass_turns_at_start=True, heading_gate=0.0, smoother_measured_gyro_noise=True,
+                   impact_jerk=IMPACT_JERK)
 
     @classmethod
     def free_arm(cls) -> "FusionSettings":
@@ -288,10 +279,7 @@ class FusionSettings:
         - rest: the bias read from the mean rate since the sensor became still (``rest_mean``),
           and a raw gyro's bias up to 3.5 deg/s allowed (a bias of 1 deg/s 1-sigma on each axis
           exceeds it 0.7 % of the time, and 2 deg/s a quarter of the time: such a gyro never
-          rests);
-        - the bias held within 3 sigma of its prior, as :meth:`free_imu` holds it: the paper's
-          gyros clipped in ``joint`` 0.03-1.3 deg inclination better, every other case within
-          0.02 deg (bench/bench_free_arm.py, 2026-12-21).
+          rests).
 
         Chosen on simulated arm recordings without lever arms (bench/bench_free_arm.py, with its
         cross-validation); docs/fusion.md has the figures. BROAD keeps :meth:`free_imu` (forward
