@@ -22,6 +22,10 @@ these trials), held-in (the grid's best on all trials), leave-one-trial-out (the
 other trials) and leave-one-class-out (the best on the trials of the other classes). Issue 26's
 goals are checked on each. Speeds: samples per second of the estimator call alone, median of
 ``--repeat`` runs (median over trials).
+
+``--gyro-offset X Y Z`` (deg/s) adds a constant to every trial's gyroscope: the zero-rate offset
+of an uncalibrated consumer gyro, which an estimator must learn (VQF clips its estimate at 2
+deg/s).
 """
 
 from __future__ import annotations
@@ -182,6 +186,8 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", type=int, default=3, help="timed runs per estimator and trial (median)")
     p.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the results as JSON")
     p.add_argument("--no-cv", action="store_true", help="skip the cross-validation")
+    p.add_argument("--gyro-offset", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
+                   help="deg/s added to every trial's gyroscope (an uncalibrated gyro's offset)")
     args = p.parse_args(argv)
 
     from importlib.metadata import version
@@ -202,6 +208,8 @@ def main(argv=None) -> int:
     for path in paths:
         name = path.name[: -len(".csv.gz")]
         tr = trials[name] = load_trial(path)
+        if args.gyro_offset is not None:
+            tr["gyr"] = tr["gyr"] + np.radians(args.gyro_offset)
         for e_name, fn in est.items():
             q, dt = timed(fn, tr, args.repeat)
             rows[e_name][name] = score(q, tr)

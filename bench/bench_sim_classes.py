@@ -22,6 +22,10 @@ A class's figure is the median over its cases; the ratios are of the class media
 ``--set translation``: instead, translation_cases.py's hand-held translation (BROAD's "fast
 translation" class): in a homogeneous field, and in a field that changes with the position (the
 motion lifted into a gradient), scored over the motion.
+
+``--set start``: the undisturbed cases started in motion (:func:`started_in_motion`): cut at
+1.6 s (the first sample 0.1 s into the first movement, after the cases' 1.5 s of rest) and at
+3.0 s (1.5 s into it), scored from 5 s after the new start.
 """
 
 from __future__ import annotations
@@ -69,19 +73,37 @@ def simulated_case(kind: str, seed: int, duration_s: float) -> dict:
             "q_gt": truth.orientation, "movement": t_s >= SETTLE_S}
 
 
+#: --set start: s cut from the undisturbed cases' start (their motion starts at 1.5 s)
+START_CUTS_S = (1.6, 3.0)
+
+
+def started_in_motion(tr: dict, cut_s: float) -> dict:
+    """The case from ``cut_s`` s on: the motion is under way at the first sample (the cases start
+    with 1.5 s of rest), scored from 5 s after the new start."""
+    t = tr["t_s"] - tr["t_s"][0]
+    keep = t >= cut_s
+    out = {k: (np.ascontiguousarray(v[keep]) if isinstance(v, np.ndarray) and len(v) == len(t) else v)
+           for k, v in tr.items()}
+    out["movement"] = out["t_s"] - out["t_s"][0] >= 5.0
+    return out
+
+
 def run(seeds: int, duration_s: float, case_set: str = "classes") -> dict:
     """class -> estimator -> [score per seed]."""
     from armtrack.fusion import FusionSettings
     from translation_cases import FIELDS, translation_case
 
     est = estimators(FusionSettings.free_imu())
-    kinds = CLASSES if case_set == "classes" else [f"translation, {f} field" for f in FIELDS]
+    kinds = {"classes": list(CLASSES), "translation": [f"translation, {f} field" for f in FIELDS],
+             "start": [f"started {cut - 1.5:g} s into the motion" for cut in START_CUTS_S]}[case_set]
     out = {}
-    for kind in kinds:
+    for i, kind in enumerate(kinds):
         out[kind] = {name: [] for name in est}
         for seed in range(1, seeds + 1):
             if case_set == "classes":
                 tr = simulated_case(kind, seed, duration_s)
+            elif case_set == "start":
+                tr = started_in_motion(simulated_case("undisturbed", seed, duration_s), START_CUTS_S[i])
             else:
                 tr = translation_case(kind.split(", ")[1].split()[0], seed)
             for name, fn in est.items():
@@ -98,15 +120,16 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=4, help="cases per class (seeds 1..N)")
     p.add_argument("--duration", type=float, default=60.0, help="seconds per case (classes; translation's are fixed)")
-    p.add_argument("--set", dest="case_set", choices=("classes", "translation"), default="classes",
-                   help="BROAD's three classes on the simulated arm, or hand-held translation (translation_cases.py)")
+    p.add_argument("--set", dest="case_set", choices=("classes", "translation", "start"), default="classes",
+                   help="BROAD's three classes on the simulated arm, hand-held translation (translation_cases.py), "
+                        "or the undisturbed cases started in motion")
     p.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the results as JSON")
     args = p.parse_args(argv)
     from importlib.metadata import version
 
     print(f"command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")
-    length = args.duration if args.case_set == "classes" else 2 * REST_S + MOVE_S
-    print(f"simulated {args.case_set}, {args.seeds} seeds x {length:g} s, {SEGMENT if args.case_set == 'classes' else 'hand-held'}, {RATE_HZ} Hz; vqf {version('vqf')}, "
+    length = 2 * REST_S + MOVE_S if args.case_set == "translation" else args.duration
+    print(f"simulated {args.case_set}, {args.seeds} seeds x {length:g} s, {'hand-held' if args.case_set == 'translation' else SEGMENT}, {RATE_HZ} Hz; vqf {version('vqf')}, "
           f"armtrack {version('armtrack')}, numpy {np.__version__}, Python {platform.python_version()}")
     res = run(args.seeds, args.duration, args.case_set)
     names = list(next(iter(res.values())))

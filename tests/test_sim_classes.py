@@ -27,7 +27,7 @@ from armtrack.simulation.simulator import Environment, SimulationSettings, simul
 from armtrack.units import MICROTESLA
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from bench_sim_classes import CLASSES, simulated_case  # noqa: E402
+from bench_sim_classes import CLASSES, simulated_case, started_in_motion  # noqa: E402
 
 #: class -> (forward, smoother) median total RMSE floors, deg; and the ratio floors against
 #: VQF / offlineVQF of the same cases (measured 1.41 / 1.23, 1.59 / 1.31, 1.21 / 0.68)
@@ -265,17 +265,6 @@ def test_the_start_in_blocks_gives_the_one_pass_result():
         assert np.array_equal(getattr(whole, name), getattr(streamed, name), equal_nan=True), name
 
 
-def _started_in_motion(tr: dict, cut_s: float) -> dict:
-    """The case from ``cut_s`` s on: the motion is under way at the first sample (the cases start
-    with 1.5 s of rest), scored from 5 s after the new start."""
-    t = tr["t_s"] - tr["t_s"][0]
-    keep = t >= cut_s
-    out = {k: (np.ascontiguousarray(v[keep]) if isinstance(v, np.ndarray) and len(v) == len(t) else v)
-           for k, v in tr.items()}
-    out["movement"] = out["t_s"] - out["t_s"][0] >= 5.0
-    return out
-
-
 #: cut (s) -> floor on the forward filter's median total RMSE over SEEDS, deg, undisturbed.
 #: Measured: 1.6 s (the first sample 0.1 s into the first movement) 12.0 (main before issue 26's
 #: start: 118.6), 3.0 s 1.40 (14.9); VQF 1.2-1.3 on both
@@ -289,7 +278,7 @@ def test_a_recording_that_starts_in_motion(cut_s):
 
     totals = []
     for seed in SEEDS:
-        tr = _started_in_motion(simulated_case("undisturbed", seed, 60.0), cut_s)
+        tr = started_in_motion(simulated_case("undisturbed", seed, 60.0), cut_s)
         q = estimate_orientation(tr["t_s"], tr["gyr"], tr["acc"], tr["mag"] * MICROTESLA,
                                  settings=FusionSettings.free_imu()).q
         totals.append(score(q, tr)["total"])
