@@ -4,7 +4,8 @@ A median over a whole recording needs every value, but not all at once: each flo
 to a uint64 key that sorts as the float does. A first pass counts the keys and finds the bits
 they all share (those of their least and greatest); each further pass counts the keys of the
 range still in question by their next 16 bits (65,536 counters), until the range holds few
-enough values to collect (:data:`COLLECT`) and select from, or one value. A pass reads the values once and holds
+enough values to collect (:data:`COLLECT`) and select from, or one value; values that few from
+the start are collected in the first pass. A pass reads the values once and holds
 a block and the counters; the values of a recording's statistic (a sample interval, a field's
 norm) lie close together, so that a median takes three passes as a rule, and at most six. The
 result is :func:`numpy.median`'s, to the bit.
@@ -39,6 +40,7 @@ def median_of_blocks(values: Callable[[], Iterable[np.ndarray]]) -> float:
     """``np.median`` of the values in the blocks ``values()`` yields (each call starts a pass;
     finite values only); NaN of none, as numpy's."""
     count, least, greatest = 0, None, None
+    kept: list[np.ndarray] | None = []  # the keys while they are few enough to collect in this pass
     for v in values():
         if len(v):
             keys = _keys(v)
@@ -46,9 +48,14 @@ def median_of_blocks(values: Callable[[], Iterable[np.ndarray]]) -> float:
             least = lo if least is None else min(least, lo)
             greatest = hi if greatest is None else max(greatest, hi)
             count += len(v)
+            if kept is not None:
+                kept = kept + [keys] if count <= COLLECT else None
     if count == 0:
         return float("nan")
     ranks = [count // 2] if count % 2 else [count // 2 - 1, count // 2]
+    if kept is not None:  # all of them in hand: no second pass
+        keys = np.partition(np.concatenate(kept), ranks)
+        return float(np.mean(np.array([_value(keys[r]) for r in ranks])))
     known = 64 - int(least ^ greatest).bit_length()  # the leading bits every key shares
     out: dict[int, float] = {}
     _select(values, ranks, known, least >> np.uint64(64 - known) if known else np.uint64(0), 0, count, out)
