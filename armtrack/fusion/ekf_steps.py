@@ -13,6 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+
 from armtrack.kernel_cache import refresh
 
 

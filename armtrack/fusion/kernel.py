@@ -273,8 +273,8 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
                 t1x, t1y, t1z = 0.0, gz, -gy
             else:  # t1 = g x e_y
                 t1x, t1y, t1z = -gz, 0.0, gx
-            tn = np.sqrt(t1x * t1x + t1y * t1y + t1z * t1z)
-            t1x, t1y, t1z = t1x * (1.0 / tn), t1y * (1.0 / tn), t1z * (1.0 / tn)
+            inv_tn = 1.0 / np.sqrt(t1x * t1x + t1y * t1y + t1z * t1z)
+            t1x, t1y, t1z = t1x * inv_tn, t1y * inv_tn, t1z * inv_tn
             t2x, t2y, t2z = gy * t1z - gz * t1y, gz * t1x - gx * t1z, gx * t1y - gy * t1x
             z1 = t1x * rx + t1y * ry + t1z * rz
             z2 = t2x * rx + t2y * ry + t2z * rz

@@ -40,7 +40,7 @@ def median_of_blocks(values: Callable[[], Iterable[np.ndarray]]) -> float:
     """``np.median`` of the values in the blocks ``values()`` yields (each call starts a pass;
     finite values only); NaN of none, as numpy's."""
     count, least, greatest = 0, None, None
-    kept: list[np.ndarray] | None = []  # the keys while they are few enough to collect in this pass
+    kept: list[np.ndarray] | None = []  # the values while they are few enough to collect
     for v in values():
         if len(v):
             keys = _keys(v)
@@ -48,17 +48,18 @@ def median_of_blocks(values: Callable[[], Iterable[np.ndarray]]) -> float:
             least = lo if least is None else min(least, lo)
             greatest = hi if greatest is None else max(greatest, hi)
             count += len(v)
-            if kept is not None:
-                kept = kept + [keys] if count <= COLLECT else None
+            if kept is not None and count <= COLLECT:
+                kept.append(v)
+            else:
+                kept = None
     if count == 0:
         return float("nan")
     ranks = [count // 2] if count % 2 else [count // 2 - 1, count // 2]
-    if kept is not None:  # all of them in hand: no second pass
-        keys = np.partition(np.concatenate(kept), ranks)
-        return float(np.mean(np.array([_value(keys[r]) for r in ranks])))
     known = 64 - int(least ^ greatest).bit_length()  # the leading bits every key shares
     out: dict[int, float] = {}
-    _select(values, ranks, known, least >> np.uint64(64 - known) if known else np.uint64(0), 0, count, out)
+    # few enough values are held from the first pass: the selection reads them, not the blocks again
+    passes = values if kept is None else (lambda: iter(kept))
+    _select(passes, ranks, known, least >> np.uint64(64 - known) if known else np.uint64(0), 0, count, out)
     return float(np.mean(np.array([out[r] for r in ranks])))
 
 

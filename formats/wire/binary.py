@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+
 from armtrack.kernel_cache import refresh
 
 SYNC = (0xA5, 0x5A)
