@@ -46,6 +46,12 @@ def coefficients(s: FusionSettings, ref: magnetic.FieldReference, online: bool, 
     )
 
 
+def initial_covariance(s: FusionSettings) -> np.ndarray:
+    """P0 (6, 6), rad^2 and (rad/s)^2: the initial attitude's and gyro bias's errors, uncorrelated
+    (``init_attitude_sigma_deg``, ``init_bias_sigma``)."""
+    return np.diag([(s.init_attitude_sigma_deg * DEG) ** 2] * 3 + [s.init_bias_sigma**2] * 3)
+
+
 def _white(tau_s: float, dt: float) -> float:
     """The factor that makes a variance correlated over tau_s (s) its white equivalent per sample
     of interval dt (s): 2 tau / dt (the low-frequency density of a first-order Markov process,

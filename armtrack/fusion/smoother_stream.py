@@ -42,7 +42,7 @@ import numpy as np
 from armtrack.errors import ArmtrackError
 from armtrack.fusion import magnetic
 from armtrack.fusion.block_store import BlockStore
-from armtrack.fusion.coefficients import NO_FIELD, coefficients
+from armtrack.fusion.coefficients import NO_FIELD, coefficients, initial_covariance
 from armtrack.fusion.ekf_steps import Coefficients
 from armtrack.fusion.gyro_noise import quiet_noise_density
 from armtrack.fusion.kernel import FLAG_MAG_USED, FLAG_RESET, eskf_forward, initial_state
@@ -320,7 +320,6 @@ class BlockSmoother:
         s = self.settings
         names = tuple(k for k in self.inputs if k not in self.keep)
         mag_delay = np.atleast_1d(np.asarray(delay, float))
-        P0 = np.diag([(s.init_attitude_sigma_deg * DEG) ** 2] * 3 + [s.init_bias_sigma**2] * 3)
         blocks = self.store.blocks(piece.stream("in"), names)
         fields = self.store.blocks(piece.stream("field"), ("norm",)) if disturbed is not None else repeat(None)
         state = tail = None
@@ -328,7 +327,8 @@ class BlockSmoother:
             if disturbed is not None:
                 b["mag_ok"] = b["mag_ok"] & ~(np.isfinite(f["norm"]) & magnetic.in_intervals(b["t"], disturbed))
             if state is None:
-                state = initial_state(np.asarray(q0, float), np.zeros(3), P0, b["gyro"][0], b["acc"][0], c)
+                state = initial_state(np.asarray(q0, float), np.zeros(3), initial_covariance(s), b["gyro"][0],
+                                      b["acc"][0], c)
                 x, k0 = b, 0
             else:  # the two samples before, which the first step's rotation increment reads
                 x, k0 = {k: np.concatenate([tail[k], b[k]]) for k in names}, 2

@@ -28,11 +28,11 @@ import numpy as np
 
 from armtrack.errors import ArmtrackError
 from armtrack.fusion import magnetic
-from armtrack.fusion.coefficients import NO_FIELD, coefficients
+from armtrack.fusion.coefficients import NO_FIELD, coefficients, initial_covariance
 from armtrack.fusion.kernel import FLAG_RESET, eskf_forward, initial_state
 from armtrack.fusion.observation import initial_attitude
 from armtrack.fusion.result import FusionResult, concatenate_results
-from armtrack.fusion.settings import DEG, SAMPLING, FusionSettings
+from armtrack.fusion.settings import SAMPLING, FusionSettings
 
 #: intervals whose median is the nominal sample interval of a piece (its first ones)
 NOMINAL_INTERVALS = 256
@@ -244,7 +244,6 @@ class ForwardFilter:
         mag = first.mag
         q0 = self.q0 if (self.q0 is not None and self.pieces == 0) else initial_attitude(
             first.acc[init], mag[init] if mag is not None else None)
-        P0 = np.diag([(s.init_attitude_sigma_deg * DEG) ** 2] * 3 + [s.init_bias_sigma**2] * 3)
         delays = fixed = None
         ref = NO_FIELD
         if mag is not None:
@@ -259,7 +258,7 @@ class ForwardFilter:
             ref = magnetic.field_reference(*magnetic.field_of(
                 magnetic.undelay(first.gyro[near], mag[near], d_near), first.acc[near]))
         c = coefficients(s, ref, True, dt)
-        state = initial_state(np.asarray(q0, float), np.zeros(3), P0, first.gyro[0], first.acc[0], c)
+        state = initial_state(np.asarray(q0, float), np.zeros(3), initial_covariance(s), first.gyro[0], first.acc[0], c)
         self.piece = _Piece(state, c, delays, fixed, reset=self.pieces > 0)
         self.pieces += 1
 
