@@ -105,10 +105,16 @@ def delay_of_blocks(blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray]]
         keep = max(0, nxt - DELAY_BEFORE - offset)  # the samples before the next one to judge that it needs
         w_held, m_held, offset = w_held[keep:], m_held[keep:], offset + keep
     residual = np.concatenate(parts).T
-    # robust: squares clipped at 3 typical residuals (a disturbance or a glitch weighs no more)
-    r = residual / np.median(residual)
-    cost = np.minimum(r * r, 9.0)
+    cost = _clipped_squares(residual, np.median(residual))
     return float(_refine(cost.sum(axis=1)[:, None], LAGS)[0]) * dt
+
+
+def _clipped_squares(residual: np.ndarray, scale: float) -> np.ndarray:
+    """The robust cost of residuals whose typical size is ``scale``: their squares in its units,
+    clipped at 3 of it (a disturbance or a glitch weighs no more); computed in place of a copy."""
+    r = residual / scale
+    r *= r
+    return np.minimum(r, 9.0, out=r)
 
 
 def _turning(w: np.ndarray) -> np.ndarray:
@@ -121,19 +127,34 @@ def _residuals(w: np.ndarray, m: np.ndarray, rows: np.ndarray, dt: float) -> np.
     """|dm/dt + w(t - lag) x m| (lags, points), with centred 5-sample means and slopes, at the
     points' rows of w and m (indices into them)."""
     near = rows[None, :] - LAGS[:, None]  # (lags, points)
-    # the 5-sample sums over the span the points need, then one gather per axis (five gathers of
-    # every point at every lag cost more than the rest; the same additions in the same order)
-    lo = int(near.min()) - 2
-    span = np.ascontiguousarray(w[lo:int(near.max()) + 3].T)
-    sums = span[:, :-4] + span[:, 1:-3] + span[:, 2:-2] + span[:, 3:-1] + span[:, 4:]
-    wx, wy, wz = (sums[i][near - lo - 2] / 5 for i in range(3))
-    ms = (m[rows - 2] + m[rows - 1] + m[rows] + m[rows + 1] + m[rows + 2]).T / 5
-    dm = (m[rows + 2] + m[rows + 1] - m[rows - 1] - m[rows - 2]).T / (6.0 * dt)  # slope of the 5 samples
-    # dm + w(t - lag) x m, for every lag and point at once
-    cx = dm[0] + wy * ms[2] - wz * ms[1]
-    cy = dm[1] + wz * ms[0] - wx * ms[2]
-    cz = dm[2] + wx * ms[1] - wy * ms[0]
-    return np.sqrt(cx * cx + cy * cy + cz * cz)
+    # the 5-sample means and slopes over the span the points need, each axis contiguous, then
+    # one gather per axis (gathering each of the five samples of every point costs more than the
+    # rest; the same operations in the same order, so the same bits)
+    lo, hi = int(near.min()) - 2, int(near.max()) + 3
+    at = near - (lo + 2)  # a point's place in the span's means
+    ws = np.ascontiguousarray(w[lo:hi].T)
+    means = (ws[:, :-4] + ws[:, 1:-3] + ws[:, 2:-2] + ws[:, 3:-1] + ws[:, 4:]) / 5
+    wx, wy, wz = (np.take(means[i], at) for i in range(3))
+    ms_ = np.ascontiguousarray(m[lo:hi].T)
+    here = rows - (lo + 2)
+    ms = np.take((ms_[:, :-4] + ms_[:, 1:-3] + ms_[:, 2:-2] + ms_[:, 3:-1] + ms_[:, 4:]) / 5, here, axis=1)
+    dm = np.take((ms_[:, 4:] + ms_[:, 3:-1] - ms_[:, 1:-3] - ms_[:, :-4]) / (6.0 * dt), here, axis=1)
+    # dm + w(t - lag) x m, for every lag and point at once, in place (each temporary is lags x points)
+    cx = wy * ms[2]
+    cx += dm[0]
+    cx -= wz * ms[1]
+    cy = wz * ms[0]
+    cy += dm[1]
+    cy -= wx * ms[2]
+    cz = wx * ms[1]
+    cz += dm[2]
+    cz -= wy * ms[0]
+    cx *= cx
+    cy *= cy
+    cz *= cz
+    cx += cy
+    cx += cz
+    return np.sqrt(cx, out=cx)
 
 
 class DelayTracker:
@@ -166,9 +187,9 @@ class DelayTracker:
             return out
         r0, r1 = max(s0, DELAY_BEFORE), min(s1, end - DELAY_AFTER)
         rows = r0 + np.flatnonzero(_turning(w[r0 - offset:max(r0, r1) - offset]))
-        taken = (self.turning + np.arange(len(rows))) % DELAY_STRIDE == 0
+        first_taken = -self.turning % DELAY_STRIDE  # every DELAY_STRIDE-th turning row, counted from the start
         self.turning += len(rows)
-        rows = rows[taken][: DELAY_POINTS - self.points]
+        rows = rows[first_taken::DELAY_STRIDE][: DELAY_POINTS - self.points]
         if not len(rows):
             return out
         residual = _residuals(w, m, rows - offset, self.dt)  # (lags, k)
@@ -179,16 +200,16 @@ class DelayTracker:
             if have < DELAY_MIN_POINTS:
                 self.points += len(rows)
                 return out  # no estimate before DELAY_MIN_POINTS points: 0
-            allr = np.concatenate(self.early, axis=1)
+            allr = self.early[0] if len(self.early) == 1 else np.concatenate(self.early, axis=1)
             self.scale = float(np.median(allr[:, :DELAY_MIN_POINTS]))
             self.early = []
             before = self.points
             residual, first = allr, before - (allr.shape[1] - len(rows))
         else:
             first = self.points
-        r = residual / self.scale
-        cost = np.minimum(r * r, 9.0)
-        total = np.cumsum(np.concatenate([self.total[:, None], cost], axis=1), axis=1)[:, 1:]
+        cost = _clipped_squares(residual, self.scale)
+        cost[:, 0] += self.total
+        total = np.cumsum(cost, axis=1, out=cost)  # the clipped squares summed up to each point
         index = first + np.arange(cost.shape[1])  # each point's number
         est = np.where(index + 1 >= DELAY_MIN_POINTS, _refine(total, LAGS) * self.dt, 0.0)
         self.total = total[:, -1].copy()
