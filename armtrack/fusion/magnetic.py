@@ -126,35 +126,47 @@ def _turning(w: np.ndarray) -> np.ndarray:
 def _residuals(w: np.ndarray, m: np.ndarray, rows: np.ndarray, dt: float) -> np.ndarray:
     """|dm/dt + w(t - lag) x m| (lags, points), with centred 5-sample means and slopes, at the
     points' rows of w and m (indices into them)."""
-    near = rows[None, :] - LAGS[:, None]  # (lags, points)
-    # the 5-sample means and slopes over the span the points need, each axis contiguous, then
-    # one gather per axis (gathering each of the five samples of every point costs more than the
-    # rest; the same operations in the same order, so the same bits)
-    lo, hi = int(near.min()) - 2, int(near.max()) + 3
-    at = near - (lo + 2)  # a point's place in the span's means
-    ws = np.ascontiguousarray(w[lo:hi].T)
-    means = (ws[:, :-4] + ws[:, 1:-3] + ws[:, 2:-2] + ws[:, 3:-1] + ws[:, 4:]) / 5
-    wx, wy, wz = (np.take(means[i], at) for i in range(3))
-    ms_ = np.ascontiguousarray(m[lo:hi].T)
-    here = rows - (lo + 2)
-    ms = np.take((ms_[:, :-4] + ms_[:, 1:-3] + ms_[:, 2:-2] + ms_[:, 3:-1] + ms_[:, 4:]) / 5, here, axis=1)
-    dm = np.take((ms_[:, 4:] + ms_[:, 3:-1] - ms_[:, 1:-3] - ms_[:, :-4]) / (6.0 * dt), here, axis=1)
-    # dm + w(t - lag) x m, for every lag and point at once, in place (each temporary is lags x points)
+    # The rate's 5-sample means over the span the points' lags reach, then one gather per axis;
+    # the field's means and slopes from its five samples about each point, gathered per axis.
+    # Arrays are reused where they can be: a fresh temporary of lags x points faults its pages
+    # in anew, which costs as much as its arithmetic. The same operations in the same order as
+    # point by point, so the same bits.
+    at = rows[None, :] - LAGS[:, None]  # (lags, points): the sample each lag reads
+    lo, hi = int(at.min()) - 2, int(at.max()) + 3
+    means = w[lo:hi - 4] + w[lo + 1:hi - 3]
+    means += w[lo + 2:hi - 2]
+    means += w[lo + 3:hi - 1]
+    means += w[lo + 4:hi]
+    means /= 5
+    flat = means.ravel()  # a new array: contiguous
+    at -= lo + 2  # its row in the means
+    at *= 3
+    wx, wy, wz = (np.take(flat, at + i) for i in range(3))
+    m2, m1, m0, p1, p2 = (_rows_of(m, rows + j) for j in (-2, -1, 0, 1, 2))
+    ms = ((((m2 + m1) + m0) + p1) + p2) / 5
+    dm = (((p2 + p1) - m1) - m2) / (6.0 * dt)  # the slope of the 5 samples
+    # dm + w(t - lag) x m, for every lag and point at once
+    tmp = np.empty_like(wx)
     cx = wy * ms[2]
     cx += dm[0]
-    cx -= wz * ms[1]
+    cx -= np.multiply(wz, ms[1], out=tmp)
     cy = wz * ms[0]
     cy += dm[1]
-    cy -= wx * ms[2]
-    cz = wx * ms[1]
+    cy -= np.multiply(wx, ms[2], out=tmp)
+    cz = np.multiply(wx, ms[1], out=wz)
     cz += dm[2]
-    cz -= wy * ms[0]
+    cz -= np.multiply(wy, ms[0], out=tmp)
     cx *= cx
-    cy *= cy
-    cz *= cz
-    cx += cy
-    cx += cz
+    cx += np.multiply(cy, cy, out=cy)
+    cx += np.multiply(cz, cz, out=cz)
     return np.sqrt(cx, out=cx)
+
+
+def _rows_of(x: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """x[rows].T for x (n, 3), one gather per axis ((3, k): 2-D row gathers of three values each
+    cost several times more)."""
+    flat, at = np.ascontiguousarray(x).ravel(), 3 * rows
+    return np.stack([np.take(flat, at + i) for i in range(3)])
 
 
 class DelayTracker:
