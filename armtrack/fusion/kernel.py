@@ -31,8 +31,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from armtrack.fusion.ekf_steps import (Coefficients, attitude_update, heading_update, exp_right, increment, propagate,
-                                       rotation_matrix, small_right, state_update)
+from armtrack.fusion.ekf_steps import (Coefficients, arctan2_near_axis, attitude_update, exp_right, heading_update,
+                                       increment, propagate, rotation_matrix, small_right, state_update)
 from armtrack.kernel_cache import refresh
 
 # flags per sample (armtrack_msgs/Fusion.flags)
@@ -306,7 +306,7 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
                                          cand_s, cand_turn, disturbed_s)
             if new_field:
                 flags |= FLAG_MAG_NEW_FIELD
-            psi = np.arctan2(mwx, mwy) if use else 0.0  # east over north: 0 when the field points north
+            psi = arctan2_near_axis(mwx, mwy) if use else 0.0  # east over north: 0 when the field points north
             if use and c.heading_gate > 0:
                 # the innovation against its own spread: a field turned by a disturbance that kept
                 # its norm and dip; for at most heading_gate_s at a time, then the heading follows the

@@ -36,7 +36,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from armtrack.fusion.ekf_steps import exp_right, increment, log_between, rotation_matrix
+from armtrack.fusion.ekf_steps import arctan2_near_axis, exp_right, increment, log_between, rotation_matrix
 from armtrack.kernel_cache import refresh
 
 #: joint kinds of :class:`JointCoefficients`.kind
@@ -180,7 +180,8 @@ def joint_forward(t, w1, w2, u1, u2, m1, m2, mag_dt, j1, j2, c: JointCoefficient
         hy = r[1] * u1[k, 0] + r[4] * u1[k, 1] + r[7] * u1[k, 2]
         hz = r[2] * u1[k, 0] + r[5] * u1[k, 1] + r[8] * u1[k, 2]
         cx, cy, cz = hy * u2[k, 2] - hz * u2[k, 1], hz * u2[k, 0] - hx * u2[k, 2], hx * u2[k, 1] - hy * u2[k, 0]
-        tilt_residual[k] = np.arctan2(np.sqrt(cx * cx + cy * cy + cz * cz), hx * u2[k, 0] + hy * u2[k, 1] + hz * u2[k, 2])
+        tilt_residual[k] = arctan2_near_axis(np.sqrt(cx * cx + cy * cy + cz * cz),
+                                             hx * u2[k, 0] + hy * u2[k, 1] + hz * u2[k, 2])
         if c.tilt_var > 0:
             _direction_update(P, dx, r, u1, u2, k, c.tilt_var / step)
             flag |= FLAG_TILT
