@@ -21,29 +21,34 @@ from armtrack.kernel_cache import refresh
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _cholesky_solve(A, y, L, inv_d):
-    """y <- A^-1 y for a symmetric positive definite 6x6 A (L, inv_d: work arrays, inv_d the
-    reciprocals of L's diagonal: six divisions, not twenty-seven)."""
+def _ldl_solve(A, y, L, inv_d):
+    """y <- A^-1 y for a symmetric positive definite 6x6 A, as L D L^T (L unit lower triangular;
+    L, inv_d: work arrays, inv_d the reciprocals of D): no square roots (Cholesky's six were on
+    the pass's critical path), six divisions."""
     for i in range(6):
-        for j in range(i + 1):
+        for j in range(i):  # row i as (L D)[i, :] first ...
             s = A[i, j]
             for k in range(j):
                 s -= L[i, k] * L[j, k]
-            if i == j:
-                L[i, i] = np.sqrt(s) if s > 0 else 1e-30
-                inv_d[i] = 1.0 / L[i, i]
-            else:
-                L[i, j] = s * inv_d[j]
+            L[i, j] = s
+        d = A[i, i]
+        for k in range(i):  # ... then as L[i, :], with d_i
+            lk = L[i, k] * inv_d[k]
+            d -= L[i, k] * lk
+            L[i, k] = lk
+        inv_d[i] = 1.0 / d if d > 0 else 1e60
     for i in range(6):  # L z = y
         s = y[i]
         for k in range(i):
             s -= L[i, k] * y[k]
-        y[i] = s * inv_d[i]
-    for i in range(5, -1, -1):  # L^T x = z
+        y[i] = s
+    for i in range(6):
+        y[i] *= inv_d[i]
+    for i in range(5, -1, -1):  # L^T x = D^-1 z
         s = y[i]
         for k in range(i + 1, 6):
             s -= L[k, i] * y[k]
-        y[i] = s * inv_d[i]
+        y[i] = s
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -95,7 +100,7 @@ def rts_backward(t, gyro, gyro_sat, q_f, b_f, p_store, c: Coefficients, q_s, b_s
         pbx, pby, pbz = bx * decay, by * decay, bz * decay
         y[0], y[1], y[2] = log_between(pw, px, py, pz, q_s[k + 1, 0], q_s[k + 1, 1], q_s[k + 1, 2], q_s[k + 1, 3])
         y[3], y[4], y[5] = b_s[k + 1, 0] - pbx, b_s[k + 1, 1] - pby, b_s[k + 1, 2] - pbz
-        _cholesky_solve(Pp, y, L, inv_d)
+        _ldl_solve(Pp, y, L, inv_d)
         # dx_s(k) = P F^T y, F = [[E, -dt I], [0, d I]], E = I - [w x] dt, as the forward pass had it
         w0, w1, w2 = gyro[k + 1, 0] - bx, gyro[k + 1, 1] - by, gyro[k + 1, 2] - bz
         d = decay
