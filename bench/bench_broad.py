@@ -21,7 +21,9 @@ each trial's total is reported four ways side by side: at the defaults (themselv
 these trials), held-in (the grid's best on all trials), leave-one-trial-out (the best on the
 other trials) and leave-one-class-out (the best on the trials of the other classes). Issue 26's
 goals are checked on each. Speeds: samples per second of the estimator call alone, median of
-``--repeat`` runs (median over trials).
+``--repeat`` runs (median over trials, the goal's figure; and pooled, all the trials' samples
+over all their time, which does not jump as the median trial changes between the smoother's one
+and two forward passes).
 
 ``--gyro-offset X Y Z`` (deg/s) adds a constant to every trial's gyroscope: the zero-rate offset
 of an uncalibrated consumer gyro, which an estimator must learn (VQF clips its estimate at 2
@@ -205,6 +207,7 @@ def main(argv=None) -> int:
     settings = FusionSettings.free_imu()
     est = estimators(settings)
     trials, rows, speed = {}, {name: {} for name in est}, {name: [] for name in est}
+    spent = {name: [] for name in est}  # (samples, s) per trial
     for path in paths:
         name = path.name[: -len(".csv.gz")]
         tr = trials[name] = load_trial(path)
@@ -214,6 +217,7 @@ def main(argv=None) -> int:
             q, dt = timed(fn, tr, args.repeat)
             rows[e_name][name] = score(q, tr)
             speed[e_name].append(len(tr["t_s"]) / dt)
+            spent[e_name].append((len(tr["t_s"]), dt))
         print(f"  {name}: " + "; ".join(f"{e} {fmt(rows[e][name])}" for e in est), flush=True)
 
     names = sorted(trials)
@@ -226,15 +230,20 @@ def main(argv=None) -> int:
     for c, ts in groups:
         if ts:
             print(f"| **mean, {c} ({len(ts)})** | " + " | ".join(fmt(means(rows[e], ts)) for e in est) + " |")
-    print("\n| estimator | samples/s (median over trials) |\n| --- | ---: |")
+    # the median over trials is the goal's figure; the pooled rate (all samples over all the time)
+    # does not jump when the median trial changes between the smoother's one and two forward passes
+    pooled = {e: sum(n for n, _ in spent[e]) / sum(dt for _, dt in spent[e]) for e in est}
+    print("\n| estimator | samples/s (median over trials) | samples/s (pooled) |\n| --- | ---: | ---: |")
     for e in est:
-        print(f"| {e} | {statistics.median(speed[e]) / 1e6:.2f} M |")
+        print(f"| {e} | {statistics.median(speed[e]) / 1e6:.2f} M | {pooled[e] / 1e6:.2f} M |")
 
     total = {e: {t: rows[e][t]["total"] for t in names} for e in est}
     vqf, off = total["VQF"], total["offlineVQF"]
     print(f"\nthroughput: forward / VQF {statistics.median(speed['armtrack forward']) / statistics.median(speed['VQF']):.2f}x, "
           f"smoother / offlineVQF {statistics.median(speed['armtrack smoother']) / statistics.median(speed['offlineVQF']):.2f}x "
-          "(goal >= 1.4x)")
+          "(goal >= 1.4x); pooled: forward / VQF "
+          f"{pooled['armtrack forward'] / pooled['VQF']:.2f}x, smoother / offlineVQF "
+          f"{pooled['armtrack smoother'] / pooled['offlineVQF']:.2f}x")
     variants = {"defaults": (total["armtrack forward"], total["armtrack smoother"])}
     cv = None
     if not args.no_cv:
@@ -292,7 +301,7 @@ def main(argv=None) -> int:
     if args.json:
         doc = {"data": str(args.data), "repeat": args.repeat, "trials": rows,
                "means": {e: {c: means(rows[e], ts) for c, ts in groups if ts} for e in est},
-               "samples_per_s": {e: statistics.median(v) for e, v in speed.items()},
+               "samples_per_s": {e: statistics.median(v) for e, v in speed.items()}, "samples_per_s_pooled": pooled,
                "checks": checks, "cross_validation": cv}
         args.json.parent.mkdir(parents=True, exist_ok=True)
         tmp = args.json.with_name(args.json.name + ".tmp")
