@@ -9,8 +9,8 @@ What it waits for before it filters a sample, and why:
 
 - the start of each piece (the recording's first sample, and the first after a gap longer than
   ``reinit_gap_s``): ``max(init_window_s, REFERENCE_WINDOW_S)`` seconds and
-  :data:`NOMINAL_INTERVALS` intervals of it, for the initial attitude, the reference field and
-  the nominal sample interval;
+  :data:`~armtrack.fusion.derivative.NOMINAL_INTERVALS` intervals of it, for the initial
+  attitude, the reference field and the nominal sample interval;
 - with a magnetometer, :data:`armtrack.fusion.magnetic.DELAY_AFTER` samples after it, which the
   magnetometer's delay estimate at it needs;
 - two samples after a gap, which decide whether the gap starts a piece (a piece is at least two
@@ -29,13 +29,12 @@ import numpy as np
 from armtrack.errors import ArmtrackError
 from armtrack.fusion import magnetic
 from armtrack.fusion.coefficients import NO_FIELD, coefficients, initial_covariance
+from armtrack.fusion.derivative import NOMINAL_INTERVALS, nominal_interval
 from armtrack.fusion.kernel import FLAG_RESET, eskf_forward, initial_state
 from armtrack.fusion.observation import initial_attitude
 from armtrack.fusion.result import FusionResult, concatenate_results
 from armtrack.fusion.settings import SAMPLING, FusionSettings
 
-#: intervals whose median is the nominal sample interval of a piece (its first ones)
-NOMINAL_INTERVALS = 256
 #: s of a piece's start from which the forward filter takes its reference field
 REFERENCE_WINDOW_S = 2.0
 
@@ -239,7 +238,7 @@ class ForwardFilter:
     def _start(self, first: Samples) -> None:
         """A new piece from its first samples: initial attitude, coefficients, delay tracker."""
         s = self.settings
-        dt = float(np.median(np.diff(first.t[: NOMINAL_INTERVALS + 1]))) if len(first) > 1 else 1.0
+        dt = nominal_interval(first.t)
         init = first.t < first.t[0] + s.init_window_s
         mag = first.mag
         q0 = self.q0 if (self.q0 is not None and self.pieces == 0) else initial_attitude(
