@@ -3,8 +3,9 @@
 Mean total RMSE (deg, the benchmark's metric over the movement samples) of the free-IMU settings,
 per class and per trial, a little above what bench/bench_broad.py measured when written (issue
 26: forward 2.09, smoother 1.68; VQF 2.93, offlineVQF 2.52 in the same run; then with impacts
-left out of the tilt, forward 2.08 and smoother 1.67, the tapping class 4.02 / 3.56); and the
-smoother no worse than the forward filter by more than 0.05 deg on any trial.
+left out of the tilt, forward 2.08 and smoother 1.67, the tapping class 4.02 / 3.56; then with
+the heading's tilt coupling, forward 2.03, its undisturbed class 1.63); and the smoother no
+worse than the forward filter by more than 0.05 deg on any trial.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from conftest import BROAD_DIR
 
 TRIALS = sorted(BROAD_DIR.glob("*.csv.gz"))
 #: class -> (forward, smoother) mean total RMSE floors, deg
-FLOORS = {"undisturbed": (1.75, 1.40), "tapping/vibration": (4.1, 3.65), "magnet": (1.8, 1.35), "all": (2.12, 1.72)}
+FLOORS = {"undisturbed": (1.70, 1.40), "tapping/vibration": (4.1, 3.65), "magnet": (1.8, 1.35), "all": (2.08, 1.72)}
 
 
 def _class(name: str) -> str:

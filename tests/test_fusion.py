@@ -105,11 +105,13 @@ def test_compensation_with_ideal_sensors_removes_the_motion_acceleration():
     assert np.abs(acc - g_s)[inner].max() < 2e-3 * 9.80665  # m/s^2, per axis
 
 
-@pytest.mark.parametrize("heading_steers_bias", [True, False])
-def test_kernel_matches_a_numpy_reference(heading_steers_bias):
+@pytest.mark.parametrize("heading_steers_bias, tilt_coupling", [(True, False), (False, False), (True, True),
+                                                                (False, True)])
+def test_kernel_matches_a_numpy_reference(heading_steers_bias, tilt_coupling):
     """The numba kernels against a plain, matrix-by-matrix numpy implementation of the same filter:
     forwards with rest, the magnetometer's delay and the online disturbance detector (the heading's
-    update optimal, or turning the heading alone), and the Rauch-Tung-Striebel pass backwards
+    update optimal, or turning the heading alone; its residual's Jacobian the vertical, or taken
+    by finite differences of the heading itself), and the Rauch-Tung-Striebel pass backwards
     (textbook form, with the inverse)."""
     import smoother_reference as F
 
@@ -117,7 +119,7 @@ def test_kernel_matches_a_numpy_reference(heading_steers_bias):
                                       disturbance_rate_per_s=0.3, disturbance_s=1.0))
     t, gyro, acc, mag = _inputs(sim, "upper_arm", compensated=False)
     s = FusionSettings(gyro_sampling="instant", mag_delay_s=0.01, field_norm_tol=0.05, mag_settle_max_s=0.5,
-                       heading_steers_bias=heading_steers_bias)
+                       heading_steers_bias=heading_steers_bias, heading_tilt_coupling=tilt_coupling)
     x = F.inputs(t, gyro, acc, mag)
     fwd, field, p_store, c = F.forward_online(x, s.mag_delay_s, s)
     ref = _reference_forward(t, gyro, acc, mag, s, c)
@@ -188,14 +190,27 @@ def _transition(w, dt, s: FusionSettings, c):
     return np.eye(6) + A * dt, Q
 
 
-def _scalar(P, dx, h, z, r, heading_only=False):
+def _scalar(P, dx, h, z, r, heading_only=False, vertical=None):
     S = h @ P @ h + r
     K = P @ h / S
-    if heading_only:  # the Schmidt update: the gain projected on the vertical h[:3], none for the bias
-        K = np.concatenate([h[:3] * (h[:3] @ K[:3]), np.zeros(3)])
+    if heading_only:  # the Schmidt update: the gain projected on the vertical, none for the bias
+        v = h[:3] if vertical is None else vertical
+        K = np.concatenate([v * (v @ K[:3]), np.zeros(3)])
     dx = dx + K * (z - h @ dx)
     I_KH = np.eye(6) - np.outer(K, h)
     return I_KH @ P @ I_KH.T + r * np.outer(K, K), dx
+
+
+def _heading_jacobian(R, m, eps=1e-6):
+    """d residual / d dtheta by central differences: the residual is the heading of R m, and the
+    estimate's error dtheta turns the field the other way (R exp(-dtheta) reads what R m would)."""
+    from armtrack.quaternion import matrix_from_quaternion
+
+    def psi(v):
+        mw = R @ matrix_from_quaternion(quaternion_from_rotation_vector(v)) @ m
+        return np.arctan2(mw[0], mw[1])
+
+    return np.array([-(psi(eps * e) - psi(-eps * e)) / (2 * eps) for e in np.eye(3)])
 
 
 def _reference_forward(t, gyro, acc, mag, s: FusionSettings, c):
@@ -280,8 +295,9 @@ def _reference_forward(t, gyro, acc, mag, s: FusionSettings, c):
         else:
             inside_s, disturbed_s = 0.0, disturbed_s + dt
         if inside and inside_s >= settle:
-            P, dx = _scalar(P, dx, np.concatenate([g, np.zeros(3)]), np.arctan2(mw[0], mw[1]), s.heading_sigma**2,
-                           heading_only=not s.heading_steers_bias)
+            h = _heading_jacobian(R, m) if s.heading_tilt_coupling else g
+            P, dx = _scalar(P, dx, np.concatenate([h, np.zeros(3)]), np.arctan2(mw[0], mw[1]), s.heading_sigma**2,
+                           heading_only=not s.heading_steers_bias, vertical=g)
             out["flags"][k] |= 2
         else:
             out["flags"][k] |= 4

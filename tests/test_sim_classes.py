@@ -4,10 +4,11 @@ have exact truth, and armtrack's forward filter and smoother keep a floor on eac
 Floors: bench/bench_sim_classes.py's cases (the forearm of ``simulate --motion joint --profile
 modern --rate 285.714``, 60 s, seeds 1-4; gyro raw, accelerometer and magnetometer truly
 calibrated), median total RMSE, deg, over the samples after the first 5 s. Measured
-(docs/benchmarks.md, after issue 26's start: the start's tilt noise and turning low-pass):
-forward / smoother undisturbed 1.40 / 0.67, tapping/vibration 1.74 / 0.73, magnet 4.21 / 1.39;
-VQF 0.99, 1.09, 3.47 and offlineVQF 0.54, 0.56, 2.05 in the same run (before it: forward 1.67,
-2.07, 4.99, smoother 0.70, 0.78, 1.38). The floors leave about 20 % above those.
+(docs/benchmarks.md, after the heading's tilt coupling, FusionSettings.heading_tilt_coupling):
+forward / smoother undisturbed 1.08 / 0.67, tapping/vibration 1.30 / 0.73, magnet 3.36 / 1.39;
+VQF 0.99, 1.09, 3.47 and offlineVQF 0.54, 0.56, 2.05 in the same run (before it: forward 1.40,
+1.74, 4.21; before issue 26's start terms: forward 1.67, 2.07, 4.99, smoother 0.70, 0.78, 1.38).
+The floors leave about 20 % above those.
 """
 
 from __future__ import annotations
@@ -30,9 +31,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from bench_sim_classes import CLASSES, simulated_case, started_in_motion  # noqa: E402
 
 #: class -> (forward, smoother) median total RMSE floors, deg; and the ratio floors against
-#: VQF / offlineVQF of the same cases (measured 1.41 / 1.23, 1.59 / 1.31, 1.21 / 0.68)
-FLOORS = {"undisturbed": (1.7, 0.8), "tapping/vibration": (2.1, 0.88), "magnet": (5.0, 1.65)}
-RATIO_FLOORS = {"undisturbed": (1.7, 1.5), "tapping/vibration": (1.9, 1.6), "magnet": (1.45, 0.82)}
+#: VQF / offlineVQF of the same cases (measured 1.09 / 1.23, 1.19 / 1.31, 0.97 / 0.68)
+FLOORS = {"undisturbed": (1.3, 0.8), "tapping/vibration": (1.55, 0.88), "magnet": (4.05, 1.65)}
+RATIO_FLOORS = {"undisturbed": (1.3, 1.5), "tapping/vibration": (1.45, 1.6), "magnet": (1.2, 0.82)}
 SEEDS = (1, 2, 3, 4)
 
 
@@ -225,9 +226,12 @@ def _true_bias(seed: int) -> np.ndarray:
 
 def test_a_start_in_motion_keeps_the_lowpass_tilt_out_of_the_bias():
     """Undisturbed seeds 1-4, forward filter: the largest bias error (deg/s, any time), median over
-    the seeds, measured 1.19 with the start's tilt noise and turning low-pass
-    (start_tilt_sigma_per_eps, acc_lowpass_turns_at_start) and 1.68 without them (seed 3: 1.31
-    against 2.76, the axis whose bias is 0.00)."""
+    the seeds, measured 1.47 with the start's tilt noise and turning low-pass
+    (start_tilt_sigma_per_eps, acc_lowpass_turns_at_start) and 2.45 without them (seed 3: 1.68
+    against 3.37, the axis whose bias is 0.00). Before the heading's residual took its tilt
+    coupling (heading_tilt_coupling) they were 1.19 and 1.68: the coupled residual moves the
+    bias further in the first seconds, while the orientation's error over these cases went
+    1.40 -> 1.08 deg (median)."""
     from dataclasses import replace
 
     from armtrack.fusion import FusionSettings, estimate_orientation
@@ -242,7 +246,7 @@ def test_a_start_in_motion_keeps_the_lowpass_tilt_out_of_the_bias():
             r = estimate_orientation(tr["t_s"], tr["gyr"], tr["acc"], tr["mag"] * MICROTESLA, settings=s)
             peaks[on].append(np.degrees(np.abs(r.bias - b_true).max()))
     with_term, without = float(np.median(peaks[True])), float(np.median(peaks[False]))
-    assert with_term < 1.45 and with_term < without - 0.3, (peaks, with_term, without)
+    assert with_term < 1.65 and with_term < without - 0.5, (peaks, with_term, without)
 
 
 def test_the_start_in_blocks_gives_the_one_pass_result():

@@ -45,6 +45,7 @@ class Coefficients(NamedTuple):
     gravity: float  # m/s^2
     heading_var: float  # rad^2
     heading_bias: bool  # the heading's update corrects the bias and inclination too (else the heading only)
+    heading_tilt: bool  # the heading residual's dependence on the tilt (through the dip) is in its update
     heading_gate: float  # innovations beyond this many sigma are held out (0: no gate) ...
     heading_gate_s: float  # ... for at most this long at a time (s)
     field_norm: float  # reference field norm (the field's unit)
@@ -177,21 +178,41 @@ def attitude_update(P, dx, h0, h1, h2, z, r, ph, k):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def heading_update(P, dx, g0, g1, g2, z, r, ph, k, optimal: bool):
-    """The heading z = g . dtheta + v, var(v) = r, g the vertical in the sensor frame; its NIS.
-    ``optimal``: the Kalman gain; else a Schmidt update that turns the heading alone, its gain
-    projected on g with no part for the bias (Joseph's form holds for any gain)."""
-    if optimal:
-        return attitude_update(P, dx, g0, g1, g2, z, r, ph, k)
+def heading_update(P, dx, g0, g1, g2, h0, h1, h2, z, r, ph, k, optimal: bool, bias: bool):
+    """The heading residual z = h . dtheta + v, var(v) = r; its NIS. g is the vertical in the
+    sensor frame; h the residual's dependence on the attitude error: g itself, or with the tilt's
+    part that the field's dip adds (:func:`heading_jacobian`).
+
+    ``optimal``: the Kalman gain. Else the gain turns the heading alone (projected on g) and, with
+    ``bias``, corrects the bias (the Schmidt update; with h's tilt part, the tilt is a consider
+    state: its uncertainty is in the residual's variance, its gain zero), and Joseph's form keeps
+    P true to that gain."""
     for i in range(6):
-        ph[i] = P[i, 0] * g0 + P[i, 1] * g1 + P[i, 2] * g2
-    s = r + g0 * ph[0] + g1 * ph[1] + g2 * ph[2]
+        ph[i] = P[i, 0] * h0 + P[i, 1] * h1 + P[i, 2] * h2
+    s = r + h0 * ph[0] + h1 * ph[1] + h2 * ph[2]
+    innov = z - (h0 * dx[0] + h1 * dx[1] + h2 * dx[2])
+    if optimal:
+        return gain_and_covariance(P, dx, s, innov, ph, k)
     along = (g0 * ph[0] + g1 * ph[1] + g2 * ph[2]) / s
-    k[0], k[1], k[2], k[3], k[4], k[5] = g0 * along, g1 * along, g2 * along, 0.0, 0.0, 0.0
-    innov = z - (g0 * dx[0] + g1 * dx[1] + g2 * dx[2])
+    k[0], k[1], k[2] = g0 * along, g1 * along, g2 * along
+    for i in range(3, 6):
+        k[i] = ph[i] / s if bias else 0.0
     for i in range(6):
         dx[i] += k[i] * innov
     return _joseph(P, s, ph, k, innov)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def heading_jacobian(r00, r01, r02, r10, r11, r12, mx, my, mz, mwx, mwy):
+    """d psi / d dtheta for psi = atan2(east, north) of the field m turned into the world by R
+    (rows r0, r1: the world's east and north in the sensor frame; mw = R m): a x m with
+    a = (mw_north r0 - mw_east r1) / |mw_horizontal|^2. A turn about the vertical g gives g . h = 1;
+    a tilt about north turns psi by tan(dip) of it."""
+    inv_h2 = 1.0 / (mwx * mwx + mwy * mwy)
+    ax = (mwy * r00 - mwx * r10) * inv_h2
+    ay = (mwy * r01 - mwx * r11) * inv_h2
+    az = (mwy * r02 - mwx * r12) * inv_h2
+    return ay * mz - az * my, az * mx - ax * mz, ax * my - ay * mx
 
 
 @njit(cache=True, inline="always", error_model="numpy")

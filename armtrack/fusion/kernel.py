@@ -12,8 +12,10 @@ dtheta the attitude error in the sensor frame (q_true = q (x) exp(dtheta)). Per 
   g = R^T e_z, residual a/|a| - g = [g x] dtheta, R = sigma_tilt^2 (eq. 8), plus terms that grow
   with |epsilon| (more while the bias is unknown: trace(P_bias) against its initial value) and
   with the rate (the low-pass's error: :mod:`.coefficients`);
-- update, magnetometer (heading only): the heading psi of the horizontal field R m, residual psi
-  = g . dtheta, so a disturbed field can never tilt the inclination. Whether a field sample is
+- update, magnetometer: the heading psi of the horizontal field R m, residual psi = g . dtheta
+  (the heading's alone, so a disturbed field can never tilt the inclination), or with
+  ``heading_tilt`` psi = h . dtheta, h its whole Jacobian (a tilt about north turns psi by
+  tan(dip) of it: :func:`~armtrack.fusion.ekf_steps.heading_jacobian`). Whether a field sample is
   used: the caller's mask, the gates on its norm and dip against the reference field, and (online)
   a disturbance detector with hysteresis that learns the reference and accepts a new
   homogeneous field (:func:`_field_check`);
@@ -31,8 +33,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from armtrack.fusion.ekf_steps import (Coefficients, arctan2_near_axis, attitude_update, exp_right, heading_update,
-                                       increment, propagate, rotation_matrix, small_right, state_update)
+from armtrack.fusion.ekf_steps import (Coefficients, arctan2_near_axis, attitude_update, exp_right, heading_jacobian,
+                                       heading_update, increment, propagate, rotation_matrix, small_right,
+                                       state_update)
 from armtrack.kernel_cache import refresh
 
 # flags per sample (armtrack_msgs/Fusion.flags)
@@ -307,13 +310,16 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
             if new_field:
                 flags |= FLAG_MAG_NEW_FIELD
             psi = arctan2_near_axis(mwx, mwy) if use else 0.0  # east over north: 0 when the field points north
+            hx, hy, hz = gx, gy, gz  # the residual's dependence on the attitude error: the heading's ...
+            if use and c.heading_tilt and mwx * mwx + mwy * mwy > 1e-6 * mn * mn:  # ... and the tilt's
+                hx, hy, hz = heading_jacobian(r00, r01, r02, r10, r11, r12, mx, my, mz, mwx, mwy)
             if use and c.heading_gate > 0:
                 # the innovation against its own spread: a field turned by a disturbance that kept
                 # its norm and dip; for at most heading_gate_s at a time, then the heading follows the
                 # field until they agree again (a true drift, a new field)
-                pg = (gx * (P[0, 0] * gx + P[0, 1] * gy + P[0, 2] * gz) + gy * (P[1, 0] * gx + P[1, 1] * gy + P[1, 2] * gz)
-                      + gz * (P[2, 0] * gx + P[2, 1] * gy + P[2, 2] * gz))
-                innov = psi - (gx * dx[0] + gy * dx[1] + gz * dx[2])
+                pg = (hx * (P[0, 0] * hx + P[0, 1] * hy + P[0, 2] * hz) + hy * (P[1, 0] * hx + P[1, 1] * hy + P[1, 2] * hz)
+                      + hz * (P[2, 0] * hx + P[2, 1] * hy + P[2, 2] * hz))
+                innov = psi - (hx * dx[0] + hy * dx[1] + hz * dx[2])
                 if innov * innov <= c.heading_gate**2 * (pg + c.heading_var):
                     gated_s = 0.0
                     catching_up = False
@@ -322,8 +328,9 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
                 elif not catching_up:
                     use = False
                     gated_s += step
-            if use:  # heading only: h = [g, 0], so the field never tilts the inclination directly
-                nis += heading_update(P, dx, gx, gy, gz, psi, c.heading_var, ph, kg, c.heading_bias)
+            if use:
+                nis += heading_update(P, dx, gx, gy, gz, hx, hy, hz, psi, c.heading_var, ph, kg,
+                                      c.heading_bias, c.heading_bias)
                 innov_out[k, 2] = psi
                 flags |= FLAG_MAG_USED
             else:

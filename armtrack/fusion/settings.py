@@ -88,6 +88,17 @@ class FusionSettings:
         only (a Schmidt update: the gain's other parts left at zero, the covariance kept true to
         that gain). A field turned by steel near one sensor, slowly and by a few degrees inside
         the gates, otherwise leaves a bias that tilts the inclination as the sensor turns.
+    heading_tilt_coupling: the forward filter takes the heading residual's dependence on the tilt
+        as well: the field's large vertical part, tilted by an error about north, turns its
+        horizontal part by that error times tan(dip) (3x at BROAD's dip of 72 deg), so that a tilt
+        error reads as a heading error when the residual is taken for the heading's alone (h = g,
+        False). With it, h is the residual's whole Jacobian: the optimal update then shares the
+        residual between heading, tilt and bias by their spreads (with ``heading_steers_bias``
+        False, the tilt is a consider state: in the residual's variance, with no gain). On in
+        :meth:`free_imu`, whose tilt comes from a low-pass; off where lever arms are compensated
+        (the tilt is known to 0.1 deg there, and the coupling only lets the field's own errors in:
+        upper arm 0.21 -> 0.24 deg). The smoother keeps h = g: with the gyro noise it measures,
+        the field's location-dependent heading would tilt it (BROAD 1.66 -> 1.73 deg).
     heading_gate: innovations of the heading beyond this many of their sigmas are held out (a
         disturbance that turned the field but kept its norm and dip), for at most heading_gate_s
         (s) at a time, so that a true drift is caught up; 0: no gate.
@@ -161,6 +172,7 @@ class FusionSettings:
     impact_s: float = 0.02
     heading_sigma: float = 3.0 * DEG
     heading_steers_bias: bool = True
+    heading_tilt_coupling: bool = False
     smoother_heading_factor: float = 1.25
     smoother_measured_gyro_noise: bool = False
     heading_gate: float = 3.0
@@ -237,12 +249,14 @@ class FusionSettings:
         learned, the low-pass's |epsilon| adds LOWPASS_TILT_PER_EPS to the tilt noise
         (``start_tilt_sigma_per_eps``) and the corrections turn the low-pass
         (``acc_lowpass_turns_at_start``; issue 26: on simulated single sensors whose motion starts
-        before the bias is known, docs/fusion.md has the figures).
+        before the bias is known, docs/fusion.md has the figures). The heading's residual is taken
+        with its dependence on the tilt (``heading_tilt_coupling``: BROAD forward 2.07 -> 2.03 deg,
+        the simulated classes' undisturbed 1.40 -> 1.08).
         """
         return cls(tilt_sigma=3.0 * DEG, heading_sigma=10.0 * DEG, tilt_sigma_per_eps=0.0,
                    start_tilt_sigma_per_eps=LOWPASS_TILT_PER_EPS, acc_lowpass_tau_s=2.0,
                    acc_lowpass_turns_at_start=True, heading_gate=0.0, smoother_measured_gyro_noise=True,
-                   impact_jerk=IMPACT_JERK)
+                   impact_jerk=IMPACT_JERK, heading_tilt_coupling=True)
 
     @classmethod
     def free_arm(cls) -> "FusionSettings":
