@@ -16,7 +16,7 @@ from armtrack.fusion.coefficients import NO_FIELD, coefficients
 from armtrack.fusion.kernel import FLAG_MAG_USED, FLAG_RESET, eskf_forward, initial_state
 from armtrack.fusion.lever_arm import angular_acceleration, compensate, elbow_acceleration_world
 from armtrack.fusion.magnetic import DELAY_AFTER, DELAY_BEFORE, DELAY_MIN_POINTS, DELAY_MIN_RATE, DELAY_POINTS, LAGS
-from armtrack.fusion.magnetic import FieldReference, _refine, _residuals, field_of, undelay
+from armtrack.fusion.magnetic import FieldReference, field_of, undelay
 from armtrack.fusion.observation import initial_attitude
 from armtrack.fusion.result import FusionResult
 from armtrack.fusion.rts import rts_backward
@@ -24,6 +24,27 @@ from armtrack.fusion.settings import DEG
 from armtrack.quaternion import matrix_from_quaternion, quaternion_conjugate, quaternion_interpolate, quaternion_rotate
 
 REFERENCE_WINDOW_S = 2.0
+
+
+def _residuals(w, m, rows, dt):
+    """|dm/dt + w(t - lag) x m| (lags, points): centred 5-sample means of w and m, m's slope."""
+    def mean5(x, at):
+        return sum(x[at + j] for j in (-2, -1, 0, 1, 2)) / 5
+    ms = mean5(m, rows)  # (points, 3)
+    dm = (m[rows + 2] + m[rows + 1] - m[rows - 1] - m[rows - 2]) / (6.0 * dt)
+    wl = mean5(w, rows[None, :] - LAGS[:, None])  # (lags, points, 3)
+    return np.linalg.norm(dm[None] + np.cross(wl, ms[None]), axis=2)
+
+
+def _refine(cost, lags):
+    i = np.argmin(cost, axis=0)
+    cols = np.arange(cost.shape[1])
+    inner = (i > 0) & (i < len(lags) - 1)
+    ic = np.clip(i, 1, len(lags) - 2)
+    a, b, c = cost[ic - 1, cols], cost[ic, cols], cost[ic + 1, cols]
+    den = a - 2 * b + c
+    off = np.where(inner & (den > 0), 0.5 * (a - c) / np.where(den > 0, den, 1.0), 0.0)
+    return np.maximum(0.0, lags[i] + off)
 
 
 def estimate_delay(t, gyro, mag):

@@ -49,7 +49,8 @@ def assert_same(got, want, what=""):
         if f == "flags":
             assert np.array_equal(a, b), (what, f)
         else:
-            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9, equal_nan=True, err_msg=f"{what} {f}")
+            # relative too: an NIS of hundreds (a disturbed field) carries the delay's last bits
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9, equal_nan=True, err_msg=f"{what} {f}")
 
 
 def cuts(n, rng, count):
@@ -154,9 +155,12 @@ def test_the_delay_from_blocks_on_real_data():
     delay = reference.estimate_delay(t, gyro, m)
     assert 0.010 < delay < 0.013
     dt = float(np.median(np.diff(t)))
+    got = []
     for count in (1, 3, 700):
         parts = cuts(len(t), np.random.default_rng(count), count - 1) if count > 1 else [(0, len(t))]
-        assert magnetic.delay_of_blocks(lambda: ((gyro[a:b], m[a:b]) for a, b in parts), len(t), dt) == delay
+        got.append(magnetic.delay_of_blocks(lambda: ((gyro[a:b], m[a:b]) for a, b in parts), len(t), dt))
+    assert got[0] == got[1] == got[2]  # to the bit, however the recording is cut
+    assert abs(got[0] - delay) < 1e-12  # the reference's sums are numpy's pairwise ones, armtrack's in order
     s = FusionSettings.free_imu()
     want = reference.smooth(t, gyro, acc, m, settings=s)
     got = _smoothed(s, t, gyro, acc, m, cuts(len(t), np.random.default_rng(2), 30), 1000)

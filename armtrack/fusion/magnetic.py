@@ -1,6 +1,7 @@
 """The magnetometer before it steers the heading: its delay, the reference field, and disturbances.
 
-All vectorized over the recording (offline) or over its past (the causal variants); the offline
+All vectorized over the recording (offline) or over its past (the causal variants), but for the
+delay's residuals and running minimum (:mod:`armtrack.fusion.delay_kernel`); the offline
 ones read a recording held in blocks, in passes of bounded memory (the smoother's,
 :mod:`armtrack.fusion.smoother_stream`), and over arrays they are those passes fed one block:
 
@@ -25,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from armtrack.fusion.delay_kernel import lag_residuals, running_best_lags, turning_rows
 from armtrack.fusion.selection import median_of_blocks
 
 #: the delays tried, in samples, the least turn rate (rad/s) of a sample that informs them, and
@@ -82,7 +84,7 @@ def delay_of_blocks(blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray]]
     for w, _ in blocks():
         a, b = max(lo, start), min(hi, start + len(w))
         if b > a:
-            turning += int(np.count_nonzero(_turning(w[a - start:b - start])))
+            turning += _turning_rows(w, a - start, b - start)[1]
         start += len(w)
     if turning < DELAY_MIN_POINTS:
         return 0.0
@@ -96,7 +98,7 @@ def delay_of_blocks(blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray]]
         w_held, m_held = np.concatenate([w_held, w]), np.concatenate([m_held, m])
         end = min(hi, offset + len(w_held) - DELAY_AFTER)  # the samples whose neighbours have come
         if end > nxt:
-            rows = nxt + np.flatnonzero(_turning(w_held[nxt - offset:end - offset]))
+            rows = offset + _turning_rows(w_held, nxt - offset, end - offset)[0]
             i0, i1 = np.searchsorted(picks, [rank, rank + len(rows)])
             if i1 > i0:
                 parts.append(_residuals(w_held, m_held, rows[picks[i0:i1] - rank] - offset, dt).T)
@@ -105,68 +107,28 @@ def delay_of_blocks(blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray]]
         keep = max(0, nxt - DELAY_BEFORE - offset)  # the samples before the next one to judge that it needs
         w_held, m_held, offset = w_held[keep:], m_held[keep:], offset + keep
     residual = np.concatenate(parts).T
-    cost = _clipped_squares(residual, np.median(residual))
-    return float(_refine(cost.sum(axis=1)[:, None], LAGS)[0]) * dt
+    # the robust cost, the squares in units of the residuals' median, clipped at 3 of it, summed
+    # over the points: the causal estimate's after its last point
+    return float(running_best_lags(residual, float(np.median(residual)), np.zeros(len(LAGS)), int(LAGS[0]))[-1]) * dt
 
 
-def _clipped_squares(residual: np.ndarray, scale: float) -> np.ndarray:
-    """The robust cost of residuals whose typical size is ``scale``: their squares in its units,
-    clipped at 3 of it (a disturbance or a glitch weighs no more); computed in place of a copy."""
-    r = residual / scale
-    r *= r
-    return np.minimum(r, 9.0, out=r)
-
-
-def _turning(w: np.ndarray) -> np.ndarray:
-    """Which rates (k, 3) rad/s turn faster than :data:`DELAY_MIN_RATE` (their squares summed in
-    one pass: ``np.linalg.norm`` along rows costs several times more)."""
-    return np.einsum("ij,ij->i", w, w) > DELAY_MIN_RATE**2
+def _turning_rows(w: np.ndarray, r0: int, r1: int, skip: int = 0, stride: int = 1,
+                  limit: int = 1 << 62) -> tuple[np.ndarray, int]:
+    """Rows r0..r1-1 of the rates w (k, 3) that turn faster than :data:`DELAY_MIN_RATE`: every
+    ``stride``-th after the first ``skip``, at most ``limit``; and how many turned
+    (:func:`~armtrack.fusion.delay_kernel.turning_rows`)."""
+    rows, turned = turning_rows(np.ascontiguousarray(w, float), int(r0), int(r1), DELAY_MIN_RATE, int(skip),
+                                int(stride), int(limit))
+    return rows, int(turned)
 
 
 def _residuals(w: np.ndarray, m: np.ndarray, rows: np.ndarray, dt: float) -> np.ndarray:
     """|dm/dt + w(t - lag) x m| (lags, points), with centred 5-sample means and slopes, at the
-    points' rows of w and m (indices into them)."""
-    # The rate's 5-sample means over the span the points' lags reach, then one gather per axis;
-    # the field's means and slopes from its five samples about each point, gathered per axis.
-    # Arrays are reused where they can be: a fresh temporary of lags x points faults its pages
-    # in anew, which costs as much as its arithmetic. The same operations in the same order as
-    # point by point, so the same bits.
-    at = rows[None, :] - LAGS[:, None]  # (lags, points): the sample each lag reads
-    lo, hi = int(at.min()) - 2, int(at.max()) + 3
-    means = w[lo:hi - 4] + w[lo + 1:hi - 3]
-    means += w[lo + 2:hi - 2]
-    means += w[lo + 3:hi - 1]
-    means += w[lo + 4:hi]
-    means /= 5
-    flat = means.ravel()  # a new array: contiguous
-    at -= lo + 2  # its row in the means
-    at *= 3
-    wx, wy, wz = (np.take(flat, at + i) for i in range(3))
-    m2, m1, m0, p1, p2 = (_rows_of(m, rows + j) for j in (-2, -1, 0, 1, 2))
-    ms = ((((m2 + m1) + m0) + p1) + p2) / 5
-    dm = (((p2 + p1) - m1) - m2) / (6.0 * dt)  # the slope of the 5 samples
-    # dm + w(t - lag) x m, for every lag and point at once
-    tmp = np.empty_like(wx)
-    cx = wy * ms[2]
-    cx += dm[0]
-    cx -= np.multiply(wz, ms[1], out=tmp)
-    cy = wz * ms[0]
-    cy += dm[1]
-    cy -= np.multiply(wx, ms[2], out=tmp)
-    cz = np.multiply(wx, ms[1], out=wz)
-    cz += dm[2]
-    cz -= np.multiply(wy, ms[0], out=tmp)
-    cx *= cx
-    cx += np.multiply(cy, cy, out=cy)
-    cx += np.multiply(cz, cz, out=cz)
-    return np.sqrt(cx, out=cx)
-
-
-def _rows_of(x: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """x[rows].T for x (n, 3), one gather per axis ((3, k): 2-D row gathers of three values each
-    cost several times more)."""
-    flat, at = np.ascontiguousarray(x).ravel(), 3 * rows
-    return np.stack([np.take(flat, at + i) for i in range(3)])
+    points' rows of w and m (indices into them): :func:`~armtrack.fusion.delay_kernel.lag_residuals`."""
+    out = np.empty((len(LAGS), len(rows)))
+    lag_residuals(np.ascontiguousarray(w, float), np.ascontiguousarray(m, float), np.asarray(rows, np.int64),
+                  int(LAGS[0]), dt, out)
+    return out
 
 
 class DelayTracker:
@@ -198,10 +160,11 @@ class DelayTracker:
         if self.points >= DELAY_POINTS or s1 <= s0:
             return out
         r0, r1 = max(s0, DELAY_BEFORE), min(s1, end - DELAY_AFTER)
-        rows = r0 + np.flatnonzero(_turning(w[r0 - offset:max(r0, r1) - offset]))
-        first_taken = -self.turning % DELAY_STRIDE  # every DELAY_STRIDE-th turning row, counted from the start
-        self.turning += len(rows)
-        rows = rows[first_taken::DELAY_STRIDE][: DELAY_POINTS - self.points]
+        # every DELAY_STRIDE-th turning row, counted from the start
+        rows, turned = _turning_rows(w, r0 - offset, max(r0, r1) - offset, -self.turning % DELAY_STRIDE, DELAY_STRIDE,
+                                     DELAY_POINTS - self.points)
+        rows += offset
+        self.turning += turned
         if not len(rows):
             return out
         residual = _residuals(w, m, rows - offset, self.dt)  # (lags, k)
@@ -219,30 +182,16 @@ class DelayTracker:
             residual, first = allr, before - (allr.shape[1] - len(rows))
         else:
             first = self.points
-        cost = _clipped_squares(residual, self.scale)
-        cost[:, 0] += self.total
-        total = np.cumsum(cost, axis=1, out=cost)  # the clipped squares summed up to each point
-        index = first + np.arange(cost.shape[1])  # each point's number
-        est = np.where(index + 1 >= DELAY_MIN_POINTS, _refine(total, LAGS) * self.dt, 0.0)
-        self.total = total[:, -1].copy()
-        self.points = first + cost.shape[1]
+        k = residual.shape[1]
+        best = running_best_lags(residual, self.scale, self.total, int(LAGS[0]))  # self.total: in place
+        index = first + np.arange(k)  # each point's number
+        est = np.where(index + 1 >= DELAY_MIN_POINTS, best * self.dt, 0.0)
+        self.points = first + k
         self.current = float(est[-1])
         estimates = est[-len(rows):]
         # each sample takes the estimate after the last point at or before it
         out[rows[0] - s0:] = np.repeat(estimates, np.diff(np.append(rows - s0, s1 - s0)))
         return out
-
-
-def _refine(cost: np.ndarray, lags: np.ndarray) -> np.ndarray:
-    """The lag of least cost per column of ``cost`` (lags, k), refined by a parabola; >= 0."""
-    i = np.argmin(cost, axis=0)
-    cols = np.arange(cost.shape[1])
-    inner = (i > 0) & (i < len(lags) - 1)
-    ic = np.clip(i, 1, len(lags) - 2)
-    a, b, c = cost[ic - 1, cols], cost[ic, cols], cost[ic + 1, cols]
-    den = a - 2 * b + c
-    off = np.where(inner & (den > 0), 0.5 * (a - c) / np.where(den > 0, den, 1.0), 0.0)
-    return np.maximum(0.0, lags[i] + off)
 
 
 def undelay(gyro: np.ndarray, mag: np.ndarray, delay_s) -> np.ndarray:
