@@ -1,11 +1,12 @@
-"""The filter's numerical steps against their definitions: the series arctan2 and the smoother's
-L D L^T solve (their callers' results are checked against truth elsewhere; these check that the
-shortcuts are exact where they are taken and fall back where they are not)."""
+"""The filter's numerical steps against their definitions: the series arctan2, the block
+updates of the tilt and the rest, and the smoother's L D L^T solve (their callers' results are
+checked against truth elsewhere; these check that the shortcuts are exact where they are taken
+and fall back where they are not)."""
 
 import numpy as np
 import pytest
 
-from armtrack.fusion.ekf_steps import arctan2_near_axis
+from armtrack.fusion.ekf_steps import arctan2_near_axis, attitude_pair_update, bias_update
 from armtrack.fusion.rts import _ldl_solve
 
 
@@ -21,6 +22,48 @@ def test_arctan2_near_axis_is_arctan2_in_every_quadrant_and_across_the_series_ed
     assert abs(arctan2_near_axis(edge, 1.0) - np.arctan2(edge, 1.0)) < 1e-12
     assert arctan2_near_axis(0.0, 1.0) == 0.0
     assert arctan2_near_axis(0.0, -1.0) == pytest.approx(np.pi)
+
+
+def _covariance(rng):
+    a = rng.normal(size=(6, 6)) * np.r_[np.full(3, 0.05), np.full(3, 0.01)]  # rad and rad/s
+    return a @ a.T + 1e-6 * np.eye(6)
+
+
+def _scalar_updates(P, dx, rows, z, r):
+    """The textbook Kalman update, one row at a time: the reference for the block forms."""
+    P, dx, nis = P.copy(), dx.copy(), 0.0
+    for h, zi in zip(rows, z):
+        s = h @ P @ h + r
+        k = P @ h / s
+        innov = zi - h @ dx
+        dx = dx + k * innov
+        P = (np.eye(6) - np.outer(k, h)) @ P @ (np.eye(6) - np.outer(k, h)).T + r * np.outer(k, k)
+        nis += innov * innov / s
+    return P, dx, nis
+
+
+def test_the_block_updates_are_the_rows_in_turn():
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        P0, dx0 = _covariance(rng), rng.normal(size=6) * 1e-3
+        a, b = rng.normal(size=3), rng.normal(size=3)
+        (za, zb), r = rng.normal(size=2) * 0.02, rng.uniform(1e-5, 1e-2)
+        P, dx = P0.copy(), dx0.copy()
+        nis = attitude_pair_update(P, dx, *a, *b, za, zb, r, *(np.empty(6) for _ in range(4)))
+        want = _scalar_updates(P0, dx0, [np.r_[a, 0, 0, 0], np.r_[b, 0, 0, 0]], [za, zb], r)
+        np.testing.assert_allclose(P, want[0], rtol=0, atol=1e-12 * np.abs(P0).max())
+        np.testing.assert_allclose(dx, want[1], rtol=1e-9, atol=1e-15)
+        assert nis == pytest.approx(want[2], rel=1e-9)
+        assert np.array_equal(P, P.T)
+
+        z = rng.normal(size=3) * 0.01
+        P, dx = P0.copy(), dx0.copy()
+        nis = bias_update(P, dx, *z, r, np.empty((6, 3)), np.empty((6, 3)))
+        want = _scalar_updates(P0, dx0, list(np.eye(6)[3:]), z, r)
+        np.testing.assert_allclose(P, want[0], rtol=0, atol=1e-12 * np.abs(P0).max())
+        np.testing.assert_allclose(dx, want[1], rtol=1e-9, atol=1e-15)
+        assert nis == pytest.approx(want[2], rel=1e-9)
+        assert np.array_equal(P, P.T)
 
 
 @pytest.mark.parametrize("condition", [1.0, 1e4, 1e10])

@@ -169,12 +169,32 @@ def rotation_matrix(w, x, y, z):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def attitude_update(P, dx, h0, h1, h2, z, r, ph, k):
-    """A scalar observation z = h . dx + v, var(v) = r, with h = [h0, h1, h2, 0, 0, 0]; its NIS."""
+def attitude_pair_update(P, dx, a0, a1, a2, b0, b1, b2, za, zb, r, pa, pb, ka, kb):
+    """Two observations za = a . dtheta + v, zb = b . dtheta + w, var(v) = var(w) = r,
+    independent, at once; their NIS. The block form of the two scalar updates in turn (the same
+    estimate and P, to rounding): S = H P H^T + r I is 2x2, inverted by its determinant, and P is
+    rewritten once, not twice (a pass of P less on the filter's critical path)."""
     for i in range(6):
-        ph[i] = P[i, 0] * h0 + P[i, 1] * h1 + P[i, 2] * h2
-    s = r + h0 * ph[0] + h1 * ph[1] + h2 * ph[2]
-    return gain_and_covariance(P, dx, s, z - (h0 * dx[0] + h1 * dx[1] + h2 * dx[2]), ph, k)
+        pa[i] = P[i, 0] * a0 + P[i, 1] * a1 + P[i, 2] * a2
+        pb[i] = P[i, 0] * b0 + P[i, 1] * b1 + P[i, 2] * b2
+    saa = r + a0 * pa[0] + a1 * pa[1] + a2 * pa[2]
+    sab = a0 * pb[0] + a1 * pb[1] + a2 * pb[2]
+    sbb = r + b0 * pb[0] + b1 * pb[1] + b2 * pb[2]
+    inv = 1.0 / (saa * sbb - sab * sab)
+    iaa, iab, ibb = sbb * inv, -sab * inv, saa * inv  # S^-1
+    va = za - (a0 * dx[0] + a1 * dx[1] + a2 * dx[2])
+    vb = zb - (b0 * dx[0] + b1 * dx[1] + b2 * dx[2])
+    for i in range(6):  # K = P H^T S^-1
+        ka[i] = pa[i] * iaa + pb[i] * iab
+        kb[i] = pa[i] * iab + pb[i] * ibb
+        dx[i] += ka[i] * va + kb[i] * vb
+    for i in range(6):  # P <- P - K (P H^T)^T: Joseph's form for the optimal gain (gain_and_covariance)
+        kai, kbi = ka[i], kb[i]
+        for j in range(i, 6):
+            value = P[i, j] - kai * pa[j] - kbi * pb[j]
+            P[i, j] = value
+            P[j, i] = value
+    return va * (iaa * va + iab * vb) + vb * (iab * va + ibb * vb)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -216,11 +236,36 @@ def heading_jacobian(r00, r01, r02, r10, r11, r12, mx, my, mz, mwx, mwy):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def state_update(P, dx, j, z, r, ph, k):
-    """A scalar observation of one state, h = e_j; its NIS."""
-    for i in range(6):
-        ph[i] = P[i, j]
-    return gain_and_covariance(P, dx, P[j, j] + r, z - dx[j], ph, k)
+def bias_update(P, dx, z0, z1, z2, r, K, PH):
+    """The bias observed, z = db + v, var(v) = r I (the zero-rate update at rest); its NIS. The
+    block form of the three scalar updates in turn: S = P_bb + r I, inverted by its cofactors;
+    K (6, 3) and PH (6, 3), the columns of P that H picks, are scratch."""
+    s00, s01, s02 = P[3, 3] + r, P[3, 4], P[3, 5]
+    s11, s12, s22 = P[4, 4] + r, P[4, 5], P[5, 5] + r
+    c00 = s11 * s22 - s12 * s12
+    c01 = s02 * s12 - s01 * s22
+    c02 = s01 * s12 - s02 * s11
+    c11 = s00 * s22 - s02 * s02
+    c12 = s01 * s02 - s00 * s12
+    c22 = s00 * s11 - s01 * s01
+    inv = 1.0 / (s00 * c00 + s01 * c01 + s02 * c02)
+    i00, i01, i02, i11, i12, i22 = c00 * inv, c01 * inv, c02 * inv, c11 * inv, c12 * inv, c22 * inv  # S^-1
+    v0, v1, v2 = z0 - dx[3], z1 - dx[4], z2 - dx[5]
+    for i in range(6):  # K = P H^T S^-1
+        p0, p1, p2 = P[i, 3], P[i, 4], P[i, 5]
+        PH[i, 0], PH[i, 1], PH[i, 2] = p0, p1, p2
+        K[i, 0] = p0 * i00 + p1 * i01 + p2 * i02
+        K[i, 1] = p0 * i01 + p1 * i11 + p2 * i12
+        K[i, 2] = p0 * i02 + p1 * i12 + p2 * i22
+        dx[i] += K[i, 0] * v0 + K[i, 1] * v1 + K[i, 2] * v2
+    for i in range(6):  # P <- P - K (P H^T)^T
+        k0, k1, k2 = K[i, 0], K[i, 1], K[i, 2]
+        for j in range(i, 6):
+            value = P[i, j] - (k0 * PH[j, 0] + k1 * PH[j, 1] + k2 * PH[j, 2])
+            P[i, j] = value
+            P[j, i] = value
+    return (v0 * (i00 * v0 + i01 * v1 + i02 * v2) + v1 * (i01 * v0 + i11 * v1 + i12 * v2)
+            + v2 * (i02 * v0 + i12 * v1 + i22 * v2))
 
 
 @njit(cache=True, inline="always", error_model="numpy")

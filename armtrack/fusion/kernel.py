@@ -21,8 +21,10 @@ dtheta the attitude error in the sensor frame (q_true = q (x) exp(dtheta)). Per 
   homogeneous field (:func:`_field_check`);
 - feed the error back into q and b, then reset it (closed loop).
 
-Each measurement row is a scalar update (:func:`~armtrack.fusion.ekf_steps.gain_and_covariance`;
-Joseph's form where the gain is not the optimal one, the heading's Schmidt update). Everything
+The heading is a scalar update (:func:`~armtrack.fusion.ekf_steps.gain_and_covariance`; Joseph's
+form where the gain is not the optimal one, the heading's Schmidt update); the tilt's two rows
+and the rest's three are each one block update (their noises are independent: the same as the
+rows in turn, to rounding, with one pass of P instead of two or three). Everything
 per sample lives here (the smoother's pass backwards in :mod:`.rts`); the coefficients are
 derived from the settings by :mod:`.filter` and passed in as one
 :class:`~armtrack.fusion.ekf_steps.Coefficients` tuple.
@@ -33,9 +35,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from armtrack.fusion.ekf_steps import (Coefficients, arctan2_near_axis, attitude_update, exp_right, heading_jacobian,
-                                       heading_update, increment, propagate, rotation_matrix, small_right,
-                                       state_update)
+from armtrack.fusion.ekf_steps import (Coefficients, arctan2_near_axis, attitude_pair_update, bias_update, exp_right,
+                                       heading_jacobian, heading_update, increment, propagate, rotation_matrix,
+                                       small_right)
 from armtrack.kernel_cache import refresh
 
 # flags per sample (armtrack_msgs/Fusion.flags)
@@ -159,6 +161,10 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
     dx = np.zeros(6)
     ph = np.empty(6)
     kg = np.empty(6)
+    pb = np.empty(6)  # the second row's, in the tilt's pair of updates
+    kb = np.empty(6)
+    K3 = np.empty((6, 3))  # the bias update's gain and P's columns
+    PH3 = np.empty((6, 3))
     T = np.empty((6, 6))
     # the low-passed specific force in the world frame (acc_lp_tau > 0)
     lx, ly, lz = state[STATE_LP], state[STATE_LP + 1], state[STATE_LP + 2]
@@ -211,9 +217,7 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
                     zx, zy, zz = wm[0], wm[1], wm[2]
                 else:
                     zx, zy, zz = gyro[k, 0], gyro[k, 1], gyro[k, 2]
-                nis += state_update(P, dx, 3, zx - bx, c.rest_var, ph, kg)
-                nis += state_update(P, dx, 4, zy - by, c.rest_var, ph, kg)
-                nis += state_update(P, dx, 5, zz - bz, c.rest_var, ph, kg)
+                nis += bias_update(P, dx, zx - bx, zy - by, zz - bz, c.rest_var, K3, PH3)
                 flags |= FLAG_REST
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_matrix(qw, qx, qy, qz)
         gx, gy, gz = r20, r21, r22  # g = R^T e_z: the world's up in the sensor frame
@@ -281,9 +285,8 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
             t2x, t2y, t2z = gy * t1z - gz * t1y, gz * t1x - gx * t1z, gx * t1y - gy * t1x
             z1 = t1x * rx + t1y * ry + t1z * rz
             z2 = t2x * rx + t2y * ry + t2z * rz
-            nis += attitude_update(P, dx, t1y * gz - t1z * gy, t1z * gx - t1x * gz, t1x * gy - t1y * gx,
-                                   z1, var, ph, kg)
-            nis += attitude_update(P, dx, t1x, t1y, t1z, z2, var, ph, kg)  # t2 x g = t1
+            nis += attitude_pair_update(P, dx, t1y * gz - t1z * gy, t1z * gx - t1x * gz, t1x * gy - t1y * gx,
+                                        t1x, t1y, t1z, z1, z2, var, ph, pb, kg, kb)  # t2 x g = t1
             innov_out[k, 0] = z1
             innov_out[k, 1] = z2
             flags |= FLAG_ACC_USED

@@ -239,23 +239,24 @@ class ForwardFilter:
         """A new piece from its first samples: initial attitude, coefficients, delay tracker."""
         s = self.settings
         dt = nominal_interval(first.t)
-        init = first.t < first.t[0] + s.init_window_s
+        # the windows are the samples before a time: prefixes (the times increase), taken as slices
+        init = int(np.searchsorted(first.t, first.t[0] + s.init_window_s))
         mag = first.mag
         q0 = self.q0 if (self.q0 is not None and self.pieces == 0) else initial_attitude(
-            first.acc[init], mag[init] if mag is not None else None)
+            first.acc[:init], mag[:init] if mag is not None else None)
         delays = fixed = None
         ref = NO_FIELD
         if mag is not None:
-            near = first.t < first.t[0] + REFERENCE_WINDOW_S
+            near = int(np.searchsorted(first.t, first.t[0] + REFERENCE_WINDOW_S))
             if s.mag_delay_s is not None:
                 fixed = float(s.mag_delay_s)
-                d_near = np.full(int(near.sum()), fixed)
+                d_near = np.full(near, fixed)
             else:
                 delays = magnetic.DelayTracker(dt)
                 # causal: the window's delays are those of a tracker that stops at its end
-                d_near = magnetic.DelayTracker(dt).delays(first.gyro, mag, 0, 0, int(near.sum()), len(first))
+                d_near = magnetic.DelayTracker(dt).delays(first.gyro, mag, 0, 0, near, len(first))
             ref = magnetic.field_reference(*magnetic.field_of(
-                magnetic.undelay(first.gyro[near], mag[near], d_near), first.acc[near]))
+                magnetic.undelay(first.gyro[:near], mag[:near], d_near), first.acc[:near]))
         c = coefficients(s, ref, True, dt)
         state = initial_state(np.asarray(q0, float), np.zeros(3), initial_covariance(s), first.gyro[0], first.acc[0], c)
         self.piece = _Piece(state, c, delays, fixed, reset=self.pieces > 0)
