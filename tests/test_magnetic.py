@@ -237,3 +237,15 @@ def test_the_heading_error_of_a_hard_iron_across_the_field():
     read = np.stack([x_east, x_north]) + fit.hard_iron
     e = np.degrees(heading_errors(read, up, fit))
     assert abs(abs(e[0]) - 45.0) < 1e-9 and abs(e[1]) < 1e-9
+
+
+def test_the_field_norms_histogram_is_numpys_at_every_edge():
+    """The reference field's bins, found from each norm's logarithm (numpy sorts the values for
+    bins of unequal width), count as np.histogram does: values on an edge, a hair either side of
+    it, at both ends, and outside."""
+    rng = np.random.default_rng(6)
+    for median in (41.8, 4.18e-5, 0.43):  # uT, T, gauss
+        edges = median * np.exp(np.arange(-0.6, 0.6, 0.005))
+        on = np.r_[edges, np.nextafter(edges, 0), np.nextafter(edges, np.inf)]
+        for v in (rng.normal(median, 0.05 * median, 20000), rng.normal(median, 0.7 * median, 5000), on, np.zeros(0)):
+            assert np.array_equal(magnetic._histogram(v, edges), np.histogram(v, edges)[0])

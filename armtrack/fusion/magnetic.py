@@ -227,7 +227,7 @@ def field_reference_of_blocks(blocks: Callable[[], Iterable[tuple[np.ndarray, np
     if np.isnan(median):  # no field sample
         return FieldReference(1.0, 0.0)
     edges = median * np.exp(np.arange(-0.6, 0.6, 0.005))
-    counts = sum(np.histogram(v, edges)[0] for v in norms())
+    counts = sum(_histogram(v, edges) for v in norms())
     counts = np.convolve(counts, np.ones(5), "same")  # a 2.5 % wide window
     peak = 0.5 * (edges[np.argmax(counts)] + edges[np.argmax(counts) + 1])
 
@@ -238,6 +238,20 @@ def field_reference_of_blocks(blocks: Callable[[], Iterable[tuple[np.ndarray, np
             yield values[np.abs(norm[ok] - peak) <= 0.03 * peak]
 
     return FieldReference(median_of_blocks(lambda: near(0)), median_of_blocks(lambda: near(1)))
+
+
+def _histogram(values: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """``np.histogram(values, edges)[0]`` (bins [a, b), the last [a, b]) for edges spaced evenly
+    in their logarithm, as the field's norm bins are: each value's bin from its logarithm, put
+    right against the edges themselves. numpy sorts the values when bins are not evenly wide,
+    which cost as much as the rest of the field's reference together."""
+    bins = len(edges) - 1
+    v = values[(values >= edges[0]) & (values <= edges[-1])]
+    i = np.floor(np.log(v / edges[0]) * (bins / np.log(edges[-1] / edges[0]))).astype(np.intp)
+    np.clip(i, 0, bins - 1, out=i)
+    i -= v < edges[i]  # the logarithm's rounding, by at most a bin
+    i += (v >= edges[i + 1]) & (i < bins - 1)
+    return np.bincount(i, minlength=bins)
 
 
 def field_of(mag: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

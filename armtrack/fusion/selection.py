@@ -41,25 +41,34 @@ def median_of_blocks(values: Callable[[], Iterable[np.ndarray]]) -> float:
     finite values only); NaN of none, as numpy's."""
     count, least, greatest = 0, None, None
     kept: list[np.ndarray] | None = []  # the values while they are few enough to collect
+
+    def extend(v: np.ndarray) -> None:  # the range of the keys seen
+        nonlocal least, greatest
+        keys = _keys(v)
+        lo, hi = keys.min(), keys.max()
+        least = lo if least is None else min(least, lo)
+        greatest = hi if greatest is None else max(greatest, hi)
+
     for v in values():
-        if len(v):
-            keys = _keys(v)
-            lo, hi = keys.min(), keys.max()
-            least = lo if least is None else min(least, lo)
-            greatest = hi if greatest is None else max(greatest, hi)
-            count += len(v)
-            if kept is not None and count <= COLLECT:
+        if not len(v):
+            continue
+        count += len(v)
+        if kept is not None:
+            if count <= COLLECT:
                 kept.append(v)
-            else:
-                kept = None
+                continue
+            for u in kept:  # too many to collect: the keys of those held, then of the rest
+                extend(u)
+            kept = None
+        extend(v)
     if count == 0:
         return float("nan")
+    if kept is not None:  # few enough, held from the first pass: numpy's median of them
+        return float(np.median(kept[0] if len(kept) == 1 else np.concatenate(kept)))
     ranks = [count // 2] if count % 2 else [count // 2 - 1, count // 2]
     known = 64 - int(least ^ greatest).bit_length()  # the leading bits every key shares
     out: dict[int, float] = {}
-    # few enough values are held from the first pass: the selection reads them, not the blocks again
-    passes = values if kept is None else (lambda: iter(kept))
-    _select(passes, ranks, known, least >> np.uint64(64 - known) if known else np.uint64(0), 0, count, out)
+    _select(values, ranks, known, least >> np.uint64(64 - known) if known else np.uint64(0), 0, count, out)
     return float(np.mean(np.array([out[r] for r in ranks])))
 
 
