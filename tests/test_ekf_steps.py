@@ -1,12 +1,14 @@
-"""The filter's numerical steps against their definitions: the series arctan2, the block
-updates of the tilt and the rest, and the smoother's L D L^T solve (their callers' results are
+"""The filter's numerical steps against their definitions: the series arctan2, the prediction
+of P in blocks, the block updates of the tilt and the rest, and the smoother's L D L^T solve (their callers' results are
 checked against truth elsewhere; these check that the shortcuts are exact where they are taken
 and fall back where they are not)."""
 
 import numpy as np
 import pytest
 
-from armtrack.fusion.ekf_steps import arctan2_near_axis, attitude_pair_update, bias_update
+from armtrack.fusion.coefficients import NO_FIELD, coefficients
+from armtrack.fusion.ekf_steps import arctan2_near_axis, attitude_pair_update, bias_update, propagate
+from armtrack.fusion.settings import FusionSettings
 from armtrack.fusion.rts import _ldl_solve
 
 
@@ -63,6 +65,25 @@ def test_the_block_updates_are_the_rows_in_turn():
         np.testing.assert_allclose(P, want[0], rtol=0, atol=1e-12 * np.abs(P0).max())
         np.testing.assert_allclose(dx, want[1], rtol=1e-9, atol=1e-15)
         assert nis == pytest.approx(want[2], rel=1e-9)
+        assert np.array_equal(P, P.T)
+
+
+def test_the_prediction_in_blocks_is_f_p_f_transposed_plus_q():
+    rng = np.random.default_rng(9)
+    s = FusionSettings(gyro_scale_sigma=0.01, bias_tau_s=300.0)
+    c = coefficients(s, NO_FIELD, True, 0.005)
+    for trial in range(40):
+        P0 = _covariance(rng)
+        w, step = rng.normal(0, 3, 3), rng.uniform(1e-3, 0.05)
+        sat = rng.random(3) < 0.3
+        skew = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+        d = 1.0 - c.inv_bias_tau * step
+        F = np.block([[np.eye(3) - skew * step, -step * np.eye(3)], [np.zeros((3, 3)), d * np.eye(3)]])
+        angle = c.gyro_var * step + c.scale_var * (w @ w) * step**2 + c.sat_rate_var * step**2 * sat
+        Q = np.diag(np.r_[angle, np.full(3, c.bias_rw_var * step)])
+        P = P0.copy()
+        propagate(P, *w, step, *sat, c)
+        np.testing.assert_allclose(P, F @ P0 @ F.T + Q, rtol=0, atol=1e-13 * np.abs(P0).max(), err_msg=str(trial))
         assert np.array_equal(P, P.T)
 
 

@@ -302,9 +302,23 @@ def _joseph(P, s, ph, k, innov):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def propagate(P, w0, w1, w2, step, sat_x, sat_y, sat_z, c: Coefficients, T):
-    """P <- F P F^T + Q for F = I + A dt, A = [[-[w x], -I], [0, -I/tau]] (eq. 7), using its
-    blocks F = [[E, -dt I], [0, d I]] with E = I - [w x] dt and d = 1 - dt / tau.
+def _e_times(e01, e02, e12, x00, x01, x02, x10, x11, x12, x20, x21, x22):
+    """E X for E = [[1, e01, e02], [-e01, 1, e12], [-e02, -e12, 1]] and a 3x3 X, row by row."""
+    return (x00 + e01 * x10 + e02 * x20, x01 + e01 * x11 + e02 * x21, x02 + e01 * x12 + e02 * x22,
+            -e01 * x00 + x10 + e12 * x20, -e01 * x01 + x11 + e12 * x21, -e01 * x02 + x12 + e12 * x22,
+            -e02 * x00 - e12 * x10 + x20, -e02 * x01 - e12 * x11 + x21, -e02 * x02 - e12 * x12 + x22)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def propagate(P, w0, w1, w2, step, sat_x, sat_y, sat_z, c: Coefficients):
+    """P <- F P F^T + Q for F = I + A dt, A = [[-[w x], -I], [0, -I/tau]] (eq. 7), in its 3x3
+    blocks: F = [[E, -dt I], [0, d I]] with E = I - [w x] dt and d = 1 - dt / tau, and
+    P = [[A, B], [B^T, C]] give
+
+        F P F^T = [[E A E^T - dt (E B + (E B)^T) + dt^2 C,  d (E B - dt C)],
+                   [d (E B - dt C)^T,                        d^2 C]],
+
+    half the products of the two 6x6 ones (E's diagonal is ones, and A, C are symmetric).
 
     Q: white rate noise, the angle a scale-factor error of the gyro could add this step, the
     bias random walk, and for a clipped gyro axis (sat_x, sat_y, sat_z, at either end of the step)
@@ -312,41 +326,43 @@ def propagate(P, w0, w1, w2, step, sat_x, sat_y, sat_z, c: Coefficients, T):
     """
     d = 1.0 - c.inv_bias_tau * step
     e01, e02, e12 = w2 * step, -w1 * step, w0 * step  # E = [[1, e01, e02], [-e01, 1, e12], [-e02, -e12, 1]]
-    # T = F P (row blocks): top = E P_top - dt P_bottom, bottom = d P_bottom
-    for j in range(6):
-        p0, p1, p2 = P[0, j], P[1, j], P[2, j]
-        b0, b1, b2 = P[3, j], P[4, j], P[5, j]
-        T[0, j] = p0 + e01 * p1 + e02 * p2 - step * b0
-        T[1, j] = -e01 * p0 + p1 + e12 * p2 - step * b1
-        T[2, j] = -e02 * p0 - e12 * p1 + p2 - step * b2
-        T[3, j] = d * b0
-        T[4, j] = d * b1
-        T[5, j] = d * b2
-    # P = T F^T: its upper triangle, mirrored
-    for i in range(6):
-        p0, p1, p2 = T[i, 0], T[i, 1], T[i, 2]
-        b0, b1, b2 = T[i, 3], T[i, 4], T[i, 5]
-        if i < 1:
-            P[0, 0] = p0 + e01 * p1 + e02 * p2 - step * b0
-        if i < 2:
-            P[i, 1] = -e01 * p0 + p1 + e12 * p2 - step * b1
-        if i < 3:
-            P[i, 2] = -e02 * p0 - e12 * p1 + p2 - step * b2
-        if i < 4:
-            P[i, 3] = d * b0
-        if i < 5:
-            P[i, 4] = d * b1
-        P[i, 5] = d * b2
-    angle_var = c.gyro_var * step + c.scale_var * (w0 * w0 + w1 * w1 + w2 * w2) * step * step
-    clipped_var = c.sat_rate_var * step * step
-    P[0, 0] += angle_var + (clipped_var if sat_x else 0.0)
-    P[1, 1] += angle_var + (clipped_var if sat_y else 0.0)
-    P[2, 2] += angle_var + (clipped_var if sat_z else 0.0)
-    for i in range(3, 6):
-        P[i, i] += c.bias_rw_var * step
-    for i in range(1, 6):
-        for j in range(i):
-            P[i, j] = P[j, i]
+    a00, a01, a02, a11, a12, a22 = P[0, 0], P[0, 1], P[0, 2], P[1, 1], P[1, 2], P[2, 2]
+    b00, b01, b02 = P[0, 3], P[0, 4], P[0, 5]
+    b10, b11, b12 = P[1, 3], P[1, 4], P[1, 5]
+    b20, b21, b22 = P[2, 3], P[2, 4], P[2, 5]
+    c00, c01, c02, c11, c12, c22 = P[3, 3], P[3, 4], P[3, 5], P[4, 4], P[4, 5], P[5, 5]
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = _e_times(e01, e02, e12, a00, a01, a02, a01, a11, a12, a02, a12,
+                                                            a22)  # M = E A
+    n00, n01, n02, n10, n11, n12, n20, n21, n22 = _e_times(e01, e02, e12, b00, b01, b02, b10, b11, b12, b20, b21,
+                                                            b22)  # N = E B
+    s2 = step * step
+    angle_var = c.gyro_var * step + c.scale_var * (w0 * w0 + w1 * w1 + w2 * w2) * s2
+    clipped_var = c.sat_rate_var * s2
+    # the attitude block: M E^T - dt (N + N^T) + dt^2 C, and Q's
+    P[0, 0] = (m00 + e01 * m01 + e02 * m02) - step * (n00 + n00) + s2 * c00 + angle_var + (clipped_var if sat_x else 0.0)
+    P[0, 1] = P[1, 0] = (-e01 * m00 + m01 + e12 * m02) - step * (n01 + n10) + s2 * c01
+    P[0, 2] = P[2, 0] = (-e02 * m00 - e12 * m01 + m02) - step * (n02 + n20) + s2 * c02
+    P[1, 1] = (-e01 * m10 + m11 + e12 * m12) - step * (n11 + n11) + s2 * c11 + angle_var + (clipped_var if sat_y else 0.0)
+    P[1, 2] = P[2, 1] = (-e02 * m10 - e12 * m11 + m12) - step * (n12 + n21) + s2 * c12
+    P[2, 2] = (-e02 * m20 - e12 * m21 + m22) - step * (n22 + n22) + s2 * c22 + angle_var + (clipped_var if sat_z else 0.0)
+    # the cross block: d (N - dt C)
+    P[0, 3] = P[3, 0] = d * (n00 - step * c00)
+    P[0, 4] = P[4, 0] = d * (n01 - step * c01)
+    P[0, 5] = P[5, 0] = d * (n02 - step * c02)
+    P[1, 3] = P[3, 1] = d * (n10 - step * c01)
+    P[1, 4] = P[4, 1] = d * (n11 - step * c11)
+    P[1, 5] = P[5, 1] = d * (n12 - step * c12)
+    P[2, 3] = P[3, 2] = d * (n20 - step * c02)
+    P[2, 4] = P[4, 2] = d * (n21 - step * c12)
+    P[2, 5] = P[5, 2] = d * (n22 - step * c22)
+    # the bias block: d^2 C and the random walk
+    dd, rw = d * d, c.bias_rw_var * step
+    P[3, 3] = dd * c00 + rw
+    P[3, 4] = P[4, 3] = dd * c01
+    P[3, 5] = P[5, 3] = dd * c02
+    P[4, 4] = dd * c11 + rw
+    P[4, 5] = P[5, 4] = dd * c12
+    P[5, 5] = dd * c22 + rw
 
 
 refresh(globals())  # numba keys its cache on this file alone (armtrack.kernel_cache)

@@ -165,7 +165,6 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
     kb = np.empty(6)
     K3 = np.empty((6, 3))  # the bias update's gain and P's columns
     PH3 = np.empty((6, 3))
-    T = np.empty((6, 6))
     # the low-passed specific force in the world frame (acc_lp_tau > 0)
     lx, ly, lz = state[STATE_LP], state[STATE_LP + 1], state[STATE_LP + 2]
     lp_ready = state[STATE_LP + 3] != 0.0
@@ -190,7 +189,7 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
             px, py, pz = increment(t, gyro, k, c.average_samples)
             qw, qx, qy, qz = exp_right(qw, qx, qy, qz, px - bx * step, py - by * step, pz - bz * step)
             propagate(P, gyro[k, 0] - bx, gyro[k, 1] - by, gyro[k, 2] - bz, step, gyro_sat[k - 1, 0] or gyro_sat[k, 0],
-                      gyro_sat[k - 1, 1] or gyro_sat[k, 1], gyro_sat[k - 1, 2] or gyro_sat[k, 2], c, T)
+                      gyro_sat[k - 1, 1] or gyro_sat[k, 1], gyro_sat[k - 1, 2] or gyro_sat[k, 2], c)
             decay = 1.0 - c.inv_bias_tau * step
             bx, by, bz = bx * decay, by * decay, bz * decay
         for i in range(6):

@@ -70,7 +70,6 @@ def rts_backward(t, gyro, gyro_sat, q_f, b_f, p_store, c: Coefficients, q_s, b_s
     n = gyro.shape[0]
     P = np.empty((6, 6))
     Pp = np.empty((6, 6))
-    T = np.empty((6, 6))
     L = np.empty((6, 6))
     inv_d = np.empty(6)
     y = np.empty(6)
@@ -95,7 +94,7 @@ def rts_backward(t, gyro, gyro_sat, q_f, b_f, p_store, c: Coefficients, q_s, b_s
                                    iz - bz * step)
         propagate(Pp, gyro[k + 1, 0] - bx, gyro[k + 1, 1] - by, gyro[k + 1, 2] - bz, step,
                   gyro_sat[k, 0] or gyro_sat[k + 1, 0], gyro_sat[k, 1] or gyro_sat[k + 1, 1],
-                  gyro_sat[k, 2] or gyro_sat[k + 1, 2], c, T)
+                  gyro_sat[k, 2] or gyro_sat[k + 1, 2], c)
         decay = 1.0 - c.inv_bias_tau * step
         pbx, pby, pbz = bx * decay, by * decay, bz * decay
         y[0], y[1], y[2] = log_between(pw, px, py, pz, q_s[k + 1, 0], q_s[k + 1, 1], q_s[k + 1, 2], q_s[k + 1, 3])
