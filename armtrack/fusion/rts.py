@@ -19,6 +19,12 @@ from numba import njit
 from armtrack.fusion.ekf_steps import Coefficients, exp_right, increment, log_between, propagate
 from armtrack.kernel_cache import refresh
 
+#: where P[i, j] is in a row of the forward pass's store, its upper triangle row by row
+#: (:func:`armtrack.fusion.kernel.eskf_forward`'s ``p_store``): the entries are read there, not
+#: unpacked into a matrix first (four stores an entry, a tenth of the pass)
+UPPER = np.array([[min(i, j) * 6 - min(i, j) * (min(i, j) - 1) // 2 + abs(j - i) for j in range(6)] for i in range(6)],
+                 np.int64)
+
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _ldl_solve(A, y, L, inv_d):
@@ -68,7 +74,6 @@ def rts_backward(t, gyro, gyro_sat, q_f, b_f, p_store, c: Coefficients, q_s, b_s
     q_s(k) = q_f(k) (x) exp(dx_s(k)[:3]), b_s(k) = b_f(k) + dx_s(k)[3:].
     """
     n = gyro.shape[0]
-    P = np.empty((6, 6))
     Pp = np.empty((6, 6))
     L = np.empty((6, 6))
     inv_d = np.empty(6)
@@ -82,9 +87,9 @@ def rts_backward(t, gyro, gyro_sat, q_f, b_f, p_store, c: Coefficients, q_s, b_s
     for k in range(n - 2, k0 - 1, -1):
         f = k - k0  # the forward pass's row of sample k
         m_ = 0
-        for i in range(6):
+        for i in range(6):  # P(k|k): its upper triangle is all that the prediction reads
             for j in range(i, 6):
-                P[i, j] = P[j, i] = Pp[i, j] = Pp[j, i] = p_store[f, m_]
+                Pp[i, j] = p_store[f, m_]
                 m_ += 1
         step = t[k + 1] - t[k]
         bx, by, bz = b_f[f, 0], b_f[f, 1], b_f[f, 2]
@@ -110,8 +115,9 @@ def rts_backward(t, gyro, gyro_sat, q_f, b_f, p_store, c: Coefficients, q_s, b_s
         z3 = -step * y[0] + d * y[3]
         z4 = -step * y[1] + d * y[4]
         z5 = -step * y[2] + d * y[5]
-        for i in range(6):
-            v[i] = P[i, 0] * z0 + P[i, 1] * z1 + P[i, 2] * z2 + P[i, 3] * z3 + P[i, 4] * z4 + P[i, 5] * z5
+        for i in range(6):  # v = P(k|k) z, read from the store
+            v[i] = (p_store[f, UPPER[i, 0]] * z0 + p_store[f, UPPER[i, 1]] * z1 + p_store[f, UPPER[i, 2]] * z2
+                    + p_store[f, UPPER[i, 3]] * z3 + p_store[f, UPPER[i, 4]] * z4 + p_store[f, UPPER[i, 5]] * z5)
         q_s[k, 0], q_s[k, 1], q_s[k, 2], q_s[k, 3] = exp_right(q_f[f, 0], q_f[f, 1], q_f[f, 2], q_f[f, 3],
                                                                v[0], v[1], v[2])
         b_s[k, 0], b_s[k, 1], b_s[k, 2] = bx + v[3], by + v[4], bz + v[5]
