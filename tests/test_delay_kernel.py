@@ -60,6 +60,13 @@ def test_the_running_estimate_is_the_refined_minimum_of_the_sums_so_far():
     np.testing.assert_allclose(running, total[:, -1], rtol=1e-12)
     assert 3.0 < got[50] < got[-1] < 5.0 and got[-1] != round(got[-1])  # refined between the lags
     # a minimum at either end of the lags is not refined, and never below 0
+    # a point with a NaN at any lag adds nothing: the estimate after it is the one before
+    holed = residual[:, :60].copy()
+    holed[4, 30] = np.nan
+    got = running_best_lags(holed.copy(), 0.5, np.zeros(len(lags)), int(lags[0]))
+    kept = np.delete(holed, 30, axis=1)
+    want = running_best_lags(kept.copy(), 0.5, np.zeros(len(lags)), int(lags[0]))
+    assert np.array_equal(np.delete(got, 30), want) and got[30] == got[29]
     j = np.arange(len(lags), dtype=float)
     edge = np.stack([(len(lags) - j + 0.5) ** 2, (j + 1.5) ** 2], axis=1)  # curved: a parabola would move them
     assert np.array_equal(best_lags(edge, int(lags[0])), [lags[-1], 0.0])

@@ -52,6 +52,21 @@ def test_a_known_magnetometer_delay_is_recovered(delay_ms):
     assert np.array_equal(np.concatenate(parts), causal)
 
 
+def test_missing_field_readings_leave_the_delay_estimate_alone():
+    """A few NaN readings (dropped samples, marked unusable) among the field's: their points tell
+    no lag and are left out; they used to make the residuals' scale NaN, and the delay 0."""
+    sim = _ideal("fast", 30, seed=2)
+    rec = sim.recordings["forearm"]
+    t = rec.t_ns / 1e9
+    mag = _delayed(t, rec.mag, 0.009)
+    mag[np.random.default_rng(3).choice(len(t), 60, replace=False)] = np.nan
+    assert abs(magnetic.estimate_delay(t, rec.gyro, mag) * 1e3 - 9.0) < 1.0
+    assert abs(magnetic.estimate_delay(t, rec.gyro, mag, causal=True)[-1] * 1e3 - 9.0) < 1.0
+    mag[:] = np.nan  # no field at all: no estimate
+    assert magnetic.estimate_delay(t, rec.gyro, mag) == 0.0
+    assert not np.any(magnetic.estimate_delay(t, rec.gyro, mag, causal=True))
+
+
 def test_undoing_the_delay_restores_the_field():
     sim = _ideal("fast", 20, seed=3, rate=1000.0)
     truth = sim.truth.sensors["upper_arm"]  # exact, unquantized rates and field

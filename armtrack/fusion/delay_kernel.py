@@ -108,15 +108,22 @@ def best_lags(total, first_lag):
 @njit(cache=True, error_model="numpy")
 def running_best_lags(residual, scale, running, first_lag):
     """The causal estimate over points: each point's residuals (a column of ``residual``
-    (lags, k)) scaled by ``scale``, squared and clipped at 9, added to ``running`` (lags,), the
-    sums over the points before (updated in place); the refined best lag (samples) after each
-    point (k,). ``residual`` is overwritten with the running sums."""
+    (lags, k)) scaled by ``scale``, squared and clipped at 9 (a disturbance or a glitch weighs no
+    more), added to ``running`` (lags,), the sums over the points before (updated in place); the
+    refined best lag (samples) after each point (k,). A point with a NaN residual at any lag (a
+    reading missing about it) adds nothing: it tells no lag from another. ``residual`` is
+    overwritten with the running sums."""
     lags, k = residual.shape
     for p in range(k):
+        whole = True
         for i in range(lags):
-            r = residual[i, p] / scale
-            r *= r
-            running[i] += r if r < 9.0 else 9.0  # a disturbance or a glitch (NaN too) weighs no more
+            if np.isnan(residual[i, p]):
+                whole = False
+        for i in range(lags):
+            if whole:
+                r = residual[i, p] / scale
+                r *= r
+                running[i] += min(r, 9.0)
             residual[i, p] = running[i]
     return best_lags(residual, first_lag)
 

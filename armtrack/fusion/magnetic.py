@@ -109,7 +109,7 @@ def delay_of_blocks(blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray]]
     residual = np.concatenate(parts).T
     # the robust cost, the squares in units of the residuals' median, clipped at 3 of it, summed
     # over the points: the causal estimate's after its last point
-    return float(running_best_lags(residual, float(np.median(residual)), np.zeros(len(LAGS)), int(LAGS[0]))[-1]) * dt
+    return float(running_best_lags(residual, _scale(residual), np.zeros(len(LAGS)), int(LAGS[0]))[-1]) * dt
 
 
 def _turning_rows(w: np.ndarray, r0: int, r1: int, skip: int = 0, stride: int = 1,
@@ -120,6 +120,14 @@ def _turning_rows(w: np.ndarray, r0: int, r1: int, skip: int = 0, stride: int = 
     rows, turned = turning_rows(np.ascontiguousarray(w, float), int(r0), int(r1), DELAY_MIN_RATE, int(skip),
                                 int(stride), int(limit))
     return rows, int(turned)
+
+
+def _scale(residual: np.ndarray) -> float:
+    """The residuals' typical size: their median, over the points with a field and a rate at
+    every lag (a NaN reading leaves its points out, :func:`~armtrack.fusion.delay_kernel.running_best_lags`)."""
+    nan = np.isnan(residual).any(axis=0)
+    whole = residual[:, ~nan] if nan.any() else residual
+    return float(np.median(whole)) if whole.size else 1.0
 
 
 def _residuals(w: np.ndarray, m: np.ndarray, rows: np.ndarray, dt: float) -> np.ndarray:
@@ -176,7 +184,7 @@ class DelayTracker:
                 self.points += len(rows)
                 return out  # no estimate before DELAY_MIN_POINTS points: 0
             allr = self.early[0] if len(self.early) == 1 else np.concatenate(self.early, axis=1)
-            self.scale = float(np.median(allr[:, :DELAY_MIN_POINTS]))
+            self.scale = _scale(allr[:, :DELAY_MIN_POINTS])
             self.early = []
             before = self.points
             residual, first = allr, before - (allr.shape[1] - len(rows))
