@@ -227,9 +227,13 @@ def field_reference(norm: np.ndarray, dip: np.ndarray) -> FieldReference:
 def field_reference_of_blocks(blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray]]]) -> FieldReference:
     """:func:`field_reference` of the norms and dips that ``blocks()`` yields, in passes over
     them (the median's, the histogram's, the medians near the mode: a few each)."""
+    def usable(norm, dip):  # the samples with a field, as views where every one has (the rule)
+        ok = np.isfinite(norm) & (norm > 0) & np.isfinite(dip)
+        return (norm, dip) if ok.all() else (norm[ok], dip[ok])
+
     def norms():
         for norm, dip in blocks():
-            yield norm[np.isfinite(norm) & (norm > 0) & np.isfinite(dip)]
+            yield usable(norm, dip)[0]
 
     median = median_of_blocks(norms)
     if np.isnan(median):  # no field sample
@@ -241,9 +245,8 @@ def field_reference_of_blocks(blocks: Callable[[], Iterable[tuple[np.ndarray, np
 
     def near(column: int):
         for norm, dip in blocks():
-            ok = np.isfinite(norm) & (norm > 0) & np.isfinite(dip)
-            values = (norm, dip)[column][ok]
-            yield values[np.abs(norm[ok] - peak) <= 0.03 * peak]
+            pair = usable(norm, dip)
+            yield pair[column][np.abs(pair[0] - peak) <= 0.03 * peak]
 
     return FieldReference(median_of_blocks(lambda: near(0)), median_of_blocks(lambda: near(1)))
 

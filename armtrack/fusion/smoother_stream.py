@@ -299,6 +299,9 @@ class BlockSmoother:
         times = self.store.blocks(piece.stream("in"), ("t",)) if with_time else repeat(None)
         for f, b in zip(blocks, times):
             seen = np.isfinite(f["norm"])
+            if seen.all():  # a field sample at every IMU sample, as a rule: views, not copies
+                yield (b["t"], f["norm"], f["dip"]) if with_time else (f["norm"], f["dip"])
+                continue
             norm, dip = f["norm"][seen], f["dip"][seen]
             yield (b["t"][seen], norm, dip) if with_time else (norm, dip)
 
