@@ -23,7 +23,7 @@ from armtrack.kernel_cache import refresh
 RING = 32
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")  # nogil: fuse filters segments on both cores
 def turning_rows(w, r0, r1, min_rate, skip, stride, limit):
     """The rows r0..r1-1 of the rates w (n, 3) rad/s that turn faster than ``min_rate``: every
     ``stride``-th of them after the first ``skip``, at most ``limit``. Returns (rows, how many
@@ -44,7 +44,7 @@ def turning_rows(w, r0, r1, min_rate, skip, stride, limit):
     return out[:taken], seen
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def lag_residuals(w, m, rows, first_lag, dt, out):
     """out[i, p] = |dm/dt + w(t - lag_i) x m| at row rows[p] of w and m (n, 3), lag_i = first_lag
     + i samples (out is (lags, points)), with centred 5-sample means of w and m and the slope of
@@ -96,7 +96,7 @@ def _best_lag(total, column, first_lag):
     return max(0.0, (first_lag + i) + off)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def best_lags(total, first_lag):
     """The refined best lag (samples, >= 0) of each column of ``total`` (lags, k)."""
     out = np.empty(total.shape[1])
@@ -105,7 +105,7 @@ def best_lags(total, first_lag):
     return out
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def running_best_lags(residual, scale, running, first_lag):
     """The causal estimate over points: each point's residuals (a column of ``residual``
     (lags, k)) scaled by ``scale``, squared and clipped at 9 (a disturbance or a glitch weighs no
