@@ -117,13 +117,11 @@ def running_best_lags(residual, scale, running, first_lag):
     for p in range(k):
         whole = True
         for i in range(lags):
-            if np.isnan(residual[i, p]):
-                whole = False
+            whole = whole and not np.isnan(residual[i, p])
         for i in range(lags):
             if whole:
                 r = residual[i, p] / scale
-                r *= r
-                running[i] += min(r, 9.0)
+                running[i] += min(r * r, 9.0)
             residual[i, p] = running[i]
     return best_lags(residual, first_lag)
 

@@ -198,13 +198,13 @@ def attitude_pair_update(P, dx, a0, a1, a2, b0, b1, b2, za, zb, r, pa, pb, ka, k
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def heading_update(P, dx, g0, g1, g2, h0, h1, h2, z, r, ph, k, optimal: bool, bias: bool):
+def heading_update(P, dx, g0, g1, g2, h0, h1, h2, z, r, ph, k, optimal: bool):
     """The heading residual z = h . dtheta + v, var(v) = r; its NIS. g is the vertical in the
     sensor frame; h the residual's dependence on the attitude error: g itself, or with the tilt's
     part that the field's dip adds (:func:`heading_jacobian`).
 
-    ``optimal``: the Kalman gain. Else the gain turns the heading alone (projected on g) and, with
-    ``bias``, corrects the bias (the Schmidt update; with h's tilt part, the tilt is a consider
+    ``optimal``: the Kalman gain. Else the Schmidt update: the gain turns the heading alone
+    (projected on g), with no part for the bias (and with h's tilt part, the tilt is a consider
     state: its uncertainty is in the residual's variance, its gain zero), and Joseph's form keeps
     P true to that gain."""
     for i in range(6):
@@ -214,9 +214,7 @@ def heading_update(P, dx, g0, g1, g2, h0, h1, h2, z, r, ph, k, optimal: bool, bi
     if optimal:
         return gain_and_covariance(P, dx, s, innov, ph, k)
     along = (g0 * ph[0] + g1 * ph[1] + g2 * ph[2]) / s
-    k[0], k[1], k[2] = g0 * along, g1 * along, g2 * along
-    for i in range(3, 6):
-        k[i] = ph[i] / s if bias else 0.0
+    k[0], k[1], k[2], k[3], k[4], k[5] = g0 * along, g1 * along, g2 * along, 0.0, 0.0, 0.0
     for i in range(6):
         dx[i] += k[i] * innov
     return _joseph(P, s, ph, k, innov)

@@ -331,8 +331,7 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
                     use = False
                     gated_s += step
             if use:
-                nis += heading_update(P, dx, gx, gy, gz, hx, hy, hz, psi, c.heading_var, ph, kg,
-                                      c.heading_bias, c.heading_bias)
+                nis += heading_update(P, dx, gx, gy, gz, hx, hy, hz, psi, c.heading_var, ph, kg, c.heading_bias)
                 innov_out[k, 2] = psi
                 flags |= FLAG_MAG_USED
             else:

@@ -98,10 +98,10 @@ def delay_of_blocks(blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray]]
         w_held, m_held = np.concatenate([w_held, w]), np.concatenate([m_held, m])
         end = min(hi, offset + len(w_held) - DELAY_AFTER)  # the samples whose neighbours have come
         if end > nxt:
-            rows = offset + _turning_rows(w_held, nxt - offset, end - offset)[0]
+            rows = _turning_rows(w_held, nxt - offset, end - offset)[0]  # in w_held
             i0, i1 = np.searchsorted(picks, [rank, rank + len(rows)])
             if i1 > i0:
-                parts.append(_residuals(w_held, m_held, rows[picks[i0:i1] - rank] - offset, dt).T)
+                parts.append(_residuals(w_held, m_held, rows[picks[i0:i1] - rank], dt).T)
             rank += len(rows)
             nxt = end
         keep = max(0, nxt - DELAY_BEFORE - offset)  # the samples before the next one to judge that it needs
@@ -169,13 +169,13 @@ class DelayTracker:
             return out
         r0, r1 = max(s0, DELAY_BEFORE), min(s1, end - DELAY_AFTER)
         # every DELAY_STRIDE-th turning row, counted from the start
-        rows, turned = _turning_rows(w, r0 - offset, max(r0, r1) - offset, -self.turning % DELAY_STRIDE, DELAY_STRIDE,
-                                     DELAY_POINTS - self.points)
-        rows += offset
+        local, turned = _turning_rows(w, r0 - offset, max(r0, r1) - offset, -self.turning % DELAY_STRIDE,
+                                      DELAY_STRIDE, DELAY_POINTS - self.points)  # rows of w
         self.turning += turned
-        if not len(rows):
+        if not len(local):
             return out
-        residual = _residuals(w, m, rows - offset, self.dt)  # (lags, k)
+        rows = local + offset
+        residual = _residuals(w, m, local, self.dt)  # (lags, k)
         estimates = np.zeros(len(rows))
         if self.scale is None:
             self.early.append(residual)

@@ -298,12 +298,11 @@ class BlockSmoother:
         blocks = self.store.blocks(piece.stream("field"))
         times = self.store.blocks(piece.stream("in"), ("t",)) if with_time else repeat(None)
         for f, b in zip(blocks, times):
-            seen = np.isfinite(f["norm"])
-            if seen.all():  # a field sample at every IMU sample, as a rule: views, not copies
-                yield (b["t"], f["norm"], f["dip"]) if with_time else (f["norm"], f["dip"])
-                continue
-            norm, dip = f["norm"][seen], f["dip"][seen]
-            yield (b["t"][seen], norm, dip) if with_time else (norm, dip)
+            norm, dip, t = f["norm"], f["dip"], b["t"] if with_time else None
+            seen = np.isfinite(norm)
+            if not seen.all():  # views where every IMU sample has a field (the rule), else copies
+                norm, dip, t = norm[seen], dip[seen], t[seen] if with_time else None
+            yield (t, norm, dip) if with_time else (norm, dip)
 
     def _head(self, piece: _Piece, window_s: float) -> dict[str, np.ndarray]:
         """The piece's samples from its first to at least ``window_s`` after it."""
