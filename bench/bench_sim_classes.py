@@ -23,6 +23,11 @@ A class's figure is the median over its cases; the ratios are of the class media
 translation" class): in a homogeneous field, and in a field that changes with the position (the
 motion lifted into a gradient), scored over the motion.
 
+``--room-gradient UT_PER_M``: every arm case in a room whose field changes with position
+(``armtrack simulate --field-gradient``; a real room's few to 10 uT/m, BROAD's about 10 near
+trial 15's path): the field's heading then differs by a few degrees from place to place, as
+indoors, where the homogeneous field of the classes above is a lab's ideal.
+
 ``--set start``: the undisturbed cases started in motion (:func:`started_in_motion`): cut at
 1.6 s (the first sample 0.1 s into the first movement, after the cases' 1.5 s of rest) and at
 3.0 s (1.5 s into it), scored from 5 s after the new start.
@@ -57,12 +62,13 @@ CLASSES = {
 }
 
 
-def simulated_case(kind: str, seed: int, duration_s: float) -> dict:
-    """One single-sensor case in bench_broad's trial form (mag in uT, as BROAD's files)."""
+def simulated_case(kind: str, seed: int, duration_s: float, room_gradient: float = 0.0) -> dict:
+    """One single-sensor case in bench_broad's trial form (mag in uT, as BROAD's files);
+    room_gradient: the room's field gradient, T/m."""
     from armtrack.simulation.simulator import SimulationSettings, simulate
 
     sim = simulate(SimulationSettings(motion="joint", duration_s=duration_s, rate_hz=RATE_HZ, mag_rate_hz=RATE_HZ,
-                                      profile="modern", seed=seed, **CLASSES[kind]))
+                                      profile="modern", seed=seed, field_gradient=room_gradient, **CLASSES[kind]))
     rec, truth = sim.recordings[SEGMENT], sim.truth.sensors[SEGMENT]
     cal = sim.calibration_truth["segments"][SEGMENT]
     acc = (rec.accel - cal["accelerometer"]["bias"]) @ np.asarray(cal["accelerometer"]["matrix"]).T
@@ -88,7 +94,7 @@ def started_in_motion(tr: dict, cut_s: float) -> dict:
     return out
 
 
-def run(seeds: int, duration_s: float, case_set: str = "classes") -> dict:
+def run(seeds: int, duration_s: float, case_set: str = "classes", room_gradient: float = 0.0) -> dict:
     """class -> estimator -> [score per seed]."""
     from armtrack.fusion import FusionSettings
     from translation_cases import FIELDS, translation_case
@@ -101,9 +107,9 @@ def run(seeds: int, duration_s: float, case_set: str = "classes") -> dict:
         out[kind] = {name: [] for name in est}
         for seed in range(1, seeds + 1):
             if case_set == "classes":
-                tr = simulated_case(kind, seed, duration_s)
+                tr = simulated_case(kind, seed, duration_s, room_gradient)
             elif case_set == "start":
-                tr = started_in_motion(simulated_case("undisturbed", seed, duration_s), START_CUTS_S[i])
+                tr = started_in_motion(simulated_case("undisturbed", seed, duration_s, room_gradient), START_CUTS_S[i])
             else:
                 tr = translation_case(kind.split(", ")[1].split()[0], seed)
             for name, fn in est.items():
@@ -123,15 +129,22 @@ def main(argv=None) -> int:
     p.add_argument("--set", dest="case_set", choices=("classes", "translation", "start"), default="classes",
                    help="BROAD's three classes on the simulated arm, hand-held translation (translation_cases.py), "
                         "or the undisturbed cases started in motion")
+    p.add_argument("--room-gradient", type=float, default=0.0, metavar="UT_PER_M",
+                   help="the arm cases in a room whose field changes by this much per metre (simulate --field-gradient)")
     p.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the results as JSON")
     args = p.parse_args(argv)
+    if not 0 <= args.room_gradient < np.inf:
+        p.error(f"--room-gradient {args.room_gradient:g}: give uT/m, 0 or more")
+    if args.room_gradient and args.case_set == "translation":
+        p.error("--room-gradient is for the arm's cases; --set translation has its own gradient cases")
     from importlib.metadata import version
 
     print(f"command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")
     length = 2 * REST_S + MOVE_S if args.case_set == "translation" else args.duration
-    print(f"simulated {args.case_set}, {args.seeds} seeds x {length:g} s, {'hand-held' if args.case_set == 'translation' else SEGMENT}, {RATE_HZ} Hz; vqf {version('vqf')}, "
+    room = f", room gradient {args.room_gradient:g} uT/m" if args.room_gradient else ""
+    print(f"simulated {args.case_set}{room}, {args.seeds} seeds x {length:g} s, {'hand-held' if args.case_set == 'translation' else SEGMENT}, {RATE_HZ} Hz; vqf {version('vqf')}, "
           f"armtrack {version('armtrack')}, numpy {np.__version__}, Python {platform.python_version()}")
-    res = run(args.seeds, args.duration, args.case_set)
+    res = run(args.seeds, args.duration, args.case_set, args.room_gradient * MICROTESLA)
     names = list(next(iter(res.values())))
     print("\n## Total / heading / inclination RMSE (deg), median over seeds\n")
     print("| class | " + " | ".join(names) + " | fwd / VQF | smo / offlineVQF | smo - fwd worst case |")

@@ -23,6 +23,7 @@ import numpy as np
 
 from armtrack.quaternion import (matrix_from_quaternion, quaternion_from_rotation_vector, quaternion_multiply,
                                  quaternion_normalize, quaternion_conjugate)
+from armtrack.simulation.room_field import field_change, gradient_tensor
 from armtrack.units import MICROTESLA
 
 RATE_HZ = 285.714
@@ -80,11 +81,7 @@ def translation_truth(field: str, seed: int, rng: np.random.Generator | None = N
     f_s = np.einsum("nji,nj->ni", r, acc_w - env.g_world)
     b_w = np.broadcast_to(env.m_world, p.shape).copy()
     if field == "gradient":
-        a = rng.normal(size=(3, 3))
-        grad = a + a.T
-        grad -= np.trace(grad) / 3 * np.eye(3)
-        grad *= GRADIENT_T_PER_M / np.linalg.norm(grad, 2)
-        b_w = b_w + p @ grad.T
+        b_w = b_w + field_change(gradient_tensor(GRADIENT_T_PER_M, rng), p, np.zeros(3))
     m_s = np.einsum("nji,nj->ni", r, b_w)
     return {"t": t, "p": p, "q": q, "w": w_s, "f": f_s, "m": m_s, "acc_world": acc_w}
 

@@ -12,6 +12,7 @@ from armtrack.device.profiles import PROFILES
 from armtrack.pipeline.recordings.simulate import TAP_MARGIN_S, add_taps, write_simulation, write_split_simulation
 from armtrack.simulation.motion import MOTIONS
 from armtrack.errors import ArmtrackError
+from armtrack.units import MICROTESLA
 from armtrack.simulation.simulator import MOUNT_CHOICES, SEGMENTS, SimulationSettings, mount_from_xyz_angles, simulate
 
 
@@ -44,6 +45,9 @@ def _load_arm(path: str) -> ArmGeometry:
                    "a dipole whose strongest field at a sensor is 50-500 uT.")
 @click.option("--attached-magnets", type=FINITE, default=0.0,
               help="Stretches per second with a magnet stuck to one module (20-100 uT fixed in its frame, about 12 s).")
+@click.option("--field-gradient", type=FINITE, default=0.0,
+              help="A room whose field changes with position, uT/m (its largest change per metre; indoors a "
+                   "few to 10): a random gradient, the Earth's field where the sensors start.")
 @click.option("--impacts", type=FINITE, default=0.0,
               help="Taps per second, each on one module: a 20-150 m/s^2 spike of 2-10 ms with its ringing "
                    "(60-150 Hz, 30-200 deg/s).")
@@ -80,7 +84,7 @@ def _load_arm(path: str) -> ArmGeometry:
               help="Output MCAP file (- for stdout); a folder with --split-clocks.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
 def command(motion, duration, rate, mag_rate, profile, seed, ideal, dropouts, jitter, disturbances,
-            local_disturbances, magnets, attached_magnets, impacts, vibration, joint, mounts, mount_values, wobble, six_axis, geometry, heading, arm_file,
+            local_disturbances, magnets, attached_magnets, field_gradient, impacts, vibration, joint, mounts, mount_values, wobble, six_axis, geometry, heading, arm_file,
             upper_arm_length, forearm_length, split_clocks, clocks, sync_taps, output, quiet) -> None:
     """Simulate both arm IMUs, exactly, with the device's errors and full ground truth.
 
@@ -94,11 +98,15 @@ def command(motion, duration, rate, mag_rate, profile, seed, ideal, dropouts, ji
         arm = ArmGeometry.with_lengths(upper_arm_length, forearm_length, heading=math.radians(heading))
     if wobble < 0:
         raise ArmtrackError(f"--wobble {wobble:g}: give the wobble's peak angle in deg, 0 or more")
+    if field_gradient < 0:
+        raise ArmtrackError(f"--field-gradient {field_gradient:g}: give the field's change per metre in uT/m, "
+                            f"0 or more")
     settings = SimulationSettings(motion=motion, duration_s=duration, rate_hz=rate, mag_rate_hz=mag_rate,
                                   profile=profile, seed=seed, sensor_errors=not ideal,
                                   dropout_rate_per_s=dropouts, jitter_s=jitter,
                                   disturbance_rate_per_s=disturbances, local_disturbance_rate_per_s=local_disturbances,
                                   magnet_rate_per_s=magnets, attached_magnet_rate_per_s=attached_magnets,
+                                  field_gradient=field_gradient * MICROTESLA,
                                   impact_rate_per_s=impacts, vibration_rate_per_s=vibration,
                                   joint=joint, mounts=mounts, mount=_mounts(mount_values), wobble_rad=math.radians(wobble),
                                   six_axis=six_axis, geometry_known=geometry == "known", geometry=arm)

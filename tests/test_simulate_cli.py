@@ -125,6 +125,7 @@ def test_jittered_stamps_never_precede_the_clocks_zero(tmp_path, runner, cli):
     (["--jitter", "-0.001"], "the stamp jitter must be >= 0 and finite (s), got -0.001"),
     (["--mount", "forearm=0,inf,0"], "--mount forearm=0,inf,0: give SEGMENT=RX,RY,RZ in deg"),
     (["--upper-arm-length", "3"], "segment lengths must be between 0 and 1 m"),
+    (["--field-gradient", "-2"], "--field-gradient -2: give the field's change per metre in uT/m, 0 or more"),
 ])
 def test_bad_options(tmp_path, runner, cli, args, expect):
     out = tmp_path / "x.mcap"
@@ -140,7 +141,8 @@ def test_the_simulators_numbers_are_checked_in_the_library_too():
     for kw, expect in ((dict(duration_s=float("inf")), "duration must be positive and finite"),
                        (dict(rate_hz=float("nan")), "rate must be positive and finite"),
                        (dict(impact_rate_per_s=float("inf")), "the impact rate must be >= 0 and finite"),
-                       (dict(local_disturbance_rate_per_s=-1.0), "the local disturbance rate must be >= 0")):
+                       (dict(local_disturbance_rate_per_s=-1.0), "the local disturbance rate must be >= 0"),
+                       (dict(field_gradient=float("nan")), "the field gradient must be >= 0 and finite")):
         with pytest.raises(ArmtrackError, match=expect):
             simulate(SimulationSettings(motion="static", **kw))
 
@@ -164,6 +166,26 @@ def test_magnetic_disturbances_are_written_as_truth():
     field = Environment().field
     assert np.abs(norm[~disturbed & (np.linalg.norm(sim.disturbance, axis=1) == 0)] - field).max() < 1e-6
     assert np.abs(norm[disturbed] - field).max() > 3e-6
+
+
+def test_a_room_gradient_changes_the_field_alone_and_is_recorded(tmp_path, runner, cli):
+    """--field-gradient moves what the magnetometers read by up to the gradient times how far the
+    sensors move; the gyros read as without it, and the record says the gradient."""
+    files = {}
+    for name, extra in (("plain", []), ("room", ["--field-gradient", "8"])):
+        out = tmp_path / f"{name}.mcap"
+        result = runner.invoke(cli, ["simulate", "--motion", "joint", "--duration", "6", "--rate", "100",
+                                     "--profile", "modern", "--seed", "3", *extra, "-q", "-o", str(out)])
+        assert result.exit_code == 0, result.output
+        files[name] = read_mcap(out, None)
+    plain, room = files["plain"], files["room"]
+    assert json.loads(dict(room.metadata)["armtrack.simulate"]["field_gradient_uT_per_m"]) == 8.0
+    assert json.loads(dict(plain.metadata)["armtrack.simulate"]["field_gradient_uT_per_m"]) == 0.0
+    for seg in ("upper_arm", "forearm"):
+        np.testing.assert_array_equal(room.topic(f"/{seg}/imu")["angular_velocity"],
+                                      plain.topic(f"/{seg}/imu")["angular_velocity"])
+        change = np.abs(room.topic(f"/{seg}/mag")["magnetic_field"] - plain.topic(f"/{seg}/mag")["magnetic_field"])
+        assert 0.1e-6 < change.max() < 8e-6  # an arm's sensors stay within a metre of where they start
 
 
 def test_heading_and_arm_file(tmp_path, runner, cli):

@@ -94,6 +94,37 @@ def test_magnetometer_is_world_field_in_sensor_frame():
                                np.tile(env.m_world, (len(t), 1)), atol=1e-18)
 
 
+def test_a_room_gradient_is_a_source_free_field_about_where_the_sensors_start():
+    """What ideal magnetometers read, turned into the world, less the Earth's field, is an affine
+    map of the sensors' positions: a symmetric, traceless G of the strength asked for, zero
+    halfway between where the two sensors start; the other sensors read as without it."""
+    from armtrack.simulation.simulator import SEGMENTS, SimulationSettings, simulate
+
+    # "session" moves the sensors in all three directions (0.09-0.22 m RMS), so that the fit pins G
+    st = dict(motion="session", duration_s=10, rate_hz=100, mag_rate_hz=100, profile="modern", seed=2,
+              sensor_errors=False)
+    plain, room = simulate(SimulationSettings(**st)), simulate(SimulationSettings(**st, field_gradient=10e-6))
+    env = Environment()
+    change, points = [], []
+    for seg in SEGMENTS:
+        truth, rec = room.truth.sensors[seg], room.recordings[seg]
+        np.testing.assert_array_equal(rec.gyro, plain.recordings[seg].gyro)
+        np.testing.assert_array_equal(rec.accel, plain.recordings[seg].accel)
+        change.append(quaternion_rotate(truth.orientation, rec.mag) - env.m_world)
+        points.append(truth.position)
+    change, points = np.concatenate(change), np.concatenate(points)
+    a = np.c_[points, np.ones(len(points))]
+    fit, *_ = np.linalg.lstsq(a, change, rcond=None)
+    grad, offset = fit[:3].T, fit[3]
+    np.testing.assert_allclose(change, a @ fit, atol=0.2e-6)  # the magnetometer's 0.15 uT steps
+    np.testing.assert_allclose(grad, grad.T, atol=0.05e-6)
+    assert abs(np.trace(grad)) < 0.05e-6
+    assert np.linalg.norm(grad, 2) == pytest.approx(10e-6, rel=0.02)
+    start = np.mean([room.truth.sensors[seg].position[0] for seg in SEGMENTS], axis=0)
+    np.testing.assert_allclose(start @ grad.T + offset, 0.0, atol=0.05e-6)
+    assert np.abs(change).max() > 1e-6  # the sensors moved through it
+
+
 def test_fast_reaches_the_papers_epsilon():
     m = motion_for("fast", 60, 1)
     t = sample_times(m.duration, 200)

@@ -32,6 +32,7 @@ from armtrack.simulation.housing import Shake, shaken
 from armtrack.simulation.impacts import draw_impacts
 from armtrack.simulation.magnets import AttachedMagnet, Dipole, attached_magnets, room_magnets
 from armtrack.simulation.motion import named_motion
+from armtrack.simulation.room_field import field_change, gradient_tensor
 from armtrack.simulation.vibration import draw_vibration
 from armtrack.simulation.wobble import Wobble, draw_wobble
 from armtrack.quaternion import (
@@ -189,6 +190,11 @@ class SimulationSettings:
     magnet_rate_per_s: magnets fixed in the room, per second of recording, each placed near
         where a sensor passes (:mod:`.magnets`); both sensors see all of them.
     attached_magnet_rate_per_s: stretches with a magnet stuck to one module, per second.
+    field_gradient: a room whose field changes with position (:mod:`.room_field`): a random
+        symmetric, traceless gradient of this strength, T/m (its largest change per metre), the
+        environment's field where the sensors start (halfway between their first positions).
+        Part of the room's field, not a disturbance: it is in the true field, not in
+        ``magnetic_disturbance``.
     joint: the elbow's kind (:data:`armtrack.arm.JOINT_KINDS`); None: the geometry's.
     mounts: the sensors' mean mounts: None (the geometry's), "aligned" or "random"
         (:data:`MOUNT_CHOICES`); ``mount`` then sets some of them: segment -> q_seg<-S (w, x, y, z).
@@ -217,6 +223,7 @@ class SimulationSettings:
     vibration_rate_per_s: float = 0.0
     magnet_rate_per_s: float = 0.0
     attached_magnet_rate_per_s: float = 0.0
+    field_gradient: float = 0.0
     joint: str | None = None
     mounts: str | None = None
     mount: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)
@@ -324,7 +331,8 @@ def _check_events(settings: SimulationSettings) -> None:
             ("magnet rate", settings.magnet_rate_per_s, "events per second"),
             ("attached magnet rate", settings.attached_magnet_rate_per_s, "events per second"),
             ("stamp jitter", settings.jitter_s, "s"),
-            ("disturbance field", settings.disturbance_field, "T")):
+            ("disturbance field", settings.disturbance_field, "T"),
+            ("field gradient", settings.field_gradient, "T/m")):
         if not 0 <= value < np.inf:  # NaN too
             raise ArmtrackError(f"the {what} must be >= 0 and finite ({unit}), got {value:g}")
     for what, value in (("dropouts' mean length", settings.dropout_mean_s),
@@ -341,10 +349,12 @@ def simulate(settings: SimulationSettings) -> Simulation:
     device = devices.profile(settings.profile)
     rate, mag_rate = _rates(settings, device)
     _check_events(settings)
-    # the streams of the settings before mounts, wobble, local disturbances, impacts, vibration and
-    # magnets come first, so that adding these leaves every other draw of a seed as it was
-    seeds = np.random.SeedSequence(settings.seed).spawn(1 + 2 * len(SEGMENTS) + 7)
-    mount_seed, wobble_seed, local_seed, impact_seed, vibration_seed, magnet_seed, attached_seed = seeds[-7:]
+    # the streams of the settings before mounts, wobble, local disturbances, impacts, vibration,
+    # magnets and the room's gradient come first, so that adding these leaves every other draw of
+    # a seed as it was (a seed sequence's children are the same however many are spawned)
+    seeds = np.random.SeedSequence(settings.seed).spawn(1 + 2 * len(SEGMENTS) + 8)
+    (mount_seed, wobble_seed, local_seed, impact_seed, vibration_seed, magnet_seed, attached_seed,
+     gradient_seed) = seeds[1 + 2 * len(SEGMENTS):]
     geometry = true_geometry(settings, np.random.default_rng(mount_seed))
     motion = named_motion(settings.motion, settings.duration_s, np.random.default_rng(seeds[0]))
     t_imu = sample_times(motion.duration, rate)
@@ -388,6 +398,13 @@ def simulate(settings: SimulationSettings) -> Simulation:
     if (settings.local_disturbance_rate_per_s > 0 or settings.magnet_rate_per_s > 0
             or settings.attached_magnet_rate_per_s > 0):
         sensor_disturbance = seen = {seg: seen[seg] + local[seg] for seg in SEGMENTS}
+    if settings.field_gradient > 0:
+        grad = gradient_tensor(settings.field_gradient, np.random.default_rng(gradient_seed))
+        origin = np.mean([truth_mag.sensors[seg].position[0] for seg in SEGMENTS], axis=0)
+        for s_ in truth_mag.sensors.values():
+            r_sw = np.transpose(matrix_from_quaternion(s_.orientation), (0, 2, 1))
+            s_.magnetic_field = s_.magnetic_field + np.einsum("nij,nj->ni", r_sw,
+                                                              field_change(grad, s_.position, origin))
     for seg, s_ in truth_mag.sensors.items():
         if disturbance is not None or sensor_disturbance is not None:
             r_sw = np.transpose(matrix_from_quaternion(s_.orientation), (0, 2, 1))

@@ -17,7 +17,7 @@ import os
 import numpy as np
 
 from armtrack.arm import JOINTS
-from armtrack.units import STANDARD_GRAVITY
+from armtrack.units import MICROTESLA, STANDARD_GRAVITY
 from armtrack.errors import ArmtrackError
 from armtrack.kinematics.joint_angles import JOINT_NAMES, joint_angles
 from armtrack.formats.output import atomic_output
@@ -127,6 +127,7 @@ def chain_record(sim: Simulation) -> dict[str, str]:
         "local_disturbances_per_s": json.dumps(st.local_disturbance_rate_per_s),
         "magnets_per_s": json.dumps(st.magnet_rate_per_s),
         "attached_magnets_per_s": json.dumps(st.attached_magnet_rate_per_s),
+        "field_gradient_uT_per_m": json.dumps(round(st.field_gradient / MICROTESLA, 9)),
         "impacts_per_s": json.dumps(st.impact_rate_per_s),
         "vibration_per_s": json.dumps(st.vibration_rate_per_s),
     }
