@@ -145,6 +145,29 @@ def test_a_magnet_carried_on_the_sensor_is_held_out_and_a_new_room_is_accepted()
     assert b > 0
 
 
+def test_a_magnet_on_the_sensor_at_the_start_gives_way_to_the_rooms_field():
+    """The first samples' field is the filter's reference, and nothing vouches for it: here a
+    magnet rides on the sensor for the first 6 s, in a room whose field changes by 5 uT/m. Once
+    it is gone, the room's field is taken as new after new_field_first_s (5 s) of turning, not
+    new_field_s (20 s), and samples that stray into the old reference's gates as the sensor moves
+    through the room do not restart it (before: taken at 26.0 s, the heading 14 deg off over
+    20-40 s)."""
+    sim = simulate(SimulationSettings(motion="joint", duration_s=40, seed=5, rate_hz=100, mag_rate_hz=100,
+                                      sensor_errors=False, field_gradient=5e-6))
+    rec = sim.recordings["upper_arm"]
+    t = rec.t_ns / 1e9
+    truth = sim.truth.sensors["upper_arm"].orientation
+    mag = rec.mag.copy()
+    mag[t < 6] += np.array([15e-6, -10e-6, 5e-6])  # sensor frame: it turns with the sensor
+    s = FusionSettings(gyro_sampling="instant", heading_sigma=5 * DEG)
+    r = estimate_orientation(t, rec.gyro, rec.accel, mag, settings=s)
+    accepted = t[(r.flags & FLAG_MAG_NEW_FIELD) > 0]
+    assert len(accepted) >= 1 and 6 + s.new_field_first_s <= accepted[0] <= 20, accepted
+    late = t >= 20
+    assert np.sqrt(np.mean(_err(r.q[late], truth[late]) ** 2)) < 5.0
+    assert ((r.flags & FLAG_MAG_USED) > 0)[late].mean() > 0.95
+
+
 def test_digital_gyro_samples_are_integrated_as_period_means():
     """Samples that are the mean rate over the period before them (a digital gyro's): the
     'average' strapdown is exact for them, the instantaneous three-sample method lags."""

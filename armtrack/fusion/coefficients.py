@@ -41,7 +41,7 @@ def coefficients(s: FusionSettings, ref: magnetic.FieldReference, online: bool, 
         heading_bias=s.heading_steers_bias, heading_tilt=s.heading_tilt_coupling and not smoother, heading_gate=s.heading_gate, heading_gate_s=s.heading_gate_s, field_norm=ref.norm, sin_dip=np.sin(ref.dip), norm_tol=s.field_norm_tol,
         sin_dip_tol=s.dip_tol_deg * DEG * np.cos(ref.dip), online=online, mag_settle_s=s.mag_settle_s,
         mag_settle_max_s=s.mag_settle_max_s,
-        ref_tau=s.field_ref_tau_s, new_field_s=s.new_field_s, new_field_turn=s.new_field_turn_deg * DEG,
+        ref_tau=s.field_ref_tau_s, new_field_s=s.new_field_s, new_field_first_s=s.new_field_first_s, new_field_turn=s.new_field_turn_deg * DEG,
         reinit_dt=s.reinit_gap_s, average_samples=s.gyro_sampling == "average",
     )
 

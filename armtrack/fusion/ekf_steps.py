@@ -57,6 +57,7 @@ class Coefficients(NamedTuple):
     mag_settle_max_s: float  # s: ... or as long as the disturbance lasted, up to this
     ref_tau: float  # s: time constant of the learned reference
     new_field_s: float  # s: a new homogeneous field is accepted after it held this long ...
+    new_field_first_s: float  # s: ... or this long, while the reference of the first samples is not vouched for ...
     new_field_turn: float  # rad: ... while the sensor turned at least this much
     reinit_dt: float  # s: a sampling gap this long flags a reset
     average_samples: bool  # gyro samples are means over their period (else instantaneous)

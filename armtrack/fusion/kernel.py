@@ -51,38 +51,49 @@ FLAG_MAG_NEW_FIELD = 64
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s, cand_norm, cand_dip, cand_s,
-                 cand_turn, disturbed_s):
+def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s, inside_turn, vouched, cand_norm,
+                 cand_dip, cand_s, cand_turn, disturbed_s):
     """Is this field sample (norm ``mn``, the sine of its dip ``d``) undisturbed enough to steer the heading?
 
     The state, passed in and returned: the reference field (``ref_norm``, ``ref_dip`` its dip's
-    sine, learned online; the gate on the dip, in sines, is ``sin_dip_tol``); how long the field has been inside the gates; a candidate new field (its norm,
-    dip, how long it held and how far the sensor turned meanwhile); how long the current
-    disturbance has lasted. Returns (use, new_field, *state). Offline (``c.online`` False) the
-    reference is fixed and only the gates count.
+    sine, learned online; the gate on the dip, in sines, is ``sin_dip_tol``); how long the field
+    has been inside the gates and how far the sensor turned meanwhile; whether the reference is
+    vouched for; a candidate new field (its norm, dip, how long it held and how far the sensor
+    turned meanwhile); how long the current disturbance has lasted. Returns (use, new_field,
+    *state). Offline (``c.online`` False) the reference is fixed and only the gates count.
 
     Hysteresis: after a disturbance, the field must stay inside the gates for as long as the
     disturbance lasted (at least ``mag_settle_s``, at most ``mag_settle_max_s``) before it steers
     again: a magnet near the sensor passes through the gates now and then as the sensor turns.
+
+    The reference the filter starts with is the field of its first samples, which nothing vouches
+    for (a magnet stuck to the sensor then gives a reference the room's field never matches
+    again). It is vouched for once the field has held inside its gates for ``new_field_first_s``
+    while the sensor turned ``new_field_turn``, the test a new field passes; until then a new
+    field needs to hold only that long (VQF's magNewFirstTime), and after, ``new_field_s``.
     """
     inside = mn > 0 and abs(mn - ref_norm) <= c.norm_tol * ref_norm and abs(d - ref_dip) <= c.sin_dip_tol
     if not c.online:
-        return (inside, False, ref_norm, ref_dip, inside_s, cand_norm, cand_dip, cand_s, cand_turn,
-                disturbed_s)
+        return (inside, False, ref_norm, ref_dip, inside_s, inside_turn, vouched, cand_norm, cand_dip, cand_s,
+                cand_turn, disturbed_s)
     settle = min(max(disturbed_s, c.mag_settle_s), c.mag_settle_max_s)
     if inside:
         inside_s += step
-        cand_s = 0.0
-        if inside_s >= settle:
-            disturbed_s = 0.0  # the disturbance is over
+        inside_turn += turn
+        if inside_s >= c.new_field_first_s and inside_turn >= c.new_field_turn:
+            vouched = True
+        if inside_s >= settle:  # the disturbance is over
             if c.ref_tau > 0:  # follow slow changes of the local field
                 alpha = step / (c.ref_tau + step)
                 ref_norm += alpha * (mn - ref_norm)
                 ref_dip += alpha * (d - ref_dip)
-        return (inside_s >= settle, False, ref_norm, ref_dip, inside_s, cand_norm, cand_dip, cand_s, cand_turn,
-                disturbed_s)
-    inside_s = 0.0
-    disturbed_s += step
+            return (True, False, ref_norm, ref_dip, inside_s, inside_turn, vouched, cand_norm, cand_dip, 0.0,
+                    cand_turn, 0.0)
+        # not settled yet: the sample may be a new field's too, which one straying into the old
+        # reference's gates must not restart (below)
+    else:
+        inside_s = inside_turn = 0.0
+        disturbed_s += step
     # a candidate for a new homogeneous field: it keeps its norm and dip while the sensor turns
     # (a magnet carried on the sensor changes both as it turns, and is never accepted)
     if cand_s > 0 and abs(mn - cand_norm) <= 0.5 * c.norm_tol * cand_norm and abs(d - cand_dip) <= 0.5 * c.sin_dip_tol:
@@ -93,9 +104,11 @@ def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s
         cand_dip += alpha * (d - cand_dip)
     else:
         cand_norm, cand_dip, cand_s, cand_turn = mn, d, step, 0.0
-    if c.new_field_s > 0 and cand_s >= c.new_field_s and cand_turn >= c.new_field_turn:
-        return True, True, cand_norm, cand_dip, c.mag_settle_s, cand_norm, cand_dip, 0.0, 0.0, 0.0
-    return False, False, ref_norm, ref_dip, inside_s, cand_norm, cand_dip, cand_s, cand_turn, disturbed_s
+    needed = c.new_field_s if vouched else min(c.new_field_first_s, c.new_field_s)
+    if c.new_field_s > 0 and cand_s >= needed and cand_turn >= c.new_field_turn:
+        return (True, True, cand_norm, cand_dip, c.mag_settle_s, 0.0, True, cand_norm, cand_dip, 0.0, 0.0, 0.0)
+    return (False, False, ref_norm, ref_dip, inside_s, inside_turn, vouched, cand_norm, cand_dip, cand_s, cand_turn,
+            disturbed_s)
 
 
 #: The filter's whole state between two samples, as one float64 vector (:func:`initial_state`),
@@ -104,10 +117,12 @@ STATE_Q, STATE_B, STATE_P = 0, 4, 7  # attitude (4), gyro bias (3), covariance (
 STATE_LP = 43  # the specific force's world-frame low-pass (3), and whether it has started (1)
 STATE_REST = 47  # the rest detector's low-passes of rate (3) and specific force (3), the time still (1)
 STATE_GATE = 54  # the heading gate: time held out, catching up (2)
-STATE_FIELD = 56  # the field checker (_field_check): reference norm and dip sine, inside, candidate (4), disturbed
-STATE_REST_MEAN = 64  # the mean rate since the sensor became still (3; FusionSettings.rest_mean)
-STATE_IMPACT = 67  # s left of the last impact (FusionSettings.impact_jerk)
-STATE_SIZE = 68
+#: the field checker (_field_check): reference norm and dip sine, inside (time, turn), vouched for,
+#: candidate (4), disturbed
+STATE_FIELD = 56
+STATE_REST_MEAN = 66  # the mean rate since the sensor became still (3; FusionSettings.rest_mean)
+STATE_IMPACT = 69  # s left of the last impact (FusionSettings.impact_jerk)
+STATE_SIZE = 70
 
 
 def initial_state(q0, b0, P0, gyro0, acc0, c: Coefficients) -> np.ndarray:
@@ -120,6 +135,7 @@ def initial_state(q0, b0, P0, gyro0, acc0, c: Coefficients) -> np.ndarray:
     x[STATE_REST:STATE_REST + 3] = gyro0
     x[STATE_REST + 3:STATE_REST + 6] = acc0
     x[STATE_FIELD:STATE_FIELD + 3] = c.field_norm, c.sin_dip, c.mag_settle_s
+    x[STATE_FIELD + 4] = 0.0 if c.online else 1.0  # online, the first samples' field is not yet vouched for
     return x
 
 
@@ -176,8 +192,9 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
     gated_s = state[STATE_GATE]  # how long the heading gate has held the field out
     catching_up = state[STATE_GATE + 1] != 0.0  # the gate gave up holding out: the heading follows the field
     ref_norm, ref_dip = state[STATE_FIELD], state[STATE_FIELD + 1]  # the field checker's state (_field_check)
-    inside_s, cand_norm, cand_dip = state[STATE_FIELD + 2], state[STATE_FIELD + 3], state[STATE_FIELD + 4]
-    cand_s, cand_turn, disturbed_s = state[STATE_FIELD + 5], state[STATE_FIELD + 6], state[STATE_FIELD + 7]
+    inside_s, inside_turn, vouched = state[STATE_FIELD + 2], state[STATE_FIELD + 3], state[STATE_FIELD + 4] != 0.0
+    cand_norm, cand_dip, cand_s = state[STATE_FIELD + 5], state[STATE_FIELD + 6], state[STATE_FIELD + 7]
+    cand_turn, disturbed_s = state[STATE_FIELD + 8], state[STATE_FIELD + 9]
     for k in range(k0, n):
         flags = 0
         step = 0.0
@@ -306,9 +323,9 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
             if keep_field:
                 field_out[k, 0], field_out[k, 1] = mn, d
             turn = step * np.sqrt((gyro[k, 0] - bx) ** 2 + (gyro[k, 1] - by) ** 2 + (gyro[k, 2] - bz) ** 2)
-            (use, new_field, ref_norm, ref_dip, inside_s, cand_norm, cand_dip, cand_s, cand_turn,
-             disturbed_s) = _field_check(c, mn, d, turn, step, ref_norm, ref_dip, inside_s, cand_norm, cand_dip,
-                                         cand_s, cand_turn, disturbed_s)
+            (use, new_field, ref_norm, ref_dip, inside_s, inside_turn, vouched, cand_norm, cand_dip, cand_s, cand_turn,
+             disturbed_s) = _field_check(c, mn, d, turn, step, ref_norm, ref_dip, inside_s, inside_turn, vouched,
+                                         cand_norm, cand_dip, cand_s, cand_turn, disturbed_s)
             if new_field:
                 flags |= FLAG_MAG_NEW_FIELD
             psi = arctan2_near_axis(mwx, mwy) if use else 0.0  # east over north: 0 when the field points north
@@ -382,8 +399,9 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
     state[STATE_GATE] = gated_s
     state[STATE_GATE + 1] = 1.0 if catching_up else 0.0
     state[STATE_FIELD], state[STATE_FIELD + 1], state[STATE_FIELD + 2] = ref_norm, ref_dip, inside_s
-    state[STATE_FIELD + 3], state[STATE_FIELD + 4], state[STATE_FIELD + 5] = cand_norm, cand_dip, cand_s
-    state[STATE_FIELD + 6], state[STATE_FIELD + 7] = cand_turn, disturbed_s
+    state[STATE_FIELD + 3], state[STATE_FIELD + 4] = inside_turn, 1.0 if vouched else 0.0
+    state[STATE_FIELD + 5], state[STATE_FIELD + 6], state[STATE_FIELD + 7] = cand_norm, cand_dip, cand_s
+    state[STATE_FIELD + 8], state[STATE_FIELD + 9] = cand_turn, disturbed_s
 
 
 refresh(globals())  # numba keys its cache on this file alone (armtrack.kernel_cache)
