@@ -185,6 +185,21 @@ def test_floor_against_vqf_per_simulated_class(kind):
         assert ratio <= bound, (kind, k, ratio)
 
 
+@pytest.mark.slow
+def test_a_magnet_at_the_start_in_a_room_gives_way():
+    """The magnet class's seed 8 in a room of 5 uT/m (bench_sim_classes.py --room-gradient 5):
+    a magnet on the forearm over the first seconds gave the forward filter a reference the room's
+    field never matched again, 17.15 deg against VQF's 4.50; taken as new after 5 s, 7.57
+    (docs/fusion.md, "A reference nobody vouched for")."""
+    from bench_broad import score
+
+    from armtrack.fusion import FusionSettings, estimate_orientation
+
+    tr = simulated_case("magnet", 8, 60.0, 5 * MICROTESLA)
+    q = estimate_orientation(tr["t_s"], tr["gyr"], tr["acc"], tr["mag"] * MICROTESLA, settings=FusionSettings.free_imu()).q
+    assert score(q, tr)["total"] < 9.0
+
+
 #: deg/s per axis added to the modern profile's raw gyro (0.2 deg/s 1-sigma): a consumer gyro's
 #: bias at its worst, 3.5 deg/s in norm
 LARGE_BIAS_DEG_S = (-2.0, 2.0, -2.0)
