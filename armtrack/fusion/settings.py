@@ -149,10 +149,11 @@ class FusionSettings:
     new_field_s: s, online: a field outside the gates that keeps its own norm and dip this long ...
     new_field_turn_deg: deg, ... while the sensor turns at least this much, is the new reference
         (a homogeneous field elsewhere in a room; a magnet carried on the sensor never qualifies).
-    new_field_first_s: s, online: ... and this long while the reference the filter started with
-        (the first samples' field) has not yet held inside the gates this long while the sensor
-        turned new_field_turn_deg (VQF's magNewFirstTime, 5 s: a magnet near the sensor at the
-        start would else give a reference that the room's field never matches again).
+    new_field_first_s: s, online: how long a new field must hold instead while nothing vouches
+        for the reference the filter started with (the first samples' field): until that has held
+        inside its gates this long while the sensor turned new_field_turn_deg. VQF's
+        magNewFirstTime, 5 s: a magnet near the sensor at the start would else give a reference
+        that the room's field never matches again.
     disturbance_band: offline, a disturbance extends in both directions while the field stays
         beyond this fraction of the gates; disturbance_margin_s: s, and then this much further;
         disturbance_island_s: s, undisturbed stretches shorter than this between two
