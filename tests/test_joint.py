@@ -183,6 +183,25 @@ def test_a_trusted_field_on_a_wobbling_strap_helps_the_joint_and_never_hurts_it(
     assert rmse["auto"] < rmse["ignore"] - 0.05, rmse
 
 
+def test_in_a_room_whose_field_changes_the_joint_gives_the_relative_orientation_back(tmp_path):
+    """Two ideal sensors in a room of 5 uT/m (simulate --field-gradient): each fuses its own part
+    of the room's field, so their relative orientation errs by what the field does between them
+    (measured 1.33 deg RMSE, against 0.03 in a homogeneous field); the joint filter takes the
+    forearm through the elbow and gives it back (measured 0.04)."""
+    from click.testing import CliRunner
+
+    from armtrack.cli.main import cli
+
+    runner = CliRunner()
+    _run(runner, cli, "simulate", "--motion", "session", "--duration", "30", "--profile", "modern", "--rate", "100",
+         "--seed", "3", "--ideal", "--field-gradient", "5", "-q", "-o", tmp_path / "room.mcap")
+    _run(runner, cli, "fuse", tmp_path / "room.mcap", "-q", "-o", tmp_path / "fused.mcap")
+    _run(runner, cli, "kinematics", tmp_path / "fused.mcap", "--elbow-constraint", "-q", "-o", tmp_path / "kin.mcap")
+    rel = json.loads(_run(runner, cli, "evaluate", tmp_path / "kin.mcap", "--json").output)["relative_orientation"]
+    own, joint = (rel[k]["rmse_deg"] for k in ("/forearm/orientation", "/forearm/orientation/constrained"))
+    assert own > 0.8 and joint < 0.15, (own, joint)
+
+
 def test_the_field_level_is_what_stays_over_a_window_not_the_white_noise():
     """field_level on seeded residuals of known make-up (in the plane normal to the field, as
     m2 - R^T m1 is): white noise of 1 deg per axis and sample averages out of 0.5 s windows; an
