@@ -168,6 +168,49 @@ def test_a_magnet_on_the_sensor_at_the_start_gives_way_to_the_rooms_field():
     assert ((r.flags & FLAG_MAG_USED) > 0)[late].mean() > 0.95
 
 
+@pytest.mark.parametrize("settings", ["arm", "free_imu"])
+def test_a_field_no_earth_can_have_is_never_the_reference(settings):
+    """The first 8 s next to a magnet: a field of 3.9x the Earth's, steady in the world, that
+    passes every test a new homogeneous field does. Where the unit is known (``earth_field``,
+    T, as in ``fuse``) it never steers the heading; once the sensor leaves it the Earth's field is
+    taken as new, and the heading, which nothing told until then, is set from it at once (its
+    variance that of an unknown heading, the correction as a whole rotation). Without the unit,
+    the magnet's field is the reference and the heading stays off (measured 110 deg at 20-25 s;
+    with the unit 0.9 and 2.4 deg)."""
+    from dataclasses import replace
+
+    from armtrack.fusion.settings import EARTH_FIELD_T
+
+    sim = _ideal("joint", 40, seed=5, rate=100.0)
+    rec = sim.recordings["upper_arm"]
+    t = rec.t_ns / 1e9
+    truth = sim.truth.sensors["upper_arm"].orientation
+    mag = rec.mag.copy()
+    near = t < 8
+    magnet = np.broadcast_to(np.array([150e-6, -80e-6, 60e-6]), (near.sum(), 3))  # world frame
+    mag[near] += quaternion_rotate(quaternion_conjugate(truth[near]), magnet)
+    base = FusionSettings(gyro_sampling="instant") if settings == "arm" else FusionSettings.free_imu()
+    after = (t >= 20) & (t < 25)
+    errors = {}
+    for known in (False, True):
+        s = replace(base, gyro_sampling="instant", earth_field=EARTH_FIELD_T if known else None)
+        r = estimate_orientation(t, rec.gyro, rec.accel, mag, settings=s)
+        errors[known] = np.sqrt(np.mean(_err(r.q[after], truth[after]) ** 2))
+        if known:
+            assert not ((r.flags & FLAG_MAG_USED) > 0)[near].any()
+            accepted = t[(r.flags & FLAG_MAG_NEW_FIELD) > 0]
+            assert len(accepted) == 1 and 8 + s.new_field_first_s <= accepted[0] < 20, accepted
+    assert errors[True] < 3.5 and errors[False] > 30, errors
+
+
+@pytest.mark.parametrize("bad", [(100e-6, 15e-6), (-1e-6, 50e-6), (float("nan"), 1.0)])
+def test_an_earth_field_range_that_is_none_is_refused(bad):
+    from armtrack.errors import ArmtrackError
+
+    with pytest.raises(ArmtrackError, match="earth_field must be"):
+        FusionSettings(earth_field=bad)
+
+
 def test_digital_gyro_samples_are_integrated_as_period_means():
     """Samples that are the mean rate over the period before them (a digital gyro's): the
     'average' strapdown is exact for them, the instantaneous three-sample method lags."""

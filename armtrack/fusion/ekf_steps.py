@@ -51,6 +51,8 @@ class Coefficients(NamedTuple):
     field_norm: float  # reference field norm (the field's unit)
     sin_dip: float  # the sine of the reference dip
     norm_tol: float  # fraction of the reference norm
+    earth_norm_lo: float  # the least and ...
+    earth_norm_hi: float  # ... the greatest norm of a field that can be the Earth's (the field's unit)
     sin_dip_tol: float  # the dip's gate, in sines: dip_tol cos(dip)
     online: bool  # learn the reference and detect disturbances as the samples come
     mag_settle_s: float  # s: a field inside the gates this long before it is used again ...

@@ -72,7 +72,8 @@ def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s
     while the sensor turned ``new_field_turn``, the test a new field passes; until then a new
     field needs to hold only that long (VQF's magNewFirstTime), and after, ``new_field_s``.
     """
-    inside = mn > 0 and abs(mn - ref_norm) <= c.norm_tol * ref_norm and abs(d - ref_dip) <= c.sin_dip_tol
+    earth = c.earth_norm_lo <= mn <= c.earth_norm_hi  # a field the Earth's can be (else a magnet's)
+    inside = mn > 0 and earth and abs(mn - ref_norm) <= c.norm_tol * ref_norm and abs(d - ref_dip) <= c.sin_dip_tol
     if not c.online:
         return (inside, False, ref_norm, ref_dip, inside_s, inside_turn, vouched, cand_norm, cand_dip, cand_s,
                 cand_turn, disturbed_s)
@@ -105,10 +106,15 @@ def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s
     else:
         cand_norm, cand_dip, cand_s, cand_turn = mn, d, step, 0.0
     needed = c.new_field_s if vouched else min(c.new_field_first_s, c.new_field_s)
-    if c.new_field_s > 0 and cand_s >= needed and cand_turn >= c.new_field_turn:
+    if (c.new_field_s > 0 and cand_s >= needed and cand_turn >= c.new_field_turn
+            and c.earth_norm_lo <= cand_norm <= c.earth_norm_hi):
         return (True, True, cand_norm, cand_dip, c.mag_settle_s, 0.0, True, cand_norm, cand_dip, 0.0, 0.0, 0.0)
     return (False, False, ref_norm, ref_dip, inside_s, inside_turn, vouched, cand_norm, cand_dip, cand_s, cand_turn,
             disturbed_s)
+
+
+#: rad^2: the variance of a heading nothing tells, uniform over a turn (pi^2 / 3)
+UNKNOWN_HEADING_VAR = np.pi**2 / 3
 
 
 #: The filter's whole state between two samples, as one float64 vector (:func:`initial_state`),
@@ -323,11 +329,19 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
             if keep_field:
                 field_out[k, 0], field_out[k, 1] = mn, d
             turn = step * np.sqrt((gyro[k, 0] - bx) ** 2 + (gyro[k, 1] - by) ** 2 + (gyro[k, 2] - bz) ** 2)
+            was_vouched = vouched
             (use, new_field, ref_norm, ref_dip, inside_s, inside_turn, vouched, cand_norm, cand_dip, cand_s, cand_turn,
              disturbed_s) = _field_check(c, mn, d, turn, step, ref_norm, ref_dip, inside_s, inside_turn, vouched,
                                          cand_norm, cand_dip, cand_s, cand_turn, disturbed_s)
             if new_field:
                 flags |= FLAG_MAG_NEW_FIELD
+                if not was_vouched:
+                    # the heading so far came from the field just replaced, which nothing vouched
+                    # for: it may be off by anything, a uniform heading's spread (pi^2 / 3) about
+                    # the world's vertical, and this field sets it
+                    for i in range(3):
+                        for j in range(3):
+                            P[i, j] += UNKNOWN_HEADING_VAR * (gx, gy, gz)[i] * (gx, gy, gz)[j]
             psi = arctan2_near_axis(mwx, mwy) if use else 0.0  # east over north: 0 when the field points north
             hx, hy, hz = gx, gy, gz  # the residual's dependence on the attitude error: the heading's ...
             if use and c.heading_tilt and mwx * mwx + mwy * mwy > 1e-6 * mn * mn:  # ... and the tilt's
@@ -366,8 +380,13 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
             uy = (r10 * dx[0] + r11 * dx[1] + r12 * dx[2]) * turn
             uz = (r20 * dx[0] + r21 * dx[1] + r22 * dx[2]) * turn
             lx, ly, lz = lx + (uy * lz - uz * ly), ly + (uz * lx - ux * lz), lz + (ux * ly - uy * lx)
-        # closed loop: feed back and reset
-        qw, qx, qy, qz = small_right(qw, qx, qy, qz, dx[0], dx[1], dx[2])
+        # closed loop: feed back and reset; a correction beyond 0.1 rad (a heading that a field has
+        # just set, after UNKNOWN_HEADING_VAR) as the whole rotation, which the first order
+        # shortens (148 deg to 104)
+        if dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2] < 1e-2:
+            qw, qx, qy, qz = small_right(qw, qx, qy, qz, dx[0], dx[1], dx[2])
+        else:
+            qw, qx, qy, qz = exp_right(qw, qx, qy, qz, dx[0], dx[1], dx[2])
         bx += dx[3]
         by += dx[4]
         bz += dx[5]

@@ -19,6 +19,11 @@ LOWPASS_FRAMES = ("world", "strapdown")
 #: m/s^3, a change of the specific force that no body motion makes and an impact does
 #: (FusionSettings.impact_jerk of free_imu): 2000 g/s, almost three times BROAD's fastest motions
 IMPACT_JERK = 2000.0 * STANDARD_GRAVITY
+#: T: the norms a field can have that is the Earth's (FusionSettings.earth_field of fuse, whose
+#: fields are in T): the geomagnetic field is 22-67 uT at the surface, and a building's steel
+#: moves it by up to about a third; a magnet near the sensor gives more, a steel cabinet's
+#: shielding less
+EARTH_FIELD_T = (15e-6, 100e-6)
 #: rad per m/s^2: the tilt of a low-pass per m/s^2 of motion acceleration it has not averaged
 #: out (FusionSettings.start_tilt_sigma_per_eps of free_imu): 1/g, the small angle of e normal to g
 LOWPASS_TILT_PER_EPS = 1.0 / STANDARD_GRAVITY
@@ -115,6 +120,10 @@ class FusionSettings:
         noise; the smoother, which has both sides of each sample, does better with the noise as it is.
     field_norm_tol: fraction of the reference field norm beyond which the magnetometer is not
         used (disturbance gating); dip_tol_deg: the same for the dip angle, deg.
+    earth_field: (least, greatest) norm of a field that can be the Earth's, in the
+        magnetometer's unit (EARTH_FIELD_T where it is T, as in ``fuse``), or None where the unit
+        is not known: a sample beyond it never steers the heading and never becomes the
+        reference, whatever the reference is (one the first samples gave, next to a magnet).
     init_attitude_sigma_deg, init_bias_sigma: 1-sigma of the initial errors (deg, rad/s).
     init_window_s: s of data averaged for the initial attitude.
     gravity: m/s^2.
@@ -184,6 +193,7 @@ class FusionSettings:
     heading_gate_s: float = 5.0
     field_norm_tol: float = 0.15
     dip_tol_deg: float = 10.0
+    earth_field: tuple[float, float] | None = None
     init_attitude_sigma_deg: float = 10.0
     init_bias_sigma: float = 1.0 * DEG
     init_window_s: float = 0.2
@@ -212,6 +222,11 @@ class FusionSettings:
         if self.acc_lowpass_frame not in LOWPASS_FRAMES:
             raise ArmtrackError(f"acc_lowpass_frame must be one of {', '.join(LOWPASS_FRAMES)}, "
                                 f"not {self.acc_lowpass_frame!r}")
+        if self.earth_field is not None:
+            lo, hi = self.earth_field
+            if not 0 <= lo < hi:  # NaN too
+                raise ArmtrackError(f"earth_field must be (least, greatest) with 0 <= least < greatest, "
+                                    f"not {self.earth_field!r}")
 
     @classmethod
     def paper(cls) -> "FusionSettings":

@@ -30,7 +30,7 @@ from armtrack.formats.io_faults import io_fault
 from armtrack.formats.mcap.log_records import log_record
 from armtrack.formats.mcap.provenance import PROVENANCE, provenance
 from armtrack.fusion.arm_stream import shares_heading
-from armtrack.fusion.settings import FusionSettings
+from armtrack.fusion.settings import EARTH_FIELD_T, FusionSettings
 from armtrack.pipeline.engine.read_ahead import read_ahead
 from armtrack.pipeline.engine.source import NeedsWholeRecording, run_streamed
 from armtrack.pipeline.engine.spill import beside
@@ -131,9 +131,11 @@ def fuse_job(geometry: ArmGeometry | None, sampling: str, compensation: str = "b
              filter_kind: str = "armtrack") -> FuseJob:
     """The filters fuse runs, and their settings: ``sampling`` (FusionSettings.gyro_sampling) as
     the recording tells it, ``compensation`` and ``filter_kind`` as --compensation and --filter."""
-    settings = replace(FusionSettings.paper() if filter_kind == "paper" else FusionSettings(), gyro_sampling=sampling)
-    free_settings = replace(FusionSettings.free_imu(), gyro_sampling=sampling)
-    arm_free_settings = replace(FusionSettings.free_arm(), gyro_sampling=sampling)
+    # fuse's fields are in T (sensor_msgs/MagneticField), so it knows which norms the Earth's can have
+    fixed = dict(gyro_sampling=sampling, earth_field=EARTH_FIELD_T)
+    settings = replace(FusionSettings.paper() if filter_kind == "paper" else FusionSettings(), **fixed)
+    free_settings = replace(FusionSettings.free_imu(), **fixed)
+    arm_free_settings = replace(FusionSettings.free_arm(), **fixed)
     modes = {"on": ("on",), "off": ("off",), "both": ("on", "off")}[compensation]
     return FuseJob(modes, settings, free_settings, geometry, arm_free_settings)
 
