@@ -224,6 +224,19 @@ def heading_update(P, dx, g0, g1, g2, h0, h1, h2, z, r, ph, k, optimal: bool):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def heading_variance_added(P, g0, g1, g2, var):
+    """P <- P + var g g^T in the attitude block: the heading, a turn about the vertical g (the
+    sensor frame's), known var (rad^2) less well."""
+    P[0, 0] += var * g0 * g0
+    P[0, 1] += var * g0 * g1
+    P[0, 2] += var * g0 * g2
+    P[1, 1] += var * g1 * g1
+    P[1, 2] += var * g1 * g2
+    P[2, 2] += var * g2 * g2
+    P[1, 0], P[2, 0], P[2, 1] = P[0, 1], P[0, 2], P[1, 2]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def heading_jacobian(r00, r01, r02, r10, r11, r12, mx, my, mz, mwx, mwy):
     """d psi / d dtheta for psi = atan2(east, north) of the field m turned into the world by R
     (rows r0, r1: the world's east and north in the sensor frame; mw = R m): a x m with

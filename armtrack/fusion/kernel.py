@@ -36,8 +36,8 @@ import numpy as np
 from numba import njit
 
 from armtrack.fusion.ekf_steps import (Coefficients, arctan2_near_axis, attitude_pair_update, bias_update, exp_right,
-                                       heading_jacobian, heading_update, increment, propagate, rotation_matrix,
-                                       small_right)
+                                       heading_jacobian, heading_update, heading_variance_added, increment,
+                                       propagate, rotation_matrix, small_right)
 from armtrack.kernel_cache import refresh
 
 # flags per sample (armtrack_msgs/Fusion.flags)
@@ -48,6 +48,12 @@ FLAG_SATURATED = 8
 FLAG_RESET = 16
 FLAG_REST = 32
 FLAG_MAG_NEW_FIELD = 64
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _earths(c: Coefficients, norm):
+    """Can a field of this norm be the Earth's (else a magnet's)?"""
+    return c.earth_norm_lo <= norm <= c.earth_norm_hi
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -72,8 +78,7 @@ def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s
     while the sensor turned ``new_field_turn``, the test a new field passes; until then a new
     field needs to hold only that long (VQF's magNewFirstTime), and after, ``new_field_s``.
     """
-    earth = c.earth_norm_lo <= mn <= c.earth_norm_hi  # a field the Earth's can be (else a magnet's)
-    inside = mn > 0 and earth and abs(mn - ref_norm) <= c.norm_tol * ref_norm and abs(d - ref_dip) <= c.sin_dip_tol
+    inside = mn > 0 and _earths(c, mn) and abs(mn - ref_norm) <= c.norm_tol * ref_norm and abs(d - ref_dip) <= c.sin_dip_tol
     if not c.online:
         return (inside, False, ref_norm, ref_dip, inside_s, inside_turn, vouched, cand_norm, cand_dip, cand_s,
                 cand_turn, disturbed_s)
@@ -107,7 +112,7 @@ def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s
         cand_norm, cand_dip, cand_s, cand_turn = mn, d, step, 0.0
     needed = c.new_field_s if vouched else min(c.new_field_first_s, c.new_field_s)
     if (c.new_field_s > 0 and cand_s >= needed and cand_turn >= c.new_field_turn
-            and c.earth_norm_lo <= cand_norm <= c.earth_norm_hi):
+            and _earths(c, cand_norm)):
         return (True, True, cand_norm, cand_dip, c.mag_settle_s, 0.0, True, cand_norm, cand_dip, 0.0, 0.0, 0.0)
     return (False, False, ref_norm, ref_dip, inside_s, inside_turn, vouched, cand_norm, cand_dip, cand_s, cand_turn,
             disturbed_s)
@@ -339,9 +344,7 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
                     # the heading so far came from the field just replaced, which nothing vouched
                     # for: it may be off by anything, a uniform heading's spread (pi^2 / 3) about
                     # the world's vertical, and this field sets it
-                    for i in range(3):
-                        for j in range(3):
-                            P[i, j] += UNKNOWN_HEADING_VAR * (gx, gy, gz)[i] * (gx, gy, gz)[j]
+                    heading_variance_added(P, gx, gy, gz, UNKNOWN_HEADING_VAR)
             psi = arctan2_near_axis(mwx, mwy) if use else 0.0  # east over north: 0 when the field points north
             hx, hy, hz = gx, gy, gz  # the residual's dependence on the attitude error: the heading's ...
             if use and c.heading_tilt and mwx * mwx + mwy * mwy > 1e-6 * mn * mn:  # ... and the tilt's

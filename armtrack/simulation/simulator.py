@@ -398,17 +398,15 @@ def simulate(settings: SimulationSettings) -> Simulation:
     if (settings.local_disturbance_rate_per_s > 0 or settings.magnet_rate_per_s > 0
             or settings.attached_magnet_rate_per_s > 0):
         sensor_disturbance = seen = {seg: seen[seg] + local[seg] for seg in SEGMENTS}
-    if settings.field_gradient > 0:
+    added = seen  # what each magnetometer reads beyond the Earth's field, world: the disturbances, ...
+    if settings.field_gradient > 0:  # ... and the room's own field (not a disturbance: not in seen)
         grad = gradient_tensor(settings.field_gradient, np.random.default_rng(gradient_seed))
         origin = np.mean([truth_mag.sensors[seg].position[0] for seg in SEGMENTS], axis=0)
-        for s_ in truth_mag.sensors.values():
+        added = {seg: seen[seg] + field_change(grad, truth_mag.sensors[seg].position, origin) for seg in SEGMENTS}
+    if disturbance is not None or sensor_disturbance is not None or settings.field_gradient > 0:
+        for seg, s_ in truth_mag.sensors.items():
             r_sw = np.transpose(matrix_from_quaternion(s_.orientation), (0, 2, 1))
-            s_.magnetic_field = s_.magnetic_field + np.einsum("nij,nj->ni", r_sw,
-                                                              field_change(grad, s_.position, origin))
-    for seg, s_ in truth_mag.sensors.items():
-        if disturbance is not None or sensor_disturbance is not None:
-            r_sw = np.transpose(matrix_from_quaternion(s_.orientation), (0, 2, 1))
-            s_.magnetic_field = s_.magnetic_field + np.einsum("nij,nj->ni", r_sw, seen[seg])
+            s_.magnetic_field = s_.magnetic_field + np.einsum("nij,nj->ni", r_sw, added[seg])
     recordings: dict[str, ImuRecording] = {}
     cal: dict = {"version": 1, "source": "simulation (true sensor errors)", "segments": {}}
     for k, segment in enumerate(SEGMENTS):
