@@ -134,7 +134,7 @@ def test_a_magnet_carried_on_the_sensor_is_held_out_and_a_new_room_is_accepted()
     turn = quaternion_from_rotation_vector(np.array([0, 0, 40 * DEG]))  # the field turned by 40 deg in the world
     field_w = quaternion_rotate(truth, rec.mag)
     mag[room] = quaternion_rotate(quaternion_conjugate(truth[room]), quaternion_rotate(turn, field_w[room]) * 1.3)
-    s = FusionSettings(gyro_sampling="instant", heading_sigma=5 * DEG, new_field_s=10.0, new_field_turn_deg=90.0)
+    s = FusionSettings(gyro_sampling="instant", heading_sigma=5 * DEG, new_field_s=10.0, new_field_rate_deg_s=9.0)
     r = estimate_orientation(t, rec.gyro, rec.accel, mag, settings=s)
     used, gated = (r.flags & FLAG_MAG_USED) > 0, (r.flags & FLAG_MAG_GATED) > 0
     assert gated[carried].mean() > 0.95
@@ -151,7 +151,8 @@ def test_a_magnet_on_the_sensor_at_the_start_gives_way_to_the_rooms_field():
     it is gone, the room's field is taken as new after new_field_first_s (5 s) of turning, not
     new_field_s (20 s), and samples that stray into the old reference's gates as the sensor moves
     through the room do not restart it (before: taken at 26.0 s, the heading 14 deg off over
-    20-40 s)."""
+    20-40 s). The turn asked is in proportion to those 5 s (with a whole turn asked of them, as
+    of 20 s: taken at 14.3 s)."""
     sim = simulate(SimulationSettings(motion="joint", duration_s=40, seed=5, rate_hz=100, mag_rate_hz=100,
                                       sensor_errors=False, field_gradient=5e-6))
     rec = sim.recordings["upper_arm"]
@@ -162,7 +163,8 @@ def test_a_magnet_on_the_sensor_at_the_start_gives_way_to_the_rooms_field():
     s = FusionSettings(gyro_sampling="instant", heading_sigma=5 * DEG)
     r = estimate_orientation(t, rec.gyro, rec.accel, mag, settings=s)
     accepted = t[(r.flags & FLAG_MAG_NEW_FIELD) > 0]
-    assert len(accepted) >= 1 and 6 + s.new_field_first_s <= accepted[0] <= 20, accepted
+    dt = 0.01  # the candidate's first sample counts a step
+    assert len(accepted) >= 1 and 6 + s.new_field_first_s - dt - 1e-9 <= accepted[0] <= 12, accepted
     late = t >= 20
     assert np.sqrt(np.mean(_err(r.q[late], truth[late]) ** 2)) < 5.0
     assert ((r.flags & FLAG_MAG_USED) > 0)[late].mean() > 0.95
@@ -199,7 +201,8 @@ def test_a_field_no_earth_can_have_is_never_the_reference(settings):
         if known:
             assert not ((r.flags & FLAG_MAG_USED) > 0)[near].any()
             accepted = t[(r.flags & FLAG_MAG_NEW_FIELD) > 0]
-            assert len(accepted) == 1 and 8 + s.new_field_first_s <= accepted[0] < 20, accepted
+            dt = 0.01  # the candidate's first sample counts a step
+            assert len(accepted) == 1 and 8 + s.new_field_first_s - dt - 1e-9 <= accepted[0] < 20, accepted
     assert errors[True] < 3.5 and errors[False] > 30, errors
 
 

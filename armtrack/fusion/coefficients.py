@@ -43,7 +43,7 @@ def coefficients(s: FusionSettings, ref: magnetic.FieldReference, online: bool, 
         earth_norm_hi=s.earth_field[1] if s.earth_field else np.inf,
         sin_dip_tol=s.dip_tol_deg * DEG * np.cos(ref.dip), online=online, mag_settle_s=s.mag_settle_s,
         mag_settle_max_s=s.mag_settle_max_s,
-        ref_tau=s.field_ref_tau_s, new_field_s=s.new_field_s, new_field_first_s=s.new_field_first_s, new_field_turn=s.new_field_turn_deg * DEG,
+        ref_tau=s.field_ref_tau_s, new_field_s=s.new_field_s, new_field_first_s=s.new_field_first_s, new_field_rate=s.new_field_rate_deg_s * DEG,
         reinit_dt=s.reinit_gap_s, average_samples=s.gyro_sampling == "average",
     )
 

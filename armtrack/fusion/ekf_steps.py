@@ -60,7 +60,7 @@ class Coefficients(NamedTuple):
     ref_tau: float  # s: time constant of the learned reference
     new_field_s: float  # s: a new homogeneous field is accepted after it held this long ...
     new_field_first_s: float  # s: ... or this long, while the reference of the first samples is not vouched for ...
-    new_field_turn: float  # rad: ... while the sensor turned at least this much
+    new_field_rate: float  # rad/s: ... while the sensor turned at least this fast on average
     reinit_dt: float  # s: a sampling gap this long flags a reset
     average_samples: bool  # gyro samples are means over their period (else instantaneous)
 

@@ -75,8 +75,10 @@ def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s
     The reference the filter starts with is the field of its first samples, which nothing vouches
     for (a magnet stuck to the sensor then gives a reference the room's field never matches
     again). It is vouched for once the field has held inside its gates for ``new_field_first_s``
-    while the sensor turned ``new_field_turn``, the test a new field passes; until then a new
-    field needs to hold only that long (VQF's magNewFirstTime), and after, ``new_field_s``.
+    while the sensor turned at ``new_field_rate`` on average, the test a new field passes; until
+    then a new field needs to hold only that long (VQF's magNewFirstTime), and after,
+    ``new_field_s``. The turn asked is in proportion to the hold (VQF's magNewMinGyr): a fixed
+    angle, a full turn in 5 s, held the room's field out of a start beside a magnet for minutes.
     """
     inside = mn > 0 and _earths(c, mn) and abs(mn - ref_norm) <= c.norm_tol * ref_norm and abs(d - ref_dip) <= c.sin_dip_tol
     if not c.online:
@@ -86,7 +88,7 @@ def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s
     if inside:
         inside_s += step
         inside_turn += turn
-        if inside_s >= c.new_field_first_s and inside_turn >= c.new_field_turn:
+        if inside_s >= c.new_field_first_s and inside_turn >= c.new_field_rate * c.new_field_first_s:
             vouched = True
         if inside_s >= settle:  # the disturbance is over
             if c.ref_tau > 0:  # follow slow changes of the local field
@@ -111,7 +113,7 @@ def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s
     else:
         cand_norm, cand_dip, cand_s, cand_turn = mn, d, step, 0.0
     needed = c.new_field_s if vouched else min(c.new_field_first_s, c.new_field_s)
-    if (c.new_field_s > 0 and cand_s >= needed and cand_turn >= c.new_field_turn
+    if (c.new_field_s > 0 and cand_s >= needed and cand_turn >= c.new_field_rate * needed
             and _earths(c, cand_norm)):
         return (True, True, cand_norm, cand_dip, c.mag_settle_s, 0.0, True, cand_norm, cand_dip, 0.0, 0.0, 0.0)
     return (False, False, ref_norm, ref_dip, inside_s, inside_turn, vouched, cand_norm, cand_dip, cand_s, cand_turn,

@@ -156,13 +156,15 @@ class FusionSettings:
         or after as long as the disturbance lasted, up to mag_settle_max_s (s).
     field_ref_tau_s: s, online: time constant with which the reference field follows slow changes.
     new_field_s: s, online: a field outside the gates that keeps its own norm and dip this long ...
-    new_field_turn_deg: deg, ... while the sensor turns at least this much, is the new reference
+    new_field_rate_deg_s: deg/s, ... while the sensor turns at least this fast on average (a
+        turn in proportion to the hold: 360 deg over new_field_s's 20 s), is the new reference
         (a homogeneous field elsewhere in a room; a magnet carried on the sensor never qualifies).
+        VQF's magNewMinGyr, 20 deg/s, is the same test.
     new_field_first_s: s, online: how long a new field must hold instead while nothing vouches
         for the reference the filter started with (the first samples' field): until that has held
-        inside its gates this long while the sensor turned new_field_turn_deg. VQF's
-        magNewFirstTime, 5 s: a magnet near the sensor at the start would else give a reference
-        that the room's field never matches again.
+        inside its gates this long while the sensor turned as fast. VQF's magNewFirstTime, 5 s: a
+        magnet near the sensor at the start would else give a reference that the room's field
+        never matches again.
     disturbance_band: offline, a disturbance extends in both directions while the field stays
         beyond this fraction of the gates; disturbance_margin_s: s, and then this much further;
         disturbance_island_s: s, undisturbed stretches shorter than this between two
@@ -212,7 +214,7 @@ class FusionSettings:
     mag_settle_max_s: float = 10.0
     field_ref_tau_s: float = 20.0
     new_field_s: float = 20.0
-    new_field_turn_deg: float = 360.0
+    new_field_rate_deg_s: float = 18.0
     new_field_first_s: float = 5.0
     disturbance_band: float = 0.5
     disturbance_margin_s: float = 0.5
