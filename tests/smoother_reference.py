@@ -118,12 +118,15 @@ def _pieces(t, gap_s):
 
 def _run_kernel(x, mag, mag_ok, delay, c, s, q0):
     n = len(x["t"])
+    P0 = np.diag([(s.init_attitude_sigma_deg * DEG) ** 2] * 3 + [s.init_bias_sigma**2] * 3)
     if q0 is None:
         init = x["t"] < x["t"][0] + s.init_window_s
         q0 = initial_attitude(x["acc"][init], mag[init] if mag is not None else None)
+        # taken in motion, the first attitude is tilted by about |epsilon| / g of its window's samples
+        tilt = s.start_tilt_sigma_per_eps * (np.linalg.norm(x["acc"][init], axis=1) - s.gravity)
+        P0[:3, :3] += np.eye(3) * np.mean(tilt**2)
     if mag is None:
         mag, mag_ok = np.zeros((n, 3)), np.zeros(n, np.bool_)
-    P0 = np.diag([(s.init_attitude_sigma_deg * DEG) ** 2] * 3 + [s.init_bias_sigma**2] * 3)
     out = FusionResult.empty(n)
     field = np.empty((n, 2))
     p_store = np.empty((n, 21), np.float32)

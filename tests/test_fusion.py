@@ -459,6 +459,23 @@ def test_rows_sampled_alike_are_the_rows_interpolation_gives():
     np.testing.assert_array_equal(interpolate_rows(between, t, values), reference(between))
 
 
+def test_a_first_attitude_taken_in_motion_is_known_less_well():
+    """The initial attitude is the mean specific force of its window: in motion it is tilted by
+    about |epsilon| / g rad, which its variance gains (start_tilt_sigma_per_eps); at rest, or in
+    the arm's settings (no start term), or from a q0 the caller gives, nothing changes."""
+    from armtrack.fusion import FusionSettings
+    from armtrack.fusion.coefficients import initial_covariance
+
+    s = FusionSettings.free_imu()
+    still = np.tile([0.0, 0.0, s.gravity], (60, 1))
+    assert np.array_equal(initial_covariance(s, still), initial_covariance(s))
+    moving = still + np.array([0.0, 0.0, 3.0])  # 3 m/s^2 of |epsilon| in every sample
+    added = np.diag(initial_covariance(s, moving) - initial_covariance(s))
+    np.testing.assert_allclose(added[:3], (3.0 / s.gravity) ** 2, rtol=1e-12)  # 17.5 deg, 1-sigma
+    assert np.array_equal(added[3:], np.zeros(3))
+    assert np.array_equal(initial_covariance(FusionSettings(), moving), initial_covariance(FusionSettings()))
+
+
 @pytest.mark.parametrize("bias_deg, total_floor, bias_floor", [((6.0, 5.0, -6.0), 2.0, 1.0), ((-10.0, 8.0, 9.0), 2.8, 1.6)])
 def test_a_raw_gyro_bias_of_several_deg_per_s_is_learned(bias_deg, total_floor, bias_floor):
     """An uncalibrated consumer gyro's zero-rate offset (several deg/s: beyond VQF's 2 deg/s clip)

@@ -4,11 +4,12 @@ have exact truth, and armtrack's forward filter and smoother keep a floor on eac
 Floors: bench/bench_sim_classes.py's cases (the forearm of ``simulate --motion joint --profile
 modern --rate 285.714``, 60 s, seeds 1-4; gyro raw, accelerometer and magnetometer truly
 calibrated), median total RMSE, deg, over the samples after the first 5 s. Measured
-(docs/benchmarks.md, after the heading's tilt coupling, FusionSettings.heading_tilt_coupling):
-forward / smoother undisturbed 1.08 / 0.67, tapping/vibration 1.30 / 0.73, magnet 3.36 / 1.39;
-VQF 0.99, 1.09, 3.47 and offlineVQF 0.54, 0.56, 2.05 in the same run (before it: forward 1.40,
-1.74, 4.21; before issue 26's start terms: forward 1.67, 2.07, 4.99, smoother 0.70, 0.78, 1.38).
-The floors leave about 20 % above those.
+(docs/fusion.md, after the start term became a density and the initial attitude's variance
+followed its window, FusionSettings.start_tilt_tau_s): forward / smoother undisturbed 0.98 /
+0.63, tapping/vibration 1.13 / 0.63, magnet 2.86 / 1.30; VQF 0.99, 1.09, 3.47 and offlineVQF
+0.54, 0.56, 2.05 (before it: forward 1.08, 1.30, 3.36, smoother 0.67, 0.73, 1.39; before the
+heading's tilt coupling: forward 1.40, 1.74, 4.21; before issue 26's start terms: forward 1.67,
+2.07, 4.99, smoother 0.70, 0.78, 1.38). The floors leave about 20 % above those.
 """
 
 from __future__ import annotations
@@ -31,9 +32,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from bench_sim_classes import CLASSES, simulated_case, started_in_motion  # noqa: E402
 
 #: class -> (forward, smoother) median total RMSE floors, deg; and the ratio floors against
-#: VQF / offlineVQF of the same cases (measured 1.09 / 1.23, 1.19 / 1.31, 0.97 / 0.68)
-FLOORS = {"undisturbed": (1.3, 0.8), "tapping/vibration": (1.55, 0.88), "magnet": (4.05, 1.65)}
-RATIO_FLOORS = {"undisturbed": (1.3, 1.5), "tapping/vibration": (1.45, 1.6), "magnet": (1.2, 0.82)}
+#: VQF / offlineVQF of the same cases (measured 0.98 / 1.15, 1.03 / 1.12, 0.82 / 0.64)
+FLOORS = {"undisturbed": (1.17, 0.75), "tapping/vibration": (1.35, 0.75), "magnet": (3.45, 1.56)}
+RATIO_FLOORS = {"undisturbed": (1.18, 1.38), "tapping/vibration": (1.24, 1.35), "magnet": (1.0, 0.77)}
 SEEDS = (1, 2, 3, 4)
 
 
@@ -285,9 +286,10 @@ def test_the_start_in_blocks_gives_the_one_pass_result():
 
 
 #: cut (s) -> floor on the forward filter's median total RMSE over SEEDS, deg, undisturbed.
-#: Measured: 1.6 s (the first sample 0.1 s into the first movement) 12.0 (main before issue 26's
-#: start: 118.6), 3.0 s 1.40 (14.9); VQF 1.2-1.3 on both
-IN_MOTION_FLOORS = {1.6: 14.5, 3.0: 1.7}
+#: Measured: 1.6 s (the first sample 0.1 s into the first movement) 8.5 (12.0 before the start
+#: term was a density and the first attitude's variance its window's; main before issue 26's
+#: start: 118.6), 3.0 s 1.19 (1.40; 14.9); VQF 1.2-1.3 on both
+IN_MOTION_FLOORS = {1.6: 10.0, 3.0: 1.45}
 
 
 @pytest.mark.parametrize("cut_s", list(IN_MOTION_FLOORS))

@@ -32,7 +32,7 @@ def coefficients(s: FusionSettings, ref: magnetic.FieldReference, online: bool, 
         rest_acc_spread=s.rest_acc_spread, rest_mean=s.rest_mean,
         tilt_var=s.tilt_sigma**2 * white_tilt, tilt_var_per_eps=s.tilt_sigma_per_eps**2 * white_tilt,
         tilt_var_per_rate=_lowpass_error_per_rate(s) ** 2 * white_tilt,
-        start_tilt_var_per_eps=s.start_tilt_sigma_per_eps**2 * white_tilt,
+        start_tilt_var_per_eps=s.start_tilt_sigma_per_eps**2 * _white(s.start_tilt_tau_s, dt),
         inv_init_bias_var=1.0 / (3.0 * s.init_bias_sigma**2) if s.init_bias_sigma > 0 else 0.0,
         acc_lp_tau=s.acc_lowpass_tau_s,
         acc_lp_strapdown=s.acc_lowpass_frame == "strapdown", lp_turns_at_start=s.acc_lowpass_turns_at_start,
@@ -48,10 +48,21 @@ def coefficients(s: FusionSettings, ref: magnetic.FieldReference, online: bool, 
     )
 
 
-def initial_covariance(s: FusionSettings) -> np.ndarray:
+def initial_covariance(s: FusionSettings, acc=None) -> np.ndarray:
     """P0 (6, 6), rad^2 and (rad/s)^2: the initial attitude's and gyro bias's errors, uncorrelated
-    (``init_attitude_sigma_deg``, ``init_bias_sigma``)."""
-    return np.diag([(s.init_attitude_sigma_deg * DEG) ** 2] * 3 + [s.init_bias_sigma**2] * 3)
+    (``init_attitude_sigma_deg``, ``init_bias_sigma``).
+
+    acc: the specific force (m, 3), m/s^2, of the window the initial attitude was taken from, or
+    None (an attitude the caller gave). Taken in motion, that attitude is tilted by the motion's
+    acceleration in the window, about |epsilon| / g rad (``start_tilt_sigma_per_eps``, the same
+    figure the tilt's noise takes while the bias is unknown): its mean square adds to the
+    attitude's variance, so that the filter does not hold on to an attitude 45 deg off as if it
+    were within 10 deg. At rest |epsilon| is the accelerometer's noise, and nothing changes."""
+    P0 = np.diag([(s.init_attitude_sigma_deg * DEG) ** 2] * 3 + [s.init_bias_sigma**2] * 3)
+    if acc is not None and len(acc) and s.start_tilt_sigma_per_eps > 0:
+        eps = np.linalg.norm(np.asarray(acc, float), axis=1) - s.gravity
+        P0[:3, :3] += np.eye(3) * s.start_tilt_sigma_per_eps**2 * float(np.mean(eps * eps))
+    return P0
 
 
 def _white(tau_s: float, dt: float) -> float:

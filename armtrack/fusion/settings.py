@@ -27,6 +27,10 @@ EARTH_FIELD_T = (15e-6, 100e-6)
 #: rad per m/s^2: the tilt of a low-pass per m/s^2 of motion acceleration it has not averaged
 #: out (FusionSettings.start_tilt_sigma_per_eps of free_imu): 1/g, the small angle of e normal to g
 LOWPASS_TILT_PER_EPS = 1.0 / STANDARD_GRAVITY
+#: s: how long the low-pass's error from the motion's unaveraged acceleration stays correlated, a
+#: movement's time (0.1-0.2 s measured on the simulated arm's joint, fast and session motions):
+#: free_arm's tilt_tau_s and free_imu's start_tilt_tau_s
+MOTION_CORRELATION_S = 0.2
 
 
 @dataclass(frozen=True)
@@ -57,7 +61,13 @@ class FusionSettings:
         bias is learned turned the low-pass's tilt residuals of the first movements into bias
         (1-3 deg/s, for 10-30 s). Once the bias is known, the tilt errs only while the motion
         lasts, and the fixed noise does (a rest learns the bias within its window: BROAD's
-        trials, which start at rest, are not changed).
+        trials, which start at rest, are not changed). The initial attitude, when taken from
+        samples in motion, is tilted by their acceleration as much: its variance gains
+        start_tilt_sigma_per_eps^2 times the mean |epsilon|^2 of its window.
+    start_tilt_tau_s: s, the time over which that error is correlated: > 0, the term is taken as
+        its white equivalent, 2 tau / dt per sample (as tilt_tau_s does for the fixed noise); 0,
+        per sample (a sample-to-sample independence the low-pass's error does not have: trusted
+        285 times a second, it was taken for bias all the same).
     acc_lowpass_tau_s: s; > 0 observes the direction of the specific force low-passed in the
         world frame instead of each sample's (robust to translational acceleration); 0: the
         paper's per-sample observation.
@@ -180,6 +190,7 @@ class FusionSettings:
     tilt_tau_s: float = 0.0
     tilt_sigma_per_eps: float = 4.0 * DEG
     start_tilt_sigma_per_eps: float = 0.0
+    start_tilt_tau_s: float = 0.0
     acc_lowpass_tau_s: float = 0.0
     motion_lever_m: float = 0.0
     acc_lowpass_frame: str = "world"
@@ -270,14 +281,16 @@ class FusionSettings:
         An impact, a specific force stepping faster than IMPACT_JERK, gives no tilt
         (``impact_jerk``; on BROAD only the tapping trial has one). Until the gyro's bias is
         learned, the low-pass's |epsilon| adds LOWPASS_TILT_PER_EPS to the tilt noise
-        (``start_tilt_sigma_per_eps``) and the corrections turn the low-pass
+        (``start_tilt_sigma_per_eps``, as its white equivalent over MOTION_CORRELATION_S, and to
+        the initial attitude's variance where that was taken in motion) and the corrections turn the low-pass
         (``acc_lowpass_turns_at_start``; issue 26: on simulated single sensors whose motion starts
         before the bias is known, docs/fusion.md has the figures). The heading's residual is taken
         with its dependence on the tilt (``heading_tilt_coupling``: BROAD forward 2.07 -> 2.03 deg,
         the simulated classes' undisturbed 1.40 -> 1.08).
         """
         return cls(tilt_sigma=3.0 * DEG, heading_sigma=10.0 * DEG, tilt_sigma_per_eps=0.0,
-                   start_tilt_sigma_per_eps=LOWPASS_TILT_PER_EPS, acc_lowpass_tau_s=2.0,
+                   start_tilt_sigma_per_eps=LOWPASS_TILT_PER_EPS, start_tilt_tau_s=MOTION_CORRELATION_S,
+                   acc_lowpass_tau_s=2.0,
                    acc_lowpass_turns_at_start=True, heading_gate=0.0, smoother_measured_gyro_noise=True,
                    impact_jerk=IMPACT_JERK, heading_tilt_coupling=True)
 
@@ -323,7 +336,7 @@ class FusionSettings:
         2.09 against 2.85 deg mean total RMSE with these: hand-held, its translations are not
         turns about a joint).
         """
-        return replace(cls.free_imu(), acc_lowpass_frame="strapdown", tilt_sigma=1.5 * DEG, tilt_tau_s=0.2,
+        return replace(cls.free_imu(), acc_lowpass_frame="strapdown", tilt_sigma=1.5 * DEG, tilt_tau_s=MOTION_CORRELATION_S,
                        motion_lever_m=0.7, gyro_scale_sigma=0.01, gyro_scale_tau_s=0.3, bias_random_walk=0.01 * DEG,
                        saturated_rate_sigma=2.0, saturated_rate_tau_s=0.3, rest_rate=3.5 * DEG, rest_mean=True,
                        heading_steers_bias=False, smoother_measured_gyro_noise=False, start_tilt_sigma_per_eps=0.0)

@@ -248,9 +248,10 @@ class BlockSmoother:
         init = head["t"] < head["t"][0] + s.init_window_s
         q0 = self.q0 if self.q0 is not None else initial_attitude(head["acc"][init],
                                                                   head["mag"][init] if self.has_mag else None)
+        P0 = initial_covariance(s, None if self.q0 is not None else head["acc"][init])
         if not self.has_mag:
             c = coefficients(s, NO_FIELD, False, dt, smoother=True)
-            self._forward(piece, c, 0.0, q0, "forward", "P")
+            self._forward(piece, c, 0.0, q0, P0, "forward", "P")
             return self._backward(piece, c, "forward", "P")
         delay = s.mag_delay_s if s.mag_delay_s is not None else magnetic.delay_of_blocks(
             lambda: ((b["gyro"], b["mag"]) for b in self.store.blocks(piece.stream("in"), ("gyro", "mag"))), piece.n, dt)
@@ -259,7 +260,7 @@ class BlockSmoother:
         ref = magnetic.field_reference(*magnetic.field_of(
             magnetic.undelay(head["gyro"][first], head["mag"][first], delay), head["acc"][first]))
         c = coefficients(s, ref, True, dt, smoother=True)
-        self._forward(piece, c, delay, q0, "forward", "P", keep_field=True)
+        self._forward(piece, c, delay, q0, P0, "forward", "P", keep_field=True)
         # the field of every sample, seen from that pass's inclination, judged over the piece
         ref = magnetic.field_reference_of_blocks(lambda: self._fields(piece))
         finder = magnetic.DisturbedIntervals(s.field_norm_tol, s.dip_tol_deg * DEG, s.disturbance_band,
@@ -281,7 +282,7 @@ class BlockSmoother:
         self.store.drop(piece.stream("forward"))
         self.store.drop(piece.stream("P"))
         c = coefficients(s, ref, False, dt, smoother=True)
-        self._forward(piece, c, delay, q0, "forward2", "P2", disturbed=disturbed)
+        self._forward(piece, c, delay, q0, P0, "forward2", "P2", disturbed=disturbed)
         self.store.drop(piece.stream("field"))
         return self._backward(piece, c, "forward2", "P2")
 
@@ -314,9 +315,9 @@ class BlockSmoother:
                 break
         return {k: np.concatenate([p[k] for p in parts]) for k in names}
 
-    def _forward(self, piece: _Piece, c: Coefficients, delay: float, q0, forward: str, covariance: str,
+    def _forward(self, piece: _Piece, c: Coefficients, delay: float, q0, P0, forward: str, covariance: str,
                  keep_field: bool = False, disturbed: np.ndarray | None = None) -> None:
-        """A forward pass over the piece into the streams ``forward`` (FORWARD) and
+        """A forward pass from q0 and P0 over the piece into the streams ``forward`` (FORWARD) and
         ``covariance`` (P), and with ``keep_field`` the field's ("field": norm, dip, rad); field
         samples in the ``disturbed`` intervals (with a field reading) left out."""
         s = self.settings
@@ -329,7 +330,7 @@ class BlockSmoother:
             if disturbed is not None:
                 b["mag_ok"] = b["mag_ok"] & ~(np.isfinite(f["norm"]) & magnetic.in_intervals(b["t"], disturbed))
             if state is None:
-                state = initial_state(np.asarray(q0, float), np.zeros(3), initial_covariance(s), b["gyro"][0],
+                state = initial_state(np.asarray(q0, float), np.zeros(3), P0, b["gyro"][0],
                                       b["acc"][0], c)
                 x, k0 = b, 0
             else:  # the two samples before, which the first step's rotation increment reads

@@ -242,8 +242,8 @@ class ForwardFilter:
         # the windows are the samples before a time: prefixes (the times increase), taken as slices
         init = int(np.searchsorted(first.t, first.t[0] + s.init_window_s))
         mag = first.mag
-        q0 = self.q0 if (self.q0 is not None and self.pieces == 0) else initial_attitude(
-            first.acc[:init], mag[:init] if mag is not None else None)
+        given = self.q0 is not None and self.pieces == 0
+        q0 = self.q0 if given else initial_attitude(first.acc[:init], mag[:init] if mag is not None else None)
         delays = fixed = None
         ref = NO_FIELD
         if mag is not None:
@@ -258,7 +258,8 @@ class ForwardFilter:
             ref = magnetic.field_reference(*magnetic.field_of(
                 magnetic.undelay(first.gyro[:near], mag[:near], d_near), first.acc[:near]))
         c = coefficients(s, ref, True, dt)
-        state = initial_state(np.asarray(q0, float), np.zeros(3), initial_covariance(s), first.gyro[0], first.acc[0], c)
+        state = initial_state(np.asarray(q0, float), np.zeros(3), initial_covariance(s, None if given else first.acc[:init]),
+                              first.gyro[0], first.acc[0], c)
         self.piece = _Piece(state, c, delays, fixed, reset=self.pieces > 0)
         self.pieces += 1
 
