@@ -283,7 +283,7 @@ def _reference_forward(t, gyro, acc, mag, s: FusionSettings, c):
         mw = R @ m
         mn = np.linalg.norm(m)
         d = -mw[2] / mn
-        inside = abs(mn - ref_norm) <= s.field_norm_tol * ref_norm and abs(d - ref_dip) <= c.sin_dip_tol
+        inside = abs(mn - ref_norm) <= s.field_norm_tol * ref_norm and abs(d - ref_dip) <= c.dip_tol * np.sqrt(1 - ref_dip**2)
         settle = min(max(disturbed_s, s.mag_settle_s), s.mag_settle_max_s)
         if inside:
             inside_s += dt

@@ -53,7 +53,7 @@ class Coefficients(NamedTuple):
     norm_tol: float  # fraction of the reference norm
     earth_norm_lo: float  # the least and ...
     earth_norm_hi: float  # ... the greatest norm of a field that can be the Earth's (the field's unit)
-    sin_dip_tol: float  # the dip's gate, in sines: dip_tol cos(dip)
+    dip_tol: float  # rad: the dip's gate (in sines, dip_tol cos(dip) at the dip it is compared with)
     online: bool  # learn the reference and detect disturbances as the samples come
     mag_settle_s: float  # s: a field inside the gates this long before it is used again ...
     mag_settle_max_s: float  # s: ... or as long as the disturbance lasted, up to this

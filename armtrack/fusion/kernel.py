@@ -57,12 +57,19 @@ def _earths(c: Coefficients, norm):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def _cos_of_sine(s):
+    """cos(dip) from sin(dip): a gate of dip_tol rad on the dip is dip_tol cos(dip) in its sine,
+    at the dip it is compared with (a reference learned or taken anew moves it)."""
+    return np.sqrt(max(0.0, 1.0 - s * s))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s, inside_turn, vouched, cand_norm,
                  cand_dip, cand_s, cand_turn, disturbed_s):
     """Is this field sample (norm ``mn``, the sine of its dip ``d``) undisturbed enough to steer the heading?
 
     The state, passed in and returned: the reference field (``ref_norm``, ``ref_dip`` its dip's
-    sine, learned online; the gate on the dip, in sines, is ``sin_dip_tol``); how long the field
+    sine, learned online; the gate on the dip, ``dip_tol``, is taken in sines at that dip); how long the field
     has been inside the gates and how far the sensor turned meanwhile; whether the reference is
     vouched for; a candidate new field (its norm, dip, how long it held and how far the sensor
     turned meanwhile); how long the current disturbance has lasted. Returns (use, new_field,
@@ -80,7 +87,8 @@ def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s
     ``new_field_s``. The turn asked is in proportion to the hold (VQF's magNewMinGyr): a fixed
     angle, a full turn in 5 s, held the room's field out of a start beside a magnet for minutes.
     """
-    inside = mn > 0 and _earths(c, mn) and abs(mn - ref_norm) <= c.norm_tol * ref_norm and abs(d - ref_dip) <= c.sin_dip_tol
+    inside = (mn > 0 and _earths(c, mn) and abs(mn - ref_norm) <= c.norm_tol * ref_norm
+              and abs(d - ref_dip) <= c.dip_tol * _cos_of_sine(ref_dip))
     if not c.online:
         return (inside, False, ref_norm, ref_dip, inside_s, inside_turn, vouched, cand_norm, cand_dip, cand_s,
                 cand_turn, disturbed_s)
@@ -103,11 +111,14 @@ def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s
         inside_s = inside_turn = 0.0
         disturbed_s += step
     # a candidate for a new homogeneous field: it keeps its norm and dip while the sensor turns
-    # (a magnet carried on the sensor changes both as it turns, and is never accepted)
-    if cand_s > 0 and abs(mn - cand_norm) <= 0.5 * c.norm_tol * cand_norm and abs(d - cand_dip) <= 0.5 * c.sin_dip_tol:
+    # (a magnet carried on the sensor changes both as it turns, and is never accepted), each
+    # sample against the mean of the candidate's samples so far: a mean that forgets (over 1 s, as
+    # before) followed a carried magnet's field drifting as the sensor turned slowly
+    if (cand_s > 0 and abs(mn - cand_norm) <= 0.5 * c.norm_tol * cand_norm
+            and abs(d - cand_dip) <= 0.5 * c.dip_tol * _cos_of_sine(cand_dip)):
         cand_s += step
         cand_turn += turn
-        alpha = step / (1.0 + step)
+        alpha = step / cand_s
         cand_norm += alpha * (mn - cand_norm)
         cand_dip += alpha * (d - cand_dip)
     else:
