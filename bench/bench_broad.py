@@ -66,6 +66,14 @@ def trial_class(name: str) -> str:
     return next(c for c, lo, hi in CLASSES if lo <= number <= hi)
 
 
+def trial_paths(data: Path) -> list[Path]:
+    """The BROAD trials (*.csv.gz) in ``data``, sorted; none: an Error: line on stderr, and []."""
+    paths = sorted(data.glob("*.csv.gz"))
+    if not paths:
+        print(f"Error: no BROAD trials (*.csv.gz) in {data} (use --data DIR)", file=sys.stderr)
+    return paths
+
+
 def load_trial(path: Path) -> dict:
     import pandas as pd
 
@@ -196,9 +204,8 @@ def main(argv=None) -> int:
 
     from armtrack.fusion import FusionSettings
 
-    paths = sorted(args.data.glob("*.csv.gz"))
+    paths = trial_paths(args.data)
     if not paths:
-        print(f"Error: no BROAD trials (*.csv.gz) in {args.data} (use --data DIR)", file=sys.stderr)
         return 1
     print(f"command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")
     print(f"BROAD, {len(paths)} trials from {args.data}; vqf {version('vqf')}, armtrack {version('armtrack')}, "

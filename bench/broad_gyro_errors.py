@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_broad import DEFAULT_DATA, load_trial  # noqa: E402
+from bench_broad import DEFAULT_DATA, load_trial, trial_paths  # noqa: E402
 
 from armtrack.calibration.static_intervals import StaticDetectorSettings, static_intervals  # noqa: E402
 from armtrack.units import DEG  # noqa: E402
@@ -92,9 +92,8 @@ def main(argv=None) -> int:
     p.add_argument("--data", type=Path, default=DEFAULT_DATA, help="the BROAD trials' directory")
     p.add_argument("--window", type=float, default=5.0, help="motion window, s")
     args = p.parse_args(argv)
-    paths = sorted(args.data.glob("*.csv.gz"))
+    paths = trial_paths(args.data)
     if not paths:
-        print(f"Error: no BROAD trials (*.csv.gz) in {args.data}", file=sys.stderr)
         return 1
     print(f"command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")
     pairs, windows = [], {}
