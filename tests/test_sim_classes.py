@@ -288,7 +288,8 @@ def test_the_start_in_blocks_gives_the_one_pass_result():
 #: cut (s) -> floor on the forward filter's median total RMSE over SEEDS, deg, undisturbed.
 #: Measured: 1.6 s (the first sample 0.1 s into the first movement) 8.5 (12.0 before the start
 #: term was a density and the first attitude's variance its window's; main before issue 26's
-#: start: 118.6), 3.0 s 1.19 (1.40; 14.9); VQF 1.2-1.3 on both
+#: start: 118.6), 3.0 s 1.19 (1.40; 14.9); VQF 1.2-1.3 on both. With the field not judged while the
+#: tilt is unknown (DIP_GATE_SIGMAS): 1.6 s 8.14 (seeds 1 and 3 lose 3.9 and 4.4 deg, 4 gains 4.6)
 IN_MOTION_FLOORS = {1.6: 10.0, 3.0: 1.45}
 
 
@@ -304,3 +305,20 @@ def test_a_recording_that_starts_in_motion(cut_s):
                                  settings=FusionSettings.free_imu()).q
         totals.append(score(q, tr)["total"])
     assert np.median(totals) <= IN_MOTION_FLOORS[cut_s], totals
+
+
+def test_a_field_seen_through_a_tilt_not_yet_known_is_not_judged():
+    """Started 0.1 s into the motion, the first attitude is tilted by tens of degrees: the field's
+    dip seen through it is no disturbance, and the heading it gave is unknown. Judged as it came,
+    the field was held out for 5-10 s as disturbed (median of seeds 1-8 4.30 deg, seed 6 16.6)."""
+    from armtrack.fusion import FusionSettings, estimate_orientation
+    from bench_broad import score
+
+    totals = []
+    for seed in range(1, 9):
+        tr = started_in_motion(simulated_case("undisturbed", seed, 60.0), 1.6)
+        q = estimate_orientation(tr["t_s"], tr["gyr"], tr["acc"], tr["mag"] * MICROTESLA,
+                                 settings=FusionSettings.free_imu()).q
+        totals.append(score(q, tr)["total"])
+    assert np.median(totals) <= 2.5, totals
+    assert totals[5] <= 4.0, totals  # seed 6: 1.98

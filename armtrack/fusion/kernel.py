@@ -133,6 +133,9 @@ def _field_check(c: Coefficients, mn, d, turn, step, ref_norm, ref_dip, inside_s
 
 #: rad^2: the variance of a heading nothing tells, uniform over a turn (pi^2 / 3)
 UNKNOWN_HEADING_VAR = np.pi**2 / 3
+#: a field's dip is judged only once the tilt it is seen through is known to a third of the dip's
+#: gate (1 sigma per axis): the gate then holds three of the tilt's own sigmas
+DIP_GATE_SIGMAS = 3.0
 
 
 #: The filter's whole state between two samples, as one float64 vector (:func:`initial_state`),
@@ -146,7 +149,8 @@ STATE_GATE = 54  # the heading gate: time held out, catching up (2)
 STATE_FIELD = 56
 STATE_REST_MEAN = 66  # the mean rate since the sensor became still (3; FusionSettings.rest_mean)
 STATE_IMPACT = 69  # s left of the last impact (FusionSettings.impact_jerk)
-STATE_SIZE = 70
+STATE_TILT_UNKNOWN = 70  # the last field sample came while the tilt was too uncertain to judge its dip
+STATE_SIZE = 71
 
 
 def initial_state(q0, b0, P0, gyro0, acc0, c: Coefficients) -> np.ndarray:
@@ -213,6 +217,7 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
     still_s = state[STATE_REST + 6]
     wm = state[STATE_REST_MEAN:STATE_REST_MEAN + 3].copy()  # the mean rate since the sensor became still
     impact_left = state[STATE_IMPACT]
+    tilt_unknown = state[STATE_TILT_UNKNOWN] != 0.0
     gated_s = state[STATE_GATE]  # how long the heading gate has held the field out
     catching_up = state[STATE_GATE + 1] != 0.0  # the gate gave up holding out: the heading follows the field
     ref_norm, ref_dip = state[STATE_FIELD], state[STATE_FIELD + 1]  # the field checker's state (_field_check)
@@ -348,9 +353,25 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
                 field_out[k, 0], field_out[k, 1] = mn, d
             turn = step * np.sqrt((gyro[k, 0] - bx) ** 2 + (gyro[k, 1] - by) ** 2 + (gyro[k, 2] - bz) ** 2)
             was_vouched = vouched
-            (use, new_field, ref_norm, ref_dip, inside_s, inside_turn, vouched, cand_norm, cand_dip, cand_s, cand_turn,
-             disturbed_s) = _field_check(c, mn, d, turn, step, ref_norm, ref_dip, inside_s, inside_turn, vouched,
-                                         cand_norm, cand_dip, cand_s, cand_turn, disturbed_s)
+            # the tilt's variance (P's part normal to the vertical, two axes): a dip seen through a
+            # tilt known to sigma is known no better, so while sigma exceeds a third of the dip's
+            # gate (a start in motion, whose first attitude the motion tilted by tens of degrees)
+            # the field is neither judged nor used, and that time is no disturbance
+            tilt_var = (P[0, 0] + P[1, 1] + P[2, 2]) - (gx * (P[0, 0] * gx + P[0, 1] * gy + P[0, 2] * gz)
+                                                        + gy * (P[1, 0] * gx + P[1, 1] * gy + P[1, 2] * gz)
+                                                        + gz * (P[2, 0] * gx + P[2, 1] * gy + P[2, 2] * gz))
+            if tilt_var > 2.0 * (c.dip_tol / DIP_GATE_SIGMAS) ** 2:
+                use = new_field = False
+                tilt_unknown = True
+            else:
+                if tilt_unknown and not vouched:
+                    # the heading so far came from a field seen through that tilt (off by the tilt's
+                    # error times tan(dip)), which nothing vouched for: as after an unvouched field
+                    heading_variance_added(P, gx, gy, gz, UNKNOWN_HEADING_VAR)
+                tilt_unknown = False
+                (use, new_field, ref_norm, ref_dip, inside_s, inside_turn, vouched, cand_norm, cand_dip, cand_s,
+                 cand_turn, disturbed_s) = _field_check(c, mn, d, turn, step, ref_norm, ref_dip, inside_s, inside_turn,
+                                                        vouched, cand_norm, cand_dip, cand_s, cand_turn, disturbed_s)
             if new_field:
                 flags |= FLAG_MAG_NEW_FIELD
                 if not was_vouched:
@@ -431,6 +452,7 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
     for i in range(3):
         state[STATE_REST_MEAN + i] = wm[i]
     state[STATE_IMPACT] = impact_left
+    state[STATE_TILT_UNKNOWN] = 1.0 if tilt_unknown else 0.0
     state[STATE_GATE] = gated_s
     state[STATE_GATE + 1] = 1.0 if catching_up else 0.0
     state[STATE_FIELD], state[STATE_FIELD + 1], state[STATE_FIELD + 2] = ref_norm, ref_dip, inside_s
