@@ -35,7 +35,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from armtrack.fusion.ekf_steps import (Coefficients, arctan2_near_axis, attitude_pair_update, bias_update, exp_right,
+from armtrack.fusion.ekf_steps import (_joseph, Coefficients, arctan2_near_axis, attitude_pair_update, bias_update, exp_right,
                                        heading_jacobian, heading_update, heading_variance_added, increment,
                                        propagate, rotation_matrix, small_right)
 from armtrack.kernel_cache import refresh
@@ -267,11 +267,24 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_matrix(qw, qx, qy, qz)
         gx, gy, gz = r20, r21, r22  # g = R^T e_z: the world's up in the sensor frame
         ax, ay, az = acc[k, 0], acc[k, 1], acc[k, 2]
+        # the direction the specific force is predicted in, with the attitude's error as its
+        # rotation: the world's up; with a world-frame offset (the elbow's acceleration, eq. 15)
+        # and no low-pass, that of R^T (g up + offset), for the offset turns with the attitude too
+        fx, fy, fz = gx, gy, gz
+        rax, ray, raz = ax, ay, az
+        with_offset = offset and c.acc_lp_tau <= 0
         if offset:  # remove the world-frame offset (the elbow's), as R^T offset (eq. 15)
             ox, oy, oz = acc_world_offset[k, 0], acc_world_offset[k, 1], acc_world_offset[k, 2]
-            ax -= r00 * ox + r10 * oy + r20 * oz
-            ay -= r01 * ox + r11 * oy + r21 * oz
-            az -= r02 * ox + r12 * oy + r22 * oz
+            px_ = r00 * ox + r10 * oy + r20 * oz
+            py_ = r01 * ox + r11 * oy + r21 * oz
+            pz_ = r02 * ox + r12 * oy + r22 * oz
+            ax -= px_
+            ay -= py_
+            az -= pz_
+            if with_offset:
+                fx, fy, fz = c.gravity * gx + px_, c.gravity * gy + py_, c.gravity * gz + pz_
+                inv_fn = 1.0 / np.sqrt(fx * fx + fy * fy + fz * fz)
+                fx, fy, fz = fx * inv_fn, fy * inv_fn, fz * inv_fn
         an = np.sqrt(ax * ax + ay * ay + az * az)
         eps = an - c.gravity
         eps_out[k] = eps
@@ -316,22 +329,59 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
             per_eps = c.tilt_var_per_eps + unlearned * c.start_tilt_var_per_eps
             var = c.tilt_var + per_eps * eps * eps + c.tilt_var_per_rate * (
                 (gyro[k, 0] - bx) ** 2 + (gyro[k, 1] - by) ** 2 + (gyro[k, 2] - bz) ** 2)
-            # residual r = a/|a| - g = [g x] dtheta lies in the plane normal to g: its two
-            # components along t1, t2 (orthonormal, normal to g) carry all of it, with rows
-            # h = t x g (the same information as the three rows of [g x], in two updates)
-            inv_an = 1.0 / an
-            rx, ry, rz = ax * inv_an - gx, ay * inv_an - gy, az * inv_an - gz
-            if abs(gx) < 0.8:  # t1 = g x e_x, normalised
-                t1x, t1y, t1z = 0.0, gz, -gy
-            else:  # t1 = g x e_y
-                t1x, t1y, t1z = -gz, 0.0, gx
+            # residual r = a/|a| - f = [f x] dtheta (f the predicted direction above; g without an
+            # offset) lies in the plane normal to f: its two components along t1, t2 (orthonormal,
+            # normal to f) carry all of it, with rows h = t x f (the same information as the three
+            # rows of [f x], in two updates). With the offset, the sample as read against R^T (g up
+            # + offset): its Jacobian then has the elbow's acceleration in it, which g alone left
+            # out, so that a heading error's share of the residual was taken for tilt (with the
+            # field held out, the smoothed forearm turned by tens of degrees in a second)
+            if with_offset:
+                inv_raw = 1.0 / np.sqrt(rax * rax + ray * ray + raz * raz)
+                rx, ry, rz = rax * inv_raw - fx, ray * inv_raw - fy, raz * inv_raw - fz
+            else:
+                inv_an = 1.0 / an
+                rx, ry, rz = ax * inv_an - gx, ay * inv_an - gy, az * inv_an - gz
+            if abs(fx) < 0.8:  # t1 = f x e_x, normalised
+                t1x, t1y, t1z = 0.0, fz, -fy
+            else:  # t1 = f x e_y
+                t1x, t1y, t1z = -fz, 0.0, fx
             inv_tn = 1.0 / np.sqrt(t1x * t1x + t1y * t1y + t1z * t1z)
             t1x, t1y, t1z = t1x * inv_tn, t1y * inv_tn, t1z * inv_tn
-            t2x, t2y, t2z = gy * t1z - gz * t1y, gz * t1x - gx * t1z, gx * t1y - gy * t1x
+            t2x, t2y, t2z = fy * t1z - fz * t1y, fz * t1x - fx * t1z, fx * t1y - fy * t1x
             z1 = t1x * rx + t1y * ry + t1z * rz
             z2 = t2x * rx + t2y * ry + t2z * rz
-            nis += attitude_pair_update(P, dx, t1y * gz - t1z * gy, t1z * gx - t1x * gz, t1x * gy - t1y * gx,
-                                        t1x, t1y, t1z, z1, z2, var, ph, pb, kg, kb)  # t2 x g = t1
+            if with_offset:
+                # the two rows in turn, the heading a consider state (Schmidt): its part of the
+                # residual is in the variance, its gain and the bias's about the vertical zero, and
+                # Joseph's form keeps P true to that gain. With the gain optimal the elbow's
+                # acceleration, computed from the upper arm's estimate, steered the heading where
+                # the field already holds it (the undisturbed wrist 1.7 -> 2.3 mm)
+                for row in range(2):
+                    if row == 0:
+                        h0_, h1_, h2_, zz = t1y * fz - t1z * fy, t1z * fx - t1x * fz, t1x * fy - t1y * fx, z1
+                    else:
+                        h0_, h1_, h2_, zz = t1x, t1y, t1z, z2
+                    for i in range(6):
+                        ph[i] = P[i, 0] * h0_ + P[i, 1] * h1_ + P[i, 2] * h2_
+                    s_ = var + h0_ * ph[0] + h1_ * ph[1] + h2_ * ph[2]
+                    innov_ = zz - (h0_ * dx[0] + h1_ * dx[1] + h2_ * dx[2])
+                    for i in range(6):
+                        kg[i] = ph[i] / s_
+                    along = gx * kg[0] + gy * kg[1] + gz * kg[2]
+                    kg[0] -= gx * along
+                    kg[1] -= gy * along
+                    kg[2] -= gz * along
+                    along = gx * kg[3] + gy * kg[4] + gz * kg[5]
+                    kg[3] -= gx * along
+                    kg[4] -= gy * along
+                    kg[5] -= gz * along
+                    for i in range(6):
+                        dx[i] += kg[i] * innov_
+                    nis += _joseph(P, s_, ph, kg, innov_)
+            else:
+                nis += attitude_pair_update(P, dx, t1y * fz - t1z * fy, t1z * fx - t1x * fz, t1x * fy - t1y * fx,
+                                            t1x, t1y, t1z, z1, z2, var, ph, pb, kg, kb)  # t2 x f = t1
             innov_out[k, 0] = z1
             innov_out[k, 1] = z2
             flags |= FLAG_ACC_USED
