@@ -2,8 +2,9 @@
 the reference the block smoother is checked against: numpy over the whole recording at once,
 with its own copies of the field's judgement (the mode, the disturbed intervals, the delay).
 
-Only the kernels (forward, RTS) are shared with armtrack: their pass over a whole recording is
-checked against a plain numpy filter in tests/test_fusion.py.
+Only the kernels (forward, RTS) and the first attitude are shared with armtrack: the kernels'
+pass over a whole recording is checked against a plain numpy filter in tests/test_fusion.py, the
+first attitude against scipy's rotations in tests/test_first_attitude.py.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from armtrack.fusion.kernel import FLAG_MAG_USED, FLAG_RESET, eskf_forward, init
 from armtrack.fusion.lever_arm import angular_acceleration, compensate, elbow_acceleration_world
 from armtrack.fusion.magnetic import DELAY_AFTER, DELAY_BEFORE, DELAY_MIN_POINTS, DELAY_MIN_RATE, DELAY_POINTS, LAGS
 from armtrack.fusion.magnetic import FieldReference, field_of, undelay
-from armtrack.fusion.observation import initial_attitude
+from armtrack.fusion.first_attitude import first_attitude
 from armtrack.fusion.result import FusionResult
 from armtrack.fusion.rts import rts_backward
 from armtrack.fusion.settings import DEG
@@ -121,7 +122,9 @@ def _run_kernel(x, mag, mag_ok, delay, c, s, q0):
     P0 = np.diag([(s.init_attitude_sigma_deg * DEG) ** 2] * 3 + [s.init_bias_sigma**2] * 3)
     if q0 is None:
         init = x["t"] < x["t"][0] + s.init_window_s
-        q0 = initial_attitude(x["acc"][init], mag[init] if mag is not None else None)
+        # the first attitude's own rule is tested apart (tests/test_first_attitude.py)
+        q0 = first_attitude(x["t"], x["gyro"], x["acc"], mag, s.init_window_s, c.rest_rate_spread,
+                                 c.rest_acc_spread, c.average_samples)
         # taken in motion, the first attitude is tilted by about |epsilon| / g of its window's samples
         tilt = s.start_tilt_sigma_per_eps * (np.linalg.norm(x["acc"][init], axis=1) - s.gravity)
         P0[:3, :3] += np.eye(3) * np.mean(tilt**2)

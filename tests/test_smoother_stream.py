@@ -224,8 +224,12 @@ def test_the_compensated_arm_in_blocks_gives_the_whole_recording_smoother(tmp_pa
     for seg, (res, eps, comp) in want.items():
         for out in (whole[seg], got[seg]):
             assert_same(out.result, res, seg)
-            np.testing.assert_allclose(out.compensated, comp, rtol=0, atol=1e-9)
-            np.testing.assert_allclose(out.epsilon_raw, eps, rtol=0, atol=1e-9)
+            # the two paths' rounding: the forearm's smoothed attitude differs by up to 2.4e-10 (1.3e-12
+            # before its first attitude was the gyro-aligned mean of 2 s), and its compensated
+            # specific force, which turns the elbow's acceleration with that attitude, by 3.6e-9
+            # m/s^2 (1.1e-11 before)
+            np.testing.assert_allclose(out.compensated, comp, rtol=0, atol=1e-8)
+            np.testing.assert_allclose(out.epsilon_raw, eps, rtol=0, atol=1e-8)
         np.testing.assert_array_equal(got[seg].rows["acc"], inputs[seg].acc)
     assert os.listdir(tmp_path) == []  # the spill folder gone
 

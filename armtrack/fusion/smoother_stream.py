@@ -46,7 +46,7 @@ from armtrack.fusion.coefficients import NO_FIELD, coefficients, initial_covaria
 from armtrack.fusion.ekf_steps import Coefficients
 from armtrack.fusion.gyro_noise import quiet_noise_density
 from armtrack.fusion.kernel import FLAG_MAG_USED, FLAG_RESET, eskf_forward, initial_state
-from armtrack.fusion.observation import initial_attitude
+from armtrack.fusion.first_attitude import ALIGNED_WINDOW_S, first_attitude
 from armtrack.fusion.result import FusionResult
 from armtrack.fusion.rows import Rows
 from armtrack.fusion.rts import rts_backward
@@ -244,13 +244,14 @@ class BlockSmoother:
             density = quiet_noise_density(lambda: (b["gyro"] for b in self.store.blocks(piece.stream("in"), ("gyro",))),
                                           dt)
             s = replace(s, gyro_noise_density=min(s.gyro_noise_density, density))
-        head = self._head(piece, max(s.init_window_s, REFERENCE_WINDOW_S) if self.has_mag else s.init_window_s)
+        head = self._head(piece, max(s.init_window_s, ALIGNED_WINDOW_S, REFERENCE_WINDOW_S if self.has_mag else 0.0))
         init = head["t"] < head["t"][0] + s.init_window_s
-        q0 = self.q0 if self.q0 is not None else initial_attitude(head["acc"][init],
-                                                                  head["mag"][init] if self.has_mag else None)
+        c = coefficients(s, NO_FIELD, False, dt, smoother=True)
+        q0 = self.q0 if self.q0 is not None else first_attitude(
+            head["t"], head["gyro"], head["acc"], head["mag"] if self.has_mag else None, s.init_window_s,
+            c.rest_rate_spread, c.rest_acc_spread, c.average_samples)
         P0 = initial_covariance(s, None if self.q0 is not None else head["acc"][init])
         if not self.has_mag:
-            c = coefficients(s, NO_FIELD, False, dt, smoother=True)
             self._forward(piece, c, 0.0, q0, P0, "forward", "P")
             return self._backward(piece, c, "forward", "P")
         delay = s.mag_delay_s if s.mag_delay_s is not None else magnetic.delay_of_blocks(

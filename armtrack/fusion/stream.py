@@ -31,7 +31,7 @@ from armtrack.fusion import magnetic
 from armtrack.fusion.coefficients import NO_FIELD, coefficients, initial_covariance
 from armtrack.fusion.derivative import NOMINAL_INTERVALS, nominal_interval
 from armtrack.fusion.kernel import FLAG_RESET, eskf_forward, initial_state
-from armtrack.fusion.observation import initial_attitude
+from armtrack.fusion.first_attitude import first_attitude
 from armtrack.fusion.result import FusionResult, concatenate_results
 from armtrack.fusion.settings import SAMPLING, FusionSettings
 
@@ -243,7 +243,6 @@ class ForwardFilter:
         init = int(np.searchsorted(first.t, first.t[0] + s.init_window_s))
         mag = first.mag
         given = self.q0 is not None and self.pieces == 0
-        q0 = self.q0 if given else initial_attitude(first.acc[:init], mag[:init] if mag is not None else None)
         delays = fixed = None
         ref = NO_FIELD
         if mag is not None:
@@ -258,6 +257,8 @@ class ForwardFilter:
             ref = magnetic.field_reference(*magnetic.field_of(
                 magnetic.undelay(first.gyro[:near], mag[:near], d_near), first.acc[:near]))
         c = coefficients(s, ref, True, dt)
+        q0 = self.q0 if given else first_attitude(first.t, first.gyro, first.acc, mag, s.init_window_s,
+                                                  c.rest_rate_spread, c.rest_acc_spread, c.average_samples)
         state = initial_state(np.asarray(q0, float), np.zeros(3), initial_covariance(s, None if given else first.acc[:init]),
                               first.gyro[0], first.acc[0], c)
         self.piece = _Piece(state, c, delays, fixed, reset=self.pieces > 0)
