@@ -73,3 +73,12 @@ def test_in_motion_the_aligned_mean_is_far_closer_to_the_truth():
         plain.append(tilt_error_deg(initial_attitude(tr["acc"][init], tr["mag"][init]), tr["q_gt"][0]))
     assert np.median(plain) > 10.0, plain
     assert np.median(aligned) < 2.0 and max(aligned) < 5.0, aligned
+
+
+def test_a_window_with_an_unreadable_sample_keeps_the_first_windows_mean():
+    tr = started_in_motion(simulated_case("undisturbed", 1, 60.0), 1.6)
+    t, gyro = tr["t_s"], tr["gyr"].copy()
+    gyro[100] = np.nan  # 0.35 s in: inside the 2 s window, after the first 0.2 s
+    init = t < t[0] + 0.2
+    q0 = first_attitude(t, gyro, tr["acc"], tr["mag"] * MICROTESLA, 0.2, 2 * DEG, 0.5, True)
+    np.testing.assert_array_equal(q0, initial_attitude(tr["acc"][init], tr["mag"][init] * MICROTESLA))

@@ -17,7 +17,8 @@ first window's mean and by 0.8 (at most 3.9) from the aligned one.
 
 Still, for this purpose, is the rest detector's test over the first window: the rate's and the
 specific force's RMS deviations from their means within its spreads. A start at rest then takes
-the first window's mean as before.
+the first window's mean as before, and so does a window with a rate or specific force that is
+not a number (a NaN rate leaves the turn from the first sample unknown).
 
 The world-frame low-pass still starts at the first sample's specific force. Started at the aligned
 mean's gravity instead (tried), the arm segments of ``bench_free_arm.py --quick`` lost: their
@@ -75,9 +76,10 @@ def first_attitude(t: np.ndarray, gyro: np.ndarray, acc: np.ndarray, mag: np.nda
     means over their period (the filter's ``gyro_sampling``)."""
     t = np.asarray(t, float)
     init = max(1, int(np.searchsorted(t, t[0] + init_window_s)))
-    if is_still(gyro[:init], acc[:init], rate_spread, acc_spread):
-        return initial_attitude(acc[:init], mag[:init] if mag is not None else None)
     n = max(init, int(np.searchsorted(t, t[0] + ALIGNED_WINDOW_S)))
+    readable = np.isfinite(gyro[:n]).all() and np.isfinite(acc[:n]).all()  # one NaN rate breaks the turn
+    if not readable or is_still(gyro[:init], acc[:init], rate_spread, acc_spread):
+        return initial_attitude(acc[:init], mag[:init] if mag is not None else None)
     w = np.ascontiguousarray(gyro[:n], float)
 
     def aligned(v):
