@@ -289,8 +289,10 @@ def test_the_start_in_blocks_gives_the_one_pass_result():
 #: Measured: 1.6 s (the first sample 0.1 s into the first movement) 8.5 (12.0 before the start
 #: term was a density and the first attitude's variance its window's; main before issue 26's
 #: start: 118.6), 3.0 s 1.19 (1.40; 14.9); VQF 1.2-1.3 on both. With the field not judged while the
-#: tilt is unknown (DIP_GATE_SIGMAS): 1.6 s 8.14 (seeds 1 and 3 lose 3.9 and 4.4 deg, 4 gains 4.6)
-IN_MOTION_FLOORS = {1.6: 10.0, 3.0: 1.45}
+#: tilt is unknown (DIP_GATE_SIGMAS): 1.6 s 8.14 (seeds 1 and 3 lose 3.9 and 4.4 deg, 4 gains 4.6);
+#: with the first attitude in motion from the gyro-aligned mean of 2 s (first_attitude): 1.6 s 1.90
+#: (seeds 1-4: 2.99 / 1.12 / 2.42 / 1.39), 3.0 s 1.18 (its seed 4 4.59 -> 6.76)
+IN_MOTION_FLOORS = {1.6: 3.0, 3.0: 1.45}
 
 
 @pytest.mark.parametrize("cut_s", list(IN_MOTION_FLOORS))
