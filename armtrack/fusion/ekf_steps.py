@@ -224,6 +224,28 @@ def heading_update(P, dx, g0, g1, g2, h0, h1, h2, z, r, ph, k, optimal: bool):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def update_heading_considered(P, dx, h0, h1, h2, g0, g1, g2, z, r, ph, k):
+    """The observation z = h . dtheta + v, var(v) = r, with the heading a consider state; its NIS.
+    g is the vertical in the sensor frame. The heading's uncertainty is in the residual's
+    variance, but the gain has no part about g, for the attitude nor for the bias (whose part
+    about g would turn the heading at its rate); Joseph's form keeps P true to that gain (the
+    converse of :func:`heading_update`'s Schmidt form, which turns the heading alone)."""
+    for i in range(6):
+        ph[i] = P[i, 0] * h0 + P[i, 1] * h1 + P[i, 2] * h2
+    s = r + h0 * ph[0] + h1 * ph[1] + h2 * ph[2]
+    innov = z - (h0 * dx[0] + h1 * dx[1] + h2 * dx[2])
+    for i in range(6):
+        k[i] = ph[i] / s
+    along = g0 * k[0] + g1 * k[1] + g2 * k[2]
+    k[0], k[1], k[2] = k[0] - g0 * along, k[1] - g1 * along, k[2] - g2 * along
+    along = g0 * k[3] + g1 * k[4] + g2 * k[5]
+    k[3], k[4], k[5] = k[3] - g0 * along, k[4] - g1 * along, k[5] - g2 * along
+    for i in range(6):
+        dx[i] += k[i] * innov
+    return _joseph(P, s, ph, k, innov)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def heading_variance_added(P, g0, g1, g2, var):
     """P <- P + var g g^T in the attitude block: the heading, a turn about the vertical g (the
     sensor frame's), known var (rad^2) less well."""

@@ -35,9 +35,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from armtrack.fusion.ekf_steps import (_joseph, Coefficients, arctan2_near_axis, attitude_pair_update, bias_update, exp_right,
+from armtrack.fusion.ekf_steps import (Coefficients, arctan2_near_axis, attitude_pair_update, bias_update, exp_right,
                                        heading_jacobian, heading_update, heading_variance_added, increment,
-                                       propagate, rotation_matrix, small_right)
+                                       propagate, rotation_matrix, small_right, update_heading_considered)
 from armtrack.kernel_cache import refresh
 
 # flags per sample (armtrack_msgs/Fusion.flags)
@@ -357,28 +357,9 @@ def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok,
                 # Joseph's form keeps P true to that gain. With the gain optimal the elbow's
                 # acceleration, computed from the upper arm's estimate, steered the heading where
                 # the field already holds it (the undisturbed wrist 1.7 -> 2.3 mm)
-                for row in range(2):
-                    if row == 0:
-                        h0_, h1_, h2_, zz = t1y * fz - t1z * fy, t1z * fx - t1x * fz, t1x * fy - t1y * fx, z1
-                    else:
-                        h0_, h1_, h2_, zz = t1x, t1y, t1z, z2
-                    for i in range(6):
-                        ph[i] = P[i, 0] * h0_ + P[i, 1] * h1_ + P[i, 2] * h2_
-                    s_ = var + h0_ * ph[0] + h1_ * ph[1] + h2_ * ph[2]
-                    innov_ = zz - (h0_ * dx[0] + h1_ * dx[1] + h2_ * dx[2])
-                    for i in range(6):
-                        kg[i] = ph[i] / s_
-                    along = gx * kg[0] + gy * kg[1] + gz * kg[2]
-                    kg[0] -= gx * along
-                    kg[1] -= gy * along
-                    kg[2] -= gz * along
-                    along = gx * kg[3] + gy * kg[4] + gz * kg[5]
-                    kg[3] -= gx * along
-                    kg[4] -= gy * along
-                    kg[5] -= gz * along
-                    for i in range(6):
-                        dx[i] += kg[i] * innov_
-                    nis += _joseph(P, s_, ph, kg, innov_)
+                nis += update_heading_considered(P, dx, t1y * fz - t1z * fy, t1z * fx - t1x * fz, t1x * fy - t1y * fx,
+                                                 gx, gy, gz, z1, var, ph, kg)
+                nis += update_heading_considered(P, dx, t1x, t1y, t1z, gx, gy, gz, z2, var, ph, kg)  # t2 x f = t1
             else:
                 nis += attitude_pair_update(P, dx, t1y * fz - t1z * fy, t1z * fx - t1x * fz, t1x * fy - t1y * fx,
                                             t1x, t1y, t1z, z1, z2, var, ph, pb, kg, kb)  # t2 x f = t1
