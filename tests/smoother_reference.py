@@ -124,7 +124,7 @@ def _run_kernel(x, mag, mag_ok, delay, c, s, q0):
         init = x["t"] < x["t"][0] + s.init_window_s
         # the first attitude's own rule is tested apart (tests/test_first_attitude.py)
         q0 = first_attitude(x["t"], x["gyro"], x["acc"], mag, s.init_window_s, c.rest_rate_spread,
-                                 c.rest_acc_spread, c.average_samples)
+                            c.rest_acc_spread, c.average_samples)
         # taken in motion, the first attitude is tilted by about |epsilon| / g of its window's samples
         tilt = s.start_tilt_sigma_per_eps * (np.linalg.norm(x["acc"][init], axis=1) - s.gravity)
         P0[:3, :3] += np.eye(3) * np.mean(tilt**2)

@@ -31,8 +31,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from armtrack.fusion.ekf_steps import exp_right, increment, rotation_matrix
+from armtrack.fusion.coefficients import initial_covariance
+from armtrack.fusion.ekf_steps import Coefficients, exp_right, increment, rotation_matrix
 from armtrack.fusion.observation import initial_attitude
+from armtrack.fusion.settings import FusionSettings
 from armtrack.kernel_cache import refresh
 
 #: s: the window whose gyro-aligned mean gives the first attitude in motion (the forward filter's
@@ -82,14 +84,27 @@ def first_attitude(t: np.ndarray, gyro: np.ndarray, acc: np.ndarray, mag: np.nda
         return initial_attitude(acc[:init], mag[:init] if mag is not None else None)
     w = np.ascontiguousarray(gyro[:n], float)
 
-    def aligned(v):
-        out = np.empty((n, 3))
-        in_first_frame(t[:n], w, np.ascontiguousarray(v[:n], float), average, out)
+    def aligned(v, m):  # the first m rows of v in the first sample's frame
+        out = np.empty((m, 3))
+        in_first_frame(t[:m], w[:m], np.ascontiguousarray(v[:m], float), average, out)
         return out
 
     # the field needs no averaging against the motion, and a disturbance within the longer window
     # would turn the heading: its mean over the first window, in the same frame
-    return initial_attitude(aligned(acc), aligned(mag)[:init] if mag is not None else None)
+    return initial_attitude(aligned(acc, n), aligned(mag, init) if mag is not None else None)
+
+
+def first_state(s: FusionSettings, c: Coefficients, t: np.ndarray, gyro: np.ndarray, acc: np.ndarray,
+                mag: np.ndarray | None, q0=None) -> tuple[np.ndarray, np.ndarray]:
+    """(q0, P0) a piece starts from, for the forward filter and the smoother alike: q0 as the
+    caller gives it, with the settings' P0, or :func:`first_attitude` from the piece's first
+    samples (as :func:`first_attitude` takes them), with P0 widened by its first window's motion
+    (:func:`armtrack.fusion.coefficients.initial_covariance`); c: the piece's coefficients."""
+    if q0 is not None:
+        return np.asarray(q0, float), initial_covariance(s)
+    init = int(np.searchsorted(t, t[0] + s.init_window_s))
+    return (first_attitude(t, gyro, acc, mag, s.init_window_s, c.rest_rate_spread, c.rest_acc_spread,
+                           c.average_samples), initial_covariance(s, acc[:init]))
 
 
 refresh(globals())  # numba keys its cache on this file alone (armtrack.kernel_cache)

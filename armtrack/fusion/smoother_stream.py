@@ -42,11 +42,11 @@ import numpy as np
 from armtrack.errors import ArmtrackError
 from armtrack.fusion import magnetic
 from armtrack.fusion.block_store import BlockStore
-from armtrack.fusion.coefficients import NO_FIELD, coefficients, initial_covariance
+from armtrack.fusion.coefficients import NO_FIELD, coefficients
 from armtrack.fusion.ekf_steps import Coefficients
 from armtrack.fusion.gyro_noise import quiet_noise_density
 from armtrack.fusion.kernel import FLAG_MAG_USED, FLAG_RESET, eskf_forward, initial_state
-from armtrack.fusion.first_attitude import ALIGNED_WINDOW_S, first_attitude
+from armtrack.fusion.first_attitude import ALIGNED_WINDOW_S, first_state
 from armtrack.fusion.result import FusionResult
 from armtrack.fusion.rows import Rows
 from armtrack.fusion.rts import rts_backward
@@ -245,12 +245,8 @@ class BlockSmoother:
                                           dt)
             s = replace(s, gyro_noise_density=min(s.gyro_noise_density, density))
         head = self._head(piece, max(s.init_window_s, ALIGNED_WINDOW_S, REFERENCE_WINDOW_S if self.has_mag else 0.0))
-        init = head["t"] < head["t"][0] + s.init_window_s
         c = coefficients(s, NO_FIELD, False, dt, smoother=True)
-        q0 = self.q0 if self.q0 is not None else first_attitude(
-            head["t"], head["gyro"], head["acc"], head["mag"] if self.has_mag else None, s.init_window_s,
-            c.rest_rate_spread, c.rest_acc_spread, c.average_samples)
-        P0 = initial_covariance(s, None if self.q0 is not None else head["acc"][init])
+        q0, P0 = first_state(s, c, head["t"], head["gyro"], head["acc"], head["mag"] if self.has_mag else None, self.q0)
         if not self.has_mag:
             self._forward(piece, c, 0.0, q0, P0, "forward", "P")
             return self._backward(piece, c, "forward", "P")
@@ -331,8 +327,7 @@ class BlockSmoother:
             if disturbed is not None:
                 b["mag_ok"] = b["mag_ok"] & ~(np.isfinite(f["norm"]) & magnetic.in_intervals(b["t"], disturbed))
             if state is None:
-                state = initial_state(np.asarray(q0, float), np.zeros(3), P0, b["gyro"][0],
-                                      b["acc"][0], c)
+                state = initial_state(q0, np.zeros(3), P0, b["gyro"][0], b["acc"][0], c)
                 x, k0 = b, 0
             else:  # the two samples before, which the first step's rotation increment reads
                 x, k0 = {k: np.concatenate([tail[k], b[k]]) for k in names}, 2

@@ -28,10 +28,10 @@ import numpy as np
 
 from armtrack.errors import ArmtrackError
 from armtrack.fusion import magnetic
-from armtrack.fusion.coefficients import NO_FIELD, coefficients, initial_covariance
+from armtrack.fusion.coefficients import NO_FIELD, coefficients
 from armtrack.fusion.derivative import NOMINAL_INTERVALS, nominal_interval
 from armtrack.fusion.kernel import FLAG_RESET, eskf_forward, initial_state
-from armtrack.fusion.first_attitude import first_attitude
+from armtrack.fusion.first_attitude import first_state
 from armtrack.fusion.result import FusionResult, concatenate_results
 from armtrack.fusion.settings import SAMPLING, FusionSettings
 
@@ -240,9 +240,7 @@ class ForwardFilter:
         s = self.settings
         dt = nominal_interval(first.t)
         # the windows are the samples before a time: prefixes (the times increase), taken as slices
-        init = int(np.searchsorted(first.t, first.t[0] + s.init_window_s))
         mag = first.mag
-        given = self.q0 is not None and self.pieces == 0
         delays = fixed = None
         ref = NO_FIELD
         if mag is not None:
@@ -257,10 +255,8 @@ class ForwardFilter:
             ref = magnetic.field_reference(*magnetic.field_of(
                 magnetic.undelay(first.gyro[:near], mag[:near], d_near), first.acc[:near]))
         c = coefficients(s, ref, True, dt)
-        q0 = self.q0 if given else first_attitude(first.t, first.gyro, first.acc, mag, s.init_window_s,
-                                                  c.rest_rate_spread, c.rest_acc_spread, c.average_samples)
-        state = initial_state(np.asarray(q0, float), np.zeros(3), initial_covariance(s, None if given else first.acc[:init]),
-                              first.gyro[0], first.acc[0], c)
+        q0, P0 = first_state(s, c, first.t, first.gyro, first.acc, mag, self.q0 if self.pieces == 0 else None)
+        state = initial_state(q0, np.zeros(3), P0, first.gyro[0], first.acc[0], c)
         self.piece = _Piece(state, c, delays, fixed, reset=self.pieces > 0)
         self.pieces += 1
 
