@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from armtrack.fusion.ekf_steps import Coefficients, exp_right, increment, log_between, propagate
+from armtrack.fusion.ekf_steps import KERNEL_FASTMATH, Coefficients, exp_right, increment, log_between, propagate
 from armtrack.kernel_cache import refresh
 
 #: where P[i, j] is in a row of the forward pass's store, its upper triangle row by row
@@ -57,7 +57,7 @@ def _ldl_solve(A, y, L, inv_d):
         y[i] = s
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=set(KERNEL_FASTMATH))
 def rts_backward(t, gyro, gyro_sat, q_f, b_f, p_store, c: Coefficients, q_s, b_s, k0=0, seeded=False):
     """The pass backwards over a forward run of n samples; writes q_s (n, 4) and b_s (n, 3).
 
