@@ -18,12 +18,13 @@ from armtrack.kernel_cache import refresh
 
 
 #: the floating-point liberties the filter's kernels (forwards and backwards) are compiled with:
-#: fused multiply-adds, a division as a product with the reciprocal, no signed zeros, libm's
-#: functions as LLVM may approximate them. They move an estimate by rounding alone (8e-13 deg at
-#: most on BROAD's twelve trials, forward and smoothed) and take 12 % off each pass's time
-#: (docs/benchmarks.md). Not "nnan"/"ninf": the kernels carry NaN for "no sample" and test for it;
-#: not "reassoc": sums would then depend on how a loop is vectorised, and it was no faster.
-KERNEL_FASTMATH = frozenset({"contract", "arcp", "nsz", "afn"})
+#: fused multiply-adds, a division as a product with the reciprocal, no signed zeros. They move an
+#: estimate by rounding alone (8e-13 deg at most on BROAD's twelve trials, forward and smoothed)
+#: and take 12 % off each pass's time (docs/benchmarks.md). Not "nnan"/"ninf": the kernels carry
+#: NaN for "no sample" and test for it; not "reassoc": sums would then depend on how a loop is
+#: vectorised, and it was no faster; not "afn" (libm's functions approximated): the same bits
+#: and the same time, and a licence the estimates do not need.
+KERNEL_FASTMATH = frozenset({"contract", "arcp", "nsz"})
 
 
 class Coefficients(NamedTuple):
