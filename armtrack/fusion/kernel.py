@@ -35,9 +35,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from armtrack.fusion.ekf_steps import (KERNEL_FASTMATH, Coefficients, arctan2_near_axis, attitude_pair_update, bias_update, exp_right,
-                                       heading_jacobian, heading_update, heading_variance_added, increment,
-                                       propagate, rotation_matrix, small_right, update_heading_considered)
+from armtrack.fusion.ekf_steps import (KERNEL_FASTMATH, Coefficients, arctan2_near_axis, attitude_pair_update,
+                                       bias_update, exp_right, heading_jacobian, heading_update, heading_variance_added,
+                                       increment, propagate, rotation_matrix, small_right, update_heading_considered)
 from armtrack.kernel_cache import refresh
 
 # flags per sample (armtrack_msgs/Fusion.flags)
@@ -167,7 +167,8 @@ def initial_state(q0, b0, P0, gyro0, acc0, c: Coefficients) -> np.ndarray:
     return x
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=set(KERNEL_FASTMATH))  # nogil: fuse runs segments, and batches their files, on both cores
+# nogil: fuse runs segments, and batches their files, on both cores
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=set(KERNEL_FASTMATH))
 def eskf_forward(t, gyro, acc, mag, mag_delay, acc_world_offset, acc_ok, mag_ok, gyro_sat, state, k0,
                  c: Coefficients, q_out, b_out, eps_out, innov_out, nis_out, flags_out, var_out, field_out, p_store):
     """Run the filter over samples k0..n-1 at times t (n,) s, from ``state`` (STATE_SIZE,), which
