@@ -21,9 +21,9 @@ each trial's total is reported four ways side by side: at the defaults (themselv
 these trials), held-in (the grid's best on all trials), leave-one-trial-out (the best on the
 other trials) and leave-one-class-out (the best on the trials of the other classes). Issue 26's
 goals are checked on each. Speeds: samples per second of the estimator call alone, median of
-``--repeat`` runs (median over trials, the goal's figure; and pooled, all the trials' samples
-over all their time, which does not jump as the median trial changes between the smoother's one
-and two forward passes).
+``--repeat`` runs, taken in rounds of the four estimators in turn (median over trials, the goal's
+figure; and pooled, all the trials' samples over all their time, which does not jump as the
+median trial changes between the smoother's one and two forward passes).
 
 ``--gyro-offset X Y Z`` (deg/s) adds a constant to every trial's gyroscope: the zero-rate offset
 of an uncalibrated consumer gyro, which an estimator must learn (VQF clips its estimate at 2
@@ -115,15 +115,19 @@ def score(q: np.ndarray, tr: dict) -> dict:
     return {"total": e.total_rmse_deg, "heading": e.heading_rmse_deg, "inclination": e.inclination_rmse_deg}
 
 
-def timed(fn, tr: dict, repeat: int):
+def timed(fns: dict, tr: dict, repeat: int) -> dict:
+    """{name: (q, median s)} of each estimator's call on the trial, ``repeat`` runs each, in rounds
+    of all of them in turn, so that a slow spell of the machine falls on every estimator alike."""
     head = {k: (v[:2000] if isinstance(v, np.ndarray) else v) for k, v in tr.items()}
-    fn(head)  # warm-up: imports, JIT
-    times, q = [], None
+    for fn in fns.values():
+        fn(head)  # warm-up: imports, JIT
+    times, q = {name: [] for name in fns}, {}
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        q = fn(tr)
-        times.append(time.perf_counter() - t0)
-    return np.asarray(q, float), statistics.median(times)
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            q[name] = fn(tr)
+            times[name].append(time.perf_counter() - t0)
+    return {name: (np.asarray(q[name], float), statistics.median(times[name])) for name in fns}
 
 
 def means(rows: dict, trials: list[str]) -> dict:
@@ -220,8 +224,7 @@ def main(argv=None) -> int:
         tr = trials[name] = load_trial(path)
         if args.gyro_offset is not None:
             tr["gyr"] = tr["gyr"] + np.radians(args.gyro_offset)
-        for e_name, fn in est.items():
-            q, dt = timed(fn, tr, args.repeat)
+        for e_name, (q, dt) in timed(est, tr, args.repeat).items():
             rows[e_name][name] = score(q, tr)
             speed[e_name].append(len(tr["t_s"]) / dt)
             spent[e_name].append((len(tr["t_s"]), dt))
