@@ -59,6 +59,11 @@ def in_first_frame(t, gyro, vectors, average, out):
         out[k, 2] = r20 * vx + r21 * vy + r22 * vz
 
 
+def window_samples(t: np.ndarray, window_s: float) -> int:
+    """How many of the samples at times t (n,) s lie within ``window_s`` of the first: at least one."""
+    return max(1, int(np.searchsorted(t, t[0] + window_s)))
+
+
 def is_still(gyro: np.ndarray, acc: np.ndarray, rate_spread: float, acc_spread: float) -> bool:
     """The rates (m, 3) rad/s and specific forces (m, 3) m/s^2 of a window deviate from their
     means by at most ``rate_spread`` (rad/s) and ``acc_spread`` (m/s^2), RMS."""
@@ -77,8 +82,8 @@ def first_attitude(t: np.ndarray, gyro: np.ndarray, acc: np.ndarray, mag: np.nda
     rate_spread, acc_spread: the rest detector's (:func:`is_still`); average: gyro samples are
     means over their period (the filter's ``gyro_sampling``)."""
     t = np.asarray(t, float)
-    init = max(1, int(np.searchsorted(t, t[0] + init_window_s)))
-    n = max(init, int(np.searchsorted(t, t[0] + ALIGNED_WINDOW_S)))
+    init = window_samples(t, init_window_s)
+    n = max(init, window_samples(t, ALIGNED_WINDOW_S))
     readable = np.isfinite(gyro[:n]).all() and np.isfinite(acc[:n]).all()  # one NaN rate breaks the turn
     if not readable or is_still(gyro[:init], acc[:init], rate_spread, acc_spread):
         return initial_attitude(acc[:init], mag[:init] if mag is not None else None)
@@ -102,7 +107,7 @@ def first_state(s: FusionSettings, c: Coefficients, t: np.ndarray, gyro: np.ndar
     (:func:`armtrack.fusion.coefficients.initial_covariance`); c: the piece's coefficients."""
     if q0 is not None:
         return np.asarray(q0, float), initial_covariance(s)
-    init = int(np.searchsorted(t, t[0] + s.init_window_s))
+    init = window_samples(t, s.init_window_s)  # the window first_attitude takes at rest
     return (first_attitude(t, gyro, acc, mag, s.init_window_s, c.rest_rate_spread, c.rest_acc_spread,
                            c.average_samples), initial_covariance(s, acc[:init]))
 
